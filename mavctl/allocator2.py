@@ -1,0 +1,178 @@
+"""CA2, control allocator 2 of Fig. 2: the thrust-allocation QP (62)-(65), solved with PIQP.
+
+    min_f |f|^2  s.t.  Gamma f = taubar = [Fbar; Tbar_B]          (62)-(63)
+                       fmin <= f_i <= fmax                        (64)
+                       -dfmax <= f_i - f_i^- <= dfmax             (65)
+
+(64) and (65) are both bounds on f_i, so they are merged into one box
+lb_i = max(fmin, f_i^- - dfmax), ub_i = min(fmax, f_i^- + dfmax), which PIQP takes as
+variable bounds. dfmax = df_max_N_per_s * allocation period.
+
+How a step is solved:
+1. The minimum-norm solution of (63) alone, f* = Gamma^+ taubar, is computed (for nr = 4,
+   Gamma^+ = Gamma^-1 and f* is the whole feasible set: the paper's "exact inverse"). If f*
+   lies inside the box it satisfies the KKT conditions of (62)-(65) with zero bound
+   multipliers, so it *is* the QP's unique optimum and the solver is not called
+   (status OPTIMAL_UNBOUNDED: no bound active).
+2. Otherwise (nr > 4) the QP goes to a PIQP dense solver that was set up once in __init__;
+   each step only updates b = taubar and the box (status OPTIMAL_QP).
+3. If the QP is infeasible (Remark 4: the demand cannot be met inside the bounds), the
+   fallback solves the priorities in order, each as a box-constrained least-squares QP in
+   PIQP that keeps what the earlier stages achieved (within 1e-6):
+       stage 1: roll/pitch torque (rows 2-3 of Gamma)  -- keeps the vehicle upright,
+       stage 2: yaw torque (row 4),
+       stage 3: collective thrust (row 1),
+   plus a tiny |f|^2 term (1e-6) so each stage has a unique answer. The result is clipped
+   to the box; status FALLBACK with the achieved wrench reported. If a stage's solver fails
+   numerically, the previous stage's answer is kept (the clipped f* if stage 1 fails).
+4. A non-finite demand (NaN/inf) never reaches the rotors: the previous thrusts, clipped to
+   the box, are held and the status is INVALID_DEMAND.
+In every case the returned thrusts are finite and inside the range and rate bounds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import piqp
+
+from mavctl.config import Airframe
+from mavctl.effectiveness import gamma_matrix
+
+
+class AllocationStatus(str, Enum):
+    OPTIMAL_UNBOUNDED = "optimal_unbounded"  # min-norm solution, no bound active
+    OPTIMAL_QP = "optimal_qp"  # PIQP optimum with active bounds
+    FALLBACK = "fallback"  # QP infeasible: prioritised fallback (roll/pitch > yaw > thrust)
+    INVALID_DEMAND = "invalid_demand"  # non-finite demand: previous thrusts held
+
+
+@dataclass(frozen=True)
+class AllocationResult:
+    """f: rotor thrust commands [N]. achieved: Gamma f = [F; T_B] [N, N m]. status: see enum."""
+
+    f: tuple[float, ...]
+    achieved: tuple[float, float, float, float]
+    status: AllocationStatus
+
+
+_PRIORITY_ROWS = ((1, 2), (3,), (0,))  # roll/pitch, then yaw, then collective thrust
+_STAGE_TOL = 1e-6
+_STAGE_REG = 1e-6
+
+
+def _dense_solver() -> piqp.DenseSolver:
+    solver = piqp.DenseSolver()
+    solver.settings.verbose = False
+    solver.settings.compute_timings = False
+    return solver
+
+
+class ThrustAllocator:
+    """CA2 for one airframe; keeps f^- (previous commands) for the rate bound (65).
+
+    period_s: allocation period [s] (the attitude loop's), which scales df_max_N_per_s.
+    """
+
+    def __init__(self, airframe: Airframe, period_s: float) -> None:
+        act = airframe.actuator
+        self.nr = airframe.nr
+        self.f_min = act.f_min_N
+        self.f_max = act.f_max_N
+        self.df_max = act.df_max_N_per_s * period_s  # (65) per update [N]
+        self.Gamma = gamma_matrix(airframe)
+        self._Gamma_pinv = [tuple(row) for row in np.linalg.pinv(self.Gamma)]
+        self._Gamma_rows = [tuple(row) for row in self.Gamma]
+        n = self.nr
+        self._lb = np.empty(n)
+        self._ub = np.empty(n)
+        # The QP (62)-(65), set up once; b and the box are updated each step.
+        self._qp = _dense_solver()
+        self._qp_b = np.zeros(4)
+        self._qp.setup(
+            np.asfortranarray(2.0 * np.eye(n)), np.zeros(n), np.asfortranarray(self.Gamma),
+            self._qp_b, None, None, None, np.full(n, self.f_min), np.full(n, self.f_max),
+        )
+        # Fallback stages, also set up once.
+        self._stages = []
+        for k, rows in enumerate(_PRIORITY_ROWS):
+            A_k = self.Gamma[list(rows), :]
+            P = 2.0 * A_k.T @ A_k + 2.0 * _STAGE_REG * np.eye(n)
+            kept = [r for prev in _PRIORITY_ROWS[:k] for r in prev]
+            solver = _dense_solver()
+            if kept:
+                G = np.asfortranarray(self.Gamma[kept, :])
+                z = np.zeros(len(kept))
+                solver.setup(np.asfortranarray(P), np.zeros(n), None, None, G, z, z,
+                             np.full(n, self.f_min), np.full(n, self.f_max))
+            else:
+                solver.setup(np.asfortranarray(P), np.zeros(n), None, None, None, None, None,
+                             np.full(n, self.f_min), np.full(n, self.f_max))
+            self._stages.append((rows, kept, A_k, solver))
+        self.reset()
+
+    def reset(self, f_prev: tuple[float, ...] | None = None) -> None:
+        """Forget the previous commands; f^- defaults to fmin on every rotor (motors idle)."""
+        if f_prev is None:
+            f_prev = (self.f_min,) * self.nr
+        if len(f_prev) != self.nr:
+            raise ValueError(f"f_prev has {len(f_prev)} rotors, airframe has {self.nr}")
+        self.f_prev = tuple(min(max(float(x), self.f_min), self.f_max) for x in f_prev)
+
+    def allocate(self, Fbar: float, Tbar_B: tuple[float, float, float]) -> AllocationResult:
+        """Thrusts [N] for the demand taubar = [Fbar [N]; Tbar_B [N m]] (63), bounds (64)-(65)."""
+        tau = (Fbar, Tbar_B[0], Tbar_B[1], Tbar_B[2])
+        f_prev, df, fmin, fmax = self.f_prev, self.df_max, self.f_min, self.f_max
+        lb = [max(fmin, fp - df) for fp in f_prev]
+        ub = [min(fmax, fp + df) for fp in f_prev]
+        if not all(math.isfinite(t) for t in tau):
+            f = tuple(min(max(fp, lo), hi) for fp, lo, hi in zip(f_prev, lb, ub, strict=True))
+            return self._finish(f, AllocationStatus.INVALID_DEMAND)
+        t0, t1, t2, t3 = tau
+        f_star = [r[0] * t0 + r[1] * t1 + r[2] * t2 + r[3] * t3 for r in self._Gamma_pinv]
+        if all(lo <= x <= hi for x, lo, hi in zip(f_star, lb, ub, strict=True)):
+            return self._finish(tuple(f_star), AllocationStatus.OPTIMAL_UNBOUNDED)
+        self._lb[:] = lb
+        self._ub[:] = ub
+        if self.nr > 4:
+            self._qp_b[:] = tau
+            self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
+            if self._qp.solve() == piqp.PIQP_SOLVED:
+                return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
+        return self._finish(self._fallback(np.asarray(tau), f_star), AllocationStatus.FALLBACK)
+
+    def _fallback(self, tau: np.ndarray, f_star: list[float]) -> tuple[float, ...]:
+        """Prioritised fallback (module docstring, step 3)."""
+        f = self._clip(np.asarray(f_star))
+        achieved = self.Gamma @ np.asarray(f)
+        for rows, kept, A_k, solver in self._stages:
+            c = -2.0 * A_k.T @ tau[list(rows)]
+            if kept:
+                h = achieved[kept]
+                solver.update(c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL,
+                              x_l=self._lb, x_u=self._ub)
+            else:
+                solver.update(c=c, x_l=self._lb, x_u=self._ub)
+            if solver.solve() != piqp.PIQP_SOLVED:
+                break
+            x = solver.result.x
+            if not np.all(np.isfinite(x)):
+                break
+            f = self._clip(x)
+            achieved = self.Gamma @ np.asarray(f)
+        return f
+
+    def _clip(self, x) -> tuple[float, ...]:
+        return tuple(
+            min(max(float(v), lo), hi) for v, lo, hi in zip(x, self._lb, self._ub, strict=True)
+        )
+
+    def _finish(self, f: tuple[float, ...], status: AllocationStatus) -> AllocationResult:
+        self.f_prev = f
+        achieved = tuple(
+            sum(g * fi for g, fi in zip(row, f, strict=True)) for row in self._Gamma_rows
+        )
+        return AllocationResult(f=f, achieved=achieved, status=status)

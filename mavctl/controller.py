@@ -1,0 +1,107 @@
+"""The flight control system of Fig. 2: PC -> CA1 -> AC -> CA2, at two rates.
+
+The position loop (PC + CA1) runs every `ratio = attitude_rate / position_rate` calls of
+`step`, the attitude loop (AC + CA2) on every call (Assumption 1.1: the attitude loop is
+much faster). Between position updates the last Fbar and Dbar are held.
+
+`step` takes the state and the setpoint and returns the rotor thrust commands with the
+diagnostics of every block. It never returns a non-finite thrust: a non-finite setpoint is
+rejected (the last valid one is kept, flagged in the output), and CA2 holds the previous
+thrusts on a non-finite demand (see mavctl.allocator2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from mavctl.allocator1 import AttitudeCommand, allocate_attitude
+from mavctl.allocator2 import AllocationResult, ThrustAllocator
+from mavctl.attitude_controller import AttitudeOutput, attitude_law
+from mavctl.config import Airframe, Gains
+from mavctl.position_controller import PositionOutput, position_law
+from mavctl.so3 import attitude_matrix
+from mavctl.state import Setpoint, VehicleState
+
+
+class Law(str, Enum):
+    """FNTSMC: the paper's laws. NTSMC: the baseline of [11], the same with L1 = L3 = 0."""
+
+    FNTSMC = "fntsmc"
+    NTSMC = "ntsmc"
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One controller step: rotor thrusts f [N] plus each block's diagnostics."""
+
+    f: tuple[float, ...]
+    position: PositionOutput
+    attitude_command: AttitudeCommand
+    attitude: AttitudeOutput
+    allocation: AllocationResult
+    position_updated: bool
+    setpoint_rejected: bool
+
+
+def _finite(*vectors) -> bool:
+    return all(math.isfinite(x) for v in vectors for x in v)
+
+
+class FlightController:
+    """The whole hierarchy for one airframe and one tuning.
+
+    Call `step(state, setpoint)` once per attitude period (1 / gains.attitude_rate_hz).
+    """
+
+    def __init__(self, airframe: Airframe, gains: Gains, law: Law | str = Law.FNTSMC) -> None:
+        self.law = Law(law)
+        self.airframe = airframe
+        self.gains = gains.as_ntsmc() if self.law is Law.NTSMC else gains
+        self.m = airframe.mass_kg
+        self.g = airframe.gravity_m_s2
+        self.J = airframe.inertia_kg_m2
+        self.attitude_period_s = 1.0 / gains.attitude_rate_hz
+        self.ratio = max(1, round(gains.attitude_rate_hz / gains.position_rate_hz))
+        self.allocator = ThrustAllocator(airframe, self.attitude_period_s)
+        self.reset()
+
+    def reset(self, f_prev: tuple[float, ...] | None = None) -> None:
+        """Restart both loops: the next step runs the position loop; CA2 forgets f^-."""
+        self._count = 0
+        self._pos: PositionOutput | None = None
+        self._cmd: AttitudeCommand | None = None
+        self._setpoint: Setpoint | None = None
+        self.allocator.reset(f_prev)
+
+    def step(self, state: VehicleState, setpoint: Setpoint) -> ControlOutput:
+        rejected = False
+        if _finite(setpoint.r_G, setpoint.v_G, setpoint.a_G, (setpoint.psi_rad,)):
+            self._setpoint = setpoint
+        else:
+            rejected = True
+            if self._setpoint is None:  # nothing valid yet: hold where we are
+                self._setpoint = Setpoint(r_G=state.r_G)
+        sp = self._setpoint
+        run_position = self._count % self.ratio == 0 or self._pos is None
+        self._count += 1
+        if run_position:
+            self._pos = position_law(
+                self.gains.position, self.m, self.g, state.r_G, state.v_G, sp.r_G, sp.v_G, sp.a_G
+            )
+            self._cmd = allocate_attitude(self._pos.Fbar_G, sp.psi_rad)
+        cmd = self._cmd
+        att = attitude_law(
+            self.gains.attitude, self.J, attitude_matrix(state.q_GB), cmd.Dbar, state.Omega_B
+        )
+        alloc = self.allocator.allocate(cmd.Fbar, att.Tbar_B)
+        return ControlOutput(
+            f=alloc.f,
+            position=self._pos,
+            attitude_command=cmd,
+            attitude=att,
+            allocation=alloc,
+            position_updated=run_position,
+            setpoint_rejected=rejected,
+        )

@@ -1,0 +1,169 @@
+"""CA1 (55)-(58), Gamma (18) and CA2 (62)-(65) against independent constructions."""
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavctl.allocator1 import allocate_attitude
+from mavctl.allocator2 import AllocationStatus, ThrustAllocator
+from mavctl.effectiveness import gamma_matrix
+from mavctl.params import load_airframe
+
+AIRFRAMES = sorted((Path(__file__).parent.parent / "params" / "airframes").glob("*.toml"))
+MULTI = {p.stem: load_airframe(p) for p in AIRFRAMES}
+
+
+# ---------------------------------------------------------------- CA1
+@pytest.mark.parametrize("seed", range(20))
+def test_ca1_gives_a_rotation_whose_third_row_is_nbar(seed):
+    rng = np.random.default_rng(seed)
+    F = rng.normal(size=3) * 5 + np.array([0, 0, 3])
+    psi = rng.uniform(-math.pi, math.pi)
+    cmd = allocate_attitude(tuple(F), psi)
+    D = np.array(cmd.Dbar)
+    np.testing.assert_allclose(D @ D.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(D) == pytest.approx(1.0)
+    np.testing.assert_allclose(D[2], F / np.linalg.norm(F), atol=1e-12)
+    assert cmd.Fbar == pytest.approx(np.linalg.norm(F))
+
+
+@pytest.mark.parametrize("psi", [0.0, 0.5, math.pi / 2, -2.0, 3.0])
+def test_ca1_heading_is_honoured(psi):
+    # level command: the body x axis (first row of D) points at psi from x_G towards y_G
+    D = np.array(allocate_attitude((0.0, 0.0, 7.0), psi).Dbar)
+    assert math.atan2(D[0, 1], D[0, 0]) == pytest.approx(math.atan2(math.sin(psi), math.cos(psi)))
+    # tilted command: psi is a rotation about nbar of the psi = 0 command
+    F = (1.0, -2.0, 6.0)
+    D0 = np.array(allocate_attitude(F, 0.0).Dbar)
+    Dp = np.array(allocate_attitude(F, psi).Dbar)
+    Rz = np.array([[math.cos(psi), math.sin(psi), 0], [-math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
+    np.testing.assert_allclose(Dp, Rz @ D0, atol=1e-12)
+
+
+def test_ca1_zero_force_keeps_level():
+    cmd = allocate_attitude((0.0, 0.0, 0.0), 0.3)
+    assert cmd.nbar_G == (0.0, 0.0, 1.0) and cmd.Fbar == 0.0
+
+
+# ---------------------------------------------------------------- Gamma (18)
+@pytest.mark.parametrize("path", AIRFRAMES, ids=lambda p: p.stem)
+def test_gamma_equals_independent_construction(path):
+    raw = tomllib.loads(path.read_text())
+    k = raw["actuator"]["ktau"] / raw["actuator"]["kf"]
+    cols = []
+    for r in raw["rotors"]:
+        a = np.array(r["position_m"], float)
+        moment = np.cross(a, [0, 0, 1.0])  # a_i x (f e3) per unit thrust
+        reaction = k if r["spin"] == "cw" else -k  # cw rotor pushes the airframe ccw (+z)
+        cols.append([1.0, moment[0], moment[1], reaction])
+    np.testing.assert_allclose(gamma_matrix(MULTI[path.stem]), np.array(cols).T, atol=1e-15)
+
+
+def test_gamma_last_row_is_papers_alternating_k_for_paper_numbering():
+    af = MULTI["quad_x"]
+    k = af.actuator.k
+    np.testing.assert_allclose(gamma_matrix(af)[3], [k, -k, k, -k])
+
+
+# ---------------------------------------------------------------- CA2
+def independent_qp(G, tau, lb, ub, x0):
+    """The same QP solved by SciPy's SLSQP, an active-set method unrelated to PIQP."""
+    from scipy.optimize import minimize
+
+    res = minimize(lambda f: f @ f, x0, jac=lambda f: 2 * f, method="SLSQP",
+                   bounds=list(zip(lb, ub, strict=True)),
+                   constraints=[{"type": "eq", "fun": lambda f: G @ f - tau, "jac": lambda f: G}],
+                   options={"ftol": 1e-14, "maxiter": 500})
+    assert res.success, res.message
+    return res.x
+
+
+@pytest.mark.parametrize("name", ["quad_x", "quad_plus", "hexa_x", "octo_x", "x8"])
+def test_ca2_random_feasible_problems_are_solved_optimally(name):
+    af = MULTI[name]
+    act = af.actuator
+    rng = np.random.default_rng(7)
+    alloc = ThrustAllocator(af, 0.001)
+    G = gamma_matrix(af)
+    statuses = set()
+    for _ in range(200):
+        f_prev = rng.uniform(act.f_min_N, act.f_max_N, af.nr)
+        lb = np.maximum(act.f_min_N, f_prev - alloc.df_max)
+        ub = np.minimum(act.f_max_N, f_prev + alloc.df_max)
+        # a reachable demand, often near the bounds so that they bind
+        f_true = rng.uniform(lb, ub)
+        tau = G @ f_true
+        alloc.reset(tuple(f_prev))
+        res = alloc.allocate(float(tau[0]), tuple(tau[1:]))
+        f = np.array(res.f)
+        statuses.add(res.status)
+        assert res.status in (AllocationStatus.OPTIMAL_UNBOUNDED, AllocationStatus.OPTIMAL_QP)
+        assert np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12)
+        np.testing.assert_allclose(G @ f, tau, atol=1e-6)
+        np.testing.assert_allclose(res.achieved, G @ f, atol=1e-12)
+        assert f @ f <= f_true @ f_true + 1e-6  # no worse than a known feasible point
+        f_ref = independent_qp(G, tau, lb, ub, f_true)
+        assert f @ f == pytest.approx(f_ref @ f_ref, abs=1e-6)
+        np.testing.assert_allclose(f, f_ref, atol=1e-3)  # unique optimum (strictly convex)
+        if af.nr == 4:
+            np.testing.assert_allclose(f, np.linalg.solve(G, tau), atol=1e-9)  # exact inverse
+    if af.nr > 4:
+        assert AllocationStatus.OPTIMAL_QP in statuses  # bounds did bind in some problems
+
+
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x", "octo_x", "x8"])
+def test_ca2_min_norm_solution_at_hover(name):
+    af = MULTI[name]
+    alloc = ThrustAllocator(af, 0.001)
+    W = af.mass_kg * af.gravity_m_s2
+    alloc.reset((W / af.nr,) * af.nr)
+    res = alloc.allocate(W, (0.0, 0.0, 0.0))
+    assert res.status is AllocationStatus.OPTIMAL_UNBOUNDED
+    np.testing.assert_allclose(res.f, W / af.nr, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x", "octo_x", "x8"])
+@pytest.mark.parametrize("demand", [(100.0, 0.05, -0.05, 0.0), (3.0, 0.0, 0.0, 2.0),
+                                    (8.0, 5.0, 5.0, 1.0), (-10.0, 0.0, 0.0, 0.0)])
+def test_ca2_infeasible_demand_falls_back_finite_bounded_and_reported(name, demand):
+    af = MULTI[name]
+    act = af.actuator
+    alloc = ThrustAllocator(af, 0.001)
+    W = af.mass_kg * af.gravity_m_s2
+    alloc.reset((W / af.nr,) * af.nr)
+    lb = np.maximum(act.f_min_N, np.array(alloc.f_prev) - alloc.df_max)
+    ub = np.minimum(act.f_max_N, np.array(alloc.f_prev) + alloc.df_max)
+    res = alloc.allocate(demand[0], demand[1:])
+    f = np.array(res.f)
+    assert res.status is AllocationStatus.FALLBACK
+    assert np.all(np.isfinite(f)) and np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12)
+
+
+def test_ca2_fallback_keeps_roll_pitch_before_yaw_before_thrust():
+    af = MULTI["hexa_x"]
+    alloc = ThrustAllocator(af, 1.0)  # wide rate bound: only the range (64) binds
+    act = af.actuator
+    # thrust beyond reach with a small roll/pitch torque: the torque must be met exactly
+    res = alloc.allocate(af.nr * act.f_max_N * 1.2, (0.1, -0.05, 0.0))
+    assert res.status is AllocationStatus.FALLBACK
+    assert res.achieved[1] == pytest.approx(0.1, abs=1e-4)
+    assert res.achieved[2] == pytest.approx(-0.05, abs=1e-4)
+    assert res.achieved[0] < af.nr * act.f_max_N + 1e-9
+    # yaw beyond reach with roll: roll kept exactly, yaw as large as possible in its sign
+    alloc.reset()
+    res = alloc.allocate(6.9, (0.2, 0.0, 5.0))
+    assert res.status is AllocationStatus.FALLBACK
+    assert res.achieved[1] == pytest.approx(0.2, abs=1e-4)
+    assert res.achieved[3] > 0.05
+
+
+def test_ca2_nan_demand_holds_previous_thrusts():
+    af = MULTI["quad_x"]
+    alloc = ThrustAllocator(af, 0.001)
+    alloc.reset((1.7,) * 4)
+    res = alloc.allocate(float("nan"), (0.0, 0.0, 0.0))
+    assert res.status is AllocationStatus.INVALID_DEMAND
+    assert res.f == (1.7,) * 4
