@@ -21,7 +21,7 @@ from mavctl.so3 import Mat3, Vec3, euler123_attitude_matrix
 
 @dataclass(frozen=True)
 class AttitudeCommand:
-    """Fbar [N] thrust magnitude, nbar_G (unit, G), Dbar attitude matrix command, Euler angles [rad]."""
+    """Fbar [N] thrust magnitude, nbar_G (unit, G), Dbar attitude command, Euler angles [rad]."""
 
     Fbar: float
     nbar_G: Vec3
@@ -40,4 +40,6 @@ def allocate_attitude(Fbar_G: Vec3, psibar: float) -> AttitudeCommand:
         n = (0.0, 0.0, 1.0)
     phi = math.atan2(-n[1], n[2])  # (56)
     theta = math.asin(max(-1.0, min(1.0, n[0])))  # (57)
-    return AttitudeCommand(Fbar, n, euler123_attitude_matrix(phi, theta, psibar), phi, theta, psibar)
+    return AttitudeCommand(
+        Fbar, n, euler123_attitude_matrix(phi, theta, psibar), phi, theta, psibar
+    )

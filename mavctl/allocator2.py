@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 import piqp
@@ -43,7 +43,7 @@ from mavctl.config import Airframe
 from mavctl.effectiveness import gamma_matrix
 
 
-class AllocationStatus(str, Enum):
+class AllocationStatus(StrEnum):
     OPTIMAL_UNBOUNDED = "optimal_unbounded"  # min-norm solution, no bound active
     OPTIMAL_QP = "optimal_qp"  # PIQP optimum with active bounds
     FALLBACK = "fallback"  # QP infeasible: prioritised fallback (roll/pitch > yaw > thrust)
@@ -93,8 +93,15 @@ class ThrustAllocator:
         self._qp = _dense_solver()
         self._qp_b = np.zeros(4)
         self._qp.setup(
-            np.asfortranarray(2.0 * np.eye(n)), np.zeros(n), np.asfortranarray(self.Gamma),
-            self._qp_b, None, None, None, np.full(n, self.f_min), np.full(n, self.f_max),
+            np.asfortranarray(2.0 * np.eye(n)),
+            np.zeros(n),
+            np.asfortranarray(self.Gamma),
+            self._qp_b,
+            None,
+            None,
+            None,
+            np.full(n, self.f_min),
+            np.full(n, self.f_max),
         )
         # Fallback stages, also set up once.
         self._stages = []
@@ -106,11 +113,29 @@ class ThrustAllocator:
             if kept:
                 G = np.asfortranarray(self.Gamma[kept, :])
                 z = np.zeros(len(kept))
-                solver.setup(np.asfortranarray(P), np.zeros(n), None, None, G, z, z,
-                             np.full(n, self.f_min), np.full(n, self.f_max))
+                solver.setup(
+                    np.asfortranarray(P),
+                    np.zeros(n),
+                    None,
+                    None,
+                    G,
+                    z,
+                    z,
+                    np.full(n, self.f_min),
+                    np.full(n, self.f_max),
+                )
             else:
-                solver.setup(np.asfortranarray(P), np.zeros(n), None, None, None, None, None,
-                             np.full(n, self.f_min), np.full(n, self.f_max))
+                solver.setup(
+                    np.asfortranarray(P),
+                    np.zeros(n),
+                    None,
+                    None,
+                    None,
+                    None,
+                    None,
+                    np.full(n, self.f_min),
+                    np.full(n, self.f_max),
+                )
             self._stages.append((rows, kept, A_k, solver))
         self.reset()
 
@@ -152,8 +177,9 @@ class ThrustAllocator:
             c = -2.0 * A_k.T @ tau[list(rows)]
             if kept:
                 h = achieved[kept]
-                solver.update(c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL,
-                              x_l=self._lb, x_u=self._ub)
+                solver.update(
+                    c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL, x_l=self._lb, x_u=self._ub
+                )
             else:
                 solver.update(c=c, x_l=self._lb, x_u=self._ub)
             if solver.solve() != piqp.PIQP_SOLVED:

@@ -28,9 +28,8 @@ import math
 from dataclasses import dataclass
 
 from mavctl.config import AttitudeGains
-from mavctl.so3 import Mat3, Quat, Vec3, attitude_matrix, cross, dot, mat_mul_transpose
+from mavctl.so3 import Mat3, Quat, Vec3, attitude_matrix, cross, dot, mat_mul_transpose, sig
 from mavctl.so3 import mrp_from_attitude_matrix as mrp
-from mavctl.so3 import sig
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,9 @@ def Delta_inv_times(p: Vec3, x: Vec3) -> Vec3:
     )
 
 
-def attitude_law(gains: AttitudeGains, J: Vec3, D: Mat3, Dbar: Mat3, Omega_B: Vec3) -> AttitudeOutput:
+def attitude_law(
+    gains: AttitudeGains, J: Vec3, D: Mat3, Dbar: Mat3, Omega_B: Vec3
+) -> AttitudeOutput:
     """Torque command (32) with (46) for attitude D, command Dbar and body rate Omega_B.
 
     J: diag(J_B) [kg m^2]. D, Dbar: attitude matrices D^{B/G}. Omega_B [rad/s] in B.
@@ -132,6 +133,8 @@ def attitude_law(gains: AttitudeGains, J: Vec3, D: Mat3, Dbar: Mat3, Omega_B: Ve
     return AttitudeOutput(Tbar_B=Tbar, p=p, pdot=pdot, Sa=Sa)
 
 
-def attitude_law_q(gains: AttitudeGains, J: Vec3, q_GB: Quat, Dbar: Mat3, Omega_B: Vec3) -> AttitudeOutput:
+def attitude_law_q(
+    gains: AttitudeGains, J: Vec3, q_GB: Quat, Dbar: Mat3, Omega_B: Vec3
+) -> AttitudeOutput:
     """attitude_law with the attitude given as the quaternion q_GB."""
     return attitude_law(gains, J, attitude_matrix(q_GB), Dbar, Omega_B)

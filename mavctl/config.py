@@ -19,12 +19,12 @@ Symbols (the paper's, Section II and III):
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from enum import Enum
+from enum import StrEnum
 
 Vec3 = tuple[float, float, float]
 
 
-class ActuatorModel(str, Enum):
+class ActuatorModel(StrEnum):
     """How a rotor's command maps to thrust.
 
     SPEED:   command is a rotor speed w [rad/s]; f = kf w^2, tau = ktau w^2 (9)-(10).
@@ -89,7 +89,7 @@ class Actuator:
         return self.kf * u
 
     def command_for_thrust(self, f: float) -> float:
-        """Command u (rad/s or V) whose steady state produces thrust f [N] (inverse of (9), (13))."""
+        """Command u (rad/s or V) whose steady state gives thrust f [N] (inverse of (9), (13))."""
         f = max(f, 0.0)
         if self.model is ActuatorModel.SPEED:
             return (f / self.kf) ** 0.5 / self.kw

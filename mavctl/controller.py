@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from mavctl.allocator1 import AttitudeCommand, allocate_attitude
 from mavctl.allocator2 import AllocationResult, ThrustAllocator
@@ -25,7 +25,7 @@ from mavctl.so3 import attitude_matrix
 from mavctl.state import Setpoint, VehicleState
 
 
-class Law(str, Enum):
+class Law(StrEnum):
     """FNTSMC: the paper's laws. NTSMC: the baseline of [11], the same with L1 = L3 = 0."""
 
     FNTSMC = "fntsmc"

@@ -39,7 +39,9 @@ def test_ca1_heading_is_honoured(psi):
     F = (1.0, -2.0, 6.0)
     D0 = np.array(allocate_attitude(F, 0.0).Dbar)
     Dp = np.array(allocate_attitude(F, psi).Dbar)
-    Rz = np.array([[math.cos(psi), math.sin(psi), 0], [-math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
+    Rz = np.array(
+        [[math.cos(psi), math.sin(psi), 0], [-math.sin(psi), math.cos(psi), 0], [0, 0, 1]]
+    )
     np.testing.assert_allclose(Dp, Rz @ D0, atol=1e-12)
 
 
@@ -73,10 +75,15 @@ def independent_qp(G, tau, lb, ub, x0):
     """The same QP solved by SciPy's SLSQP, an active-set method unrelated to PIQP."""
     from scipy.optimize import minimize
 
-    res = minimize(lambda f: f @ f, x0, jac=lambda f: 2 * f, method="SLSQP",
-                   bounds=list(zip(lb, ub, strict=True)),
-                   constraints=[{"type": "eq", "fun": lambda f: G @ f - tau, "jac": lambda f: G}],
-                   options={"ftol": 1e-14, "maxiter": 500})
+    res = minimize(
+        lambda f: f @ f,
+        x0,
+        jac=lambda f: 2 * f,
+        method="SLSQP",
+        bounds=list(zip(lb, ub, strict=True)),
+        constraints=[{"type": "eq", "fun": lambda f: G @ f - tau, "jac": lambda f: G}],
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
     assert res.success, res.message
     return res.x
 
@@ -126,8 +133,10 @@ def test_ca2_min_norm_solution_at_hover(name):
 
 
 @pytest.mark.parametrize("name", ["quad_x", "hexa_x", "octo_x", "x8"])
-@pytest.mark.parametrize("demand", [(100.0, 0.05, -0.05, 0.0), (3.0, 0.0, 0.0, 2.0),
-                                    (8.0, 5.0, 5.0, 1.0), (-10.0, 0.0, 0.0, 0.0)])
+@pytest.mark.parametrize(
+    "demand",
+    [(100.0, 0.05, -0.05, 0.0), (3.0, 0.0, 0.0, 2.0), (8.0, 5.0, 5.0, 1.0), (-10.0, 0.0, 0.0, 0.0)],
+)
 def test_ca2_infeasible_demand_falls_back_finite_bounded_and_reported(name, demand):
     af = MULTI[name]
     act = af.actuator

@@ -71,8 +71,9 @@ def test_Delta_inverse_and_determinant_lemma_3():
         x = rng.normal(size=3)
         Dl = Delta_matrix(p)
         assert np.linalg.det(Dl) == pytest.approx((p @ p + 1) ** 3 / 64)
-        np.testing.assert_allclose(Delta_inv_times(tuple(p), tuple(x)), np.linalg.solve(Dl, x),
-                                   rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            Delta_inv_times(tuple(p), tuple(x)), np.linalg.solve(Dl, x), rtol=1e-10, atol=1e-12
+        )
         np.testing.assert_allclose(F1(tuple(p), tuple(x)), Dl @ x, atol=1e-14)
 
 
@@ -81,11 +82,16 @@ def test_dF1dp_is_the_jacobian_of_F1():
     for _ in range(20):
         p, w, x = rng.normal(size=3) * 0.5, rng.normal(size=3), rng.normal(size=3)
         h = 1e-6
-        jac = np.column_stack([
-            (np.array(F1(tuple(p + h * e), tuple(w))) - np.array(F1(tuple(p - h * e), tuple(w))))
-            / (2 * h)
-            for e in np.eye(3)
-        ])
+        jac = np.column_stack(
+            [
+                (
+                    np.array(F1(tuple(p + h * e), tuple(w)))
+                    - np.array(F1(tuple(p - h * e), tuple(w)))
+                )
+                / (2 * h)
+                for e in np.eye(3)
+            ]
+        )
         np.testing.assert_allclose(dF1dp_times(tuple(p), tuple(w), tuple(x)), jac @ x, atol=1e-8)
 
 
@@ -103,34 +109,50 @@ def law_32_literal(g: AttitudeGains, J, D, Dbar, Omega):
     Sa = p + L1 @ sigv(p, np.array(g.G1)) + L2 @ sigv(F1v, np.array(g.G2))
     Psi = Sa / (np.linalg.norm(Sa) + g.delta)
     dF1dp = -0.5 * np.outer(W, p) - 0.5 * skew(W) + 0.5 * (np.outer(p, W) + (W @ p) * np.eye(3))
-    inner = (C1 @ Psi + C2 @ Sa + Dl @ np.linalg.inv(Jm) @ Psi * g.rho_T_Nm + dF1dp @ F1v + Dl @ F2
-             + np.linalg.inv(L2) @ np.linalg.inv(G2)
-             @ (np.eye(3) + L1 @ G1 @ np.diag(np.abs(p) ** (np.array(g.G1) - 1)))
-             @ sigv(F1v, 2 - np.array(g.G2)))
+    inner = (
+        C1 @ Psi
+        + C2 @ Sa
+        + Dl @ np.linalg.inv(Jm) @ Psi * g.rho_T_Nm
+        + dF1dp @ F1v
+        + Dl @ F2
+        + np.linalg.inv(L2)
+        @ np.linalg.inv(G2)
+        @ (np.eye(3) + L1 @ G1 @ np.diag(np.abs(p) ** (np.array(g.G1) - 1)))
+        @ sigv(F1v, 2 - np.array(g.G2))
+    )
     return -Jm @ np.linalg.inv(Dl) @ inner
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_law_equals_equation_32(seed):
     rng = np.random.default_rng(seed)
-    g = AttitudeGains(tuple(rng.uniform(0.5, 10, 3)), tuple(rng.uniform(0.5, 2, 3)),
-                      tuple(rng.uniform(1.01, 2, 3)), tuple(rng.uniform(1.05, 1.95, 3)),
-                      tuple(rng.uniform(0.1, 3, 3)), tuple(rng.uniform(0.1, 3, 3)), 0.08, 0.01)
+    g = AttitudeGains(
+        tuple(rng.uniform(0.5, 10, 3)),
+        tuple(rng.uniform(0.5, 2, 3)),
+        tuple(rng.uniform(1.01, 2, 3)),
+        tuple(rng.uniform(1.05, 1.95, 3)),
+        tuple(rng.uniform(0.1, 3, 3)),
+        tuple(rng.uniform(0.1, 3, 3)),
+        0.08,
+        0.01,
+    )
     J = tuple(rng.uniform(0.01, 0.1, 3))
     D = rotation_about(rng.normal(size=3), rng.uniform(0, 3))
     Dbar = rotation_about(rng.normal(size=3), rng.uniform(0, 3))
     Omega = tuple(rng.normal(size=3) * 2)
     out = attitude_law(g, J, D, Dbar, Omega)
-    np.testing.assert_allclose(out.Tbar_B, law_32_literal(g, J, D, Dbar, Omega), rtol=1e-9,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        out.Tbar_B, law_32_literal(g, J, D, Dbar, Omega), rtol=1e-9, atol=1e-12
+    )
 
 
 def test_law_is_finite_at_180_deg_and_zero_at_rest_on_target():
     g = AttitudeGains((1,) * 3, (1,) * 3, (1.01,) * 3, (1.5,) * 3, (2,) * 3, (1,) * 3, 0.08, 0.01)
     J = (0.02, 0.02, 0.03)
     Dbar = euler123_attitude_matrix(0.2, 0.1, -0.4)
-    out = attitude_law(g, J, rotation_about((0, 0, 1), math.pi), ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
-                       (0.0, 0.0, 0.0))
+    out = attitude_law(
+        g, J, rotation_about((0, 0, 1), math.pi), ((1, 0, 0), (0, 1, 0), (0, 0, 1)), (0.0, 0.0, 0.0)
+    )
     assert all(math.isfinite(t) for t in out.Tbar_B) and max(map(abs, out.Tbar_B)) > 0
     still = attitude_law(g, J, Dbar, Dbar, (0.0, 0.0, 0.0))
     assert max(map(abs, still.Tbar_B)) < 1e-12
