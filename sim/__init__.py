@@ -1,0 +1,31 @@
+"""Simulated vehicle (plant) and the controllers' design models. Pure library: no I/O.
+
+* :class:`sim.multirotor.Multirotor`: the full vehicle model of Section II (rigid body,
+  rotor dynamics (13), rotor gyroscopic terms (5), ground contact), forces from the physics
+  of each rotor.
+* :mod:`sim.disturbances`: Fd_G, Td_B sources (uniform random inside the bounds (3), (8);
+  sine waves; sums).
+* :mod:`sim.design_models`: the attitude (25)/(27) and position (51)-(52) design models on
+  which the paper evaluates each law alone (Figs. 3-4).
+"""
+
+from sim.design_models import AttitudeDesignModel, PositionDesignModel
+from sim.disturbances import (
+    Disturbance,
+    NoDisturbance,
+    SinusoidalDisturbance,
+    Sum,
+    UniformDisturbance,
+)
+from sim.multirotor import Multirotor
+
+__all__ = [
+    "AttitudeDesignModel",
+    "Disturbance",
+    "Multirotor",
+    "NoDisturbance",
+    "PositionDesignModel",
+    "SinusoidalDisturbance",
+    "Sum",
+    "UniformDisturbance",
+]
