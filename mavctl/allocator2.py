@@ -33,8 +33,8 @@ In every case the returned thrusts are finite and inside the range and rate boun
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 import piqp
@@ -50,8 +50,7 @@ class AllocationStatus(StrEnum):
     INVALID_DEMAND = "invalid_demand"  # non-finite demand: previous thrusts held
 
 
-@dataclass(frozen=True)
-class AllocationResult:
+class AllocationResult(NamedTuple):
     """f: rotor thrust commands [N]. achieved: Gamma f = [F; T_B] [N, N m]. status: see enum."""
 
     f: tuple[float, ...]
@@ -84,8 +83,8 @@ class ThrustAllocator:
         self.f_max = act.f_max_N
         self.df_max = act.df_max_N_per_s * period_s  # (65) per update [N]
         self.Gamma = gamma_matrix(airframe)
-        self._Gamma_pinv = [tuple(row) for row in np.linalg.pinv(self.Gamma)]
-        self._Gamma_rows = [tuple(row) for row in self.Gamma]
+        self._Gamma_pinv = [tuple(map(float, row)) for row in np.linalg.pinv(self.Gamma)]
+        self._Gamma_cols = [tuple(map(float, col)) for col in self.Gamma.T]
         n = self.nr
         self._lb = np.empty(n)
         self._ub = np.empty(n)
@@ -149,16 +148,21 @@ class ThrustAllocator:
 
     def allocate(self, Fbar: float, Tbar_B: tuple[float, float, float]) -> AllocationResult:
         """Thrusts [N] for the demand taubar = [Fbar [N]; Tbar_B [N m]] (63), bounds (64)-(65)."""
-        tau = (Fbar, Tbar_B[0], Tbar_B[1], Tbar_B[2])
+        t0, t1, t2, t3 = Fbar, Tbar_B[0], Tbar_B[1], Tbar_B[2]
+        tau = (t0, t1, t2, t3)
         f_prev, df, fmin, fmax = self.f_prev, self.df_max, self.f_min, self.f_max
-        lb = [max(fmin, fp - df) for fp in f_prev]
-        ub = [min(fmax, fp + df) for fp in f_prev]
-        if not all(math.isfinite(t) for t in tau):
+        lb = [fmin if fp - df < fmin else fp - df for fp in f_prev]  # (64)-(65) merged
+        ub = [fmax if fp + df > fmax else fp + df for fp in f_prev]
+        if not math.isfinite(t0 + t1 + t2 + t3):  # any NaN or inf
             f = tuple(min(max(fp, lo), hi) for fp, lo, hi in zip(f_prev, lb, ub, strict=True))
             return self._finish(f, AllocationStatus.INVALID_DEMAND)
-        t0, t1, t2, t3 = tau
         f_star = [r[0] * t0 + r[1] * t1 + r[2] * t2 + r[3] * t3 for r in self._Gamma_pinv]
-        if all(lo <= x <= hi for x, lo, hi in zip(f_star, lb, ub, strict=True)):
+        inside = True
+        for x, lo, hi in zip(f_star, lb, ub, strict=True):
+            if x < lo or x > hi:
+                inside = False
+                break
+        if inside:
             return self._finish(tuple(f_star), AllocationStatus.OPTIMAL_UNBOUNDED)
         self._lb[:] = lb
         self._ub[:] = ub
@@ -198,7 +202,10 @@ class ThrustAllocator:
 
     def _finish(self, f: tuple[float, ...], status: AllocationStatus) -> AllocationResult:
         self.f_prev = f
-        achieved = tuple(
-            sum(g * fi for g, fi in zip(row, f, strict=True)) for row in self._Gamma_rows
-        )
-        return AllocationResult(f=f, achieved=achieved, status=status)
+        F, Tx, Ty, Tz = 0.0, 0.0, 0.0, 0.0
+        for fi, (g0, g1, g2, g3) in zip(f, self._Gamma_cols, strict=True):
+            F += g0 * fi
+            Tx += g1 * fi
+            Ty += g2 * fi
+            Tz += g3 * fi
+        return AllocationResult(f=f, achieved=(F, Tx, Ty, Tz), status=status)

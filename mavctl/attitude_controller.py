@@ -24,16 +24,15 @@ matrices and numpy.linalg.inv.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from math import copysign, sqrt
+from typing import NamedTuple
 
 from mavctl.config import AttitudeGains
-from mavctl.so3 import Mat3, Quat, Vec3, attitude_matrix, cross, dot, mat_mul_transpose, sig
+from mavctl.so3 import Mat3, Quat, Vec3, attitude_matrix, cross, dot, mat_mul_transpose
 from mavctl.so3 import mrp_from_attitude_matrix as mrp
 
 
-@dataclass(frozen=True)
-class AttitudeOutput:
+class AttitudeOutput(NamedTuple):
     """Result of one attitude-law evaluation.
 
     Tbar_B: torque command [N m] in B. p: MRP error (21) [-]. pdot: its rate (22) [1/s].
@@ -94,43 +93,53 @@ def attitude_law(
     """Torque command (32) with (46) for attitude D, command Dbar and body rate Omega_B.
 
     J: diag(J_B) [kg m^2]. D, Dbar: attitude matrices D^{B/G}. Omega_B [rad/s] in B.
+    Written out in scalars: this runs at the attitude rate (1 kHz) in CPython.
     """
     L1, L2, G1, G2, C1, C2 = gains.L1, gains.L2, gains.G1, gains.G2, gains.C1, gains.C2
     p = mrp(mat_mul_transpose(D, Dbar))  # (19), (21)
-    Omega = Omega_B  # (20) with Omegabar = 0
-    pdot = F1(p, Omega)  # (22)
-    sp1 = sig(p, G1)
-    sp2 = sig(pdot, G2)
+    px, py, pz = p
+    wx, wy, wz = Omega_B  # (20) with Omegabar = 0
+    pdot = F1(p, Omega_B)  # (22)
+    dx, dy, dz = pdot
     Sa = (  # (28)
-        p[0] + L1[0] * sp1[0] + L2[0] * sp2[0],
-        p[1] + L1[1] * sp1[1] + L2[1] * sp2[1],
-        p[2] + L1[2] * sp1[2] + L2[2] * sp2[2],
+        px + L1[0] * copysign(abs(px) ** G1[0], px) + L2[0] * copysign(abs(dx) ** G2[0], dx),
+        py + L1[1] * copysign(abs(py) ** G1[1], py) + L2[1] * copysign(abs(dy) ** G2[1], dy),
+        pz + L1[2] * copysign(abs(pz) ** G1[2], pz) + L2[2] * copysign(abs(dz) ** G2[2], dz),
     )
-    k = 1.0 / (math.sqrt(dot(Sa, Sa)) + gains.delta)  # (46)
-    Psi = (Sa[0] * k, Sa[1] * k, Sa[2] * k)
-    JOmega = (J[0] * Omega[0], J[1] * Omega[1], J[2] * Omega[2])
-    gyro = cross(JOmega, Omega)  # J F2 (27)
-    dF1 = dF1dp_times(p, Omega, pdot)  # (dF1/dp) F1
-    s2 = (  # sig^{2I-G2}(pdot)
-        math.copysign(abs(pdot[0]) ** (2.0 - G2[0]), pdot[0]),
-        math.copysign(abs(pdot[1]) ** (2.0 - G2[1]), pdot[1]),
-        math.copysign(abs(pdot[2]) ** (2.0 - G2[2]), pdot[2]),
-    )
-    v = tuple(
-        C1[i] * Psi[i]
-        + C2[i] * Sa[i]
-        + dF1[i]
-        + (1.0 + L1[i] * G1[i] * abs(p[i]) ** (G1[i] - 1.0)) * s2[i] / (L2[i] * G2[i])
-        for i in range(3)
+    k = 1.0 / (sqrt(Sa[0] * Sa[0] + Sa[1] * Sa[1] + Sa[2] * Sa[2]) + gains.delta)
+    Psi = (Sa[0] * k, Sa[1] * k, Sa[2] * k)  # (46)
+    dF1 = dF1dp_times(p, Omega_B, pdot)  # (dF1/dp) F1
+    # bracket of (32) without the two terms that cancel against J Delta^-1 (module docstring)
+    v = (
+        C1[0] * Psi[0]
+        + C2[0] * Sa[0]
+        + dF1[0]
+        + (1.0 + L1[0] * G1[0] * abs(px) ** (G1[0] - 1.0))
+        * copysign(abs(dx) ** (2.0 - G2[0]), dx)
+        / (L2[0] * G2[0]),
+        C1[1] * Psi[1]
+        + C2[1] * Sa[1]
+        + dF1[1]
+        + (1.0 + L1[1] * G1[1] * abs(py) ** (G1[1] - 1.0))
+        * copysign(abs(dy) ** (2.0 - G2[1]), dy)
+        / (L2[1] * G2[1]),
+        C1[2] * Psi[2]
+        + C2[2] * Sa[2]
+        + dF1[2]
+        + (1.0 + L1[2] * G1[2] * abs(pz) ** (G1[2] - 1.0))
+        * copysign(abs(dz) ** (2.0 - G2[2]), dz)
+        / (L2[2] * G2[2]),
     )
     w = Delta_inv_times(p, v)
+    Jx, Jy, Jz = J
+    hx, hy, hz = Jx * wx, Jy * wy, Jz * wz  # J Omega; J F2 = (J Omega) x Omega (27)
     rho = gains.rho_T_Nm
     Tbar = (  # (32), simplified as in the module docstring
-        -J[0] * w[0] - rho * Psi[0] - gyro[0],
-        -J[1] * w[1] - rho * Psi[1] - gyro[1],
-        -J[2] * w[2] - rho * Psi[2] - gyro[2],
+        -Jx * w[0] - rho * Psi[0] - (hy * wz - hz * wy),
+        -Jy * w[1] - rho * Psi[1] - (hz * wx - hx * wz),
+        -Jz * w[2] - rho * Psi[2] - (hx * wy - hy * wx),
     )
-    return AttitudeOutput(Tbar_B=Tbar, p=p, pdot=pdot, Sa=Sa)
+    return AttitudeOutput(Tbar, p, pdot, Sa)
 
 
 def attitude_law_q(

@@ -13,8 +13,8 @@ thrusts on a non-finite demand (see mavctl.allocator2).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 from mavctl.allocator1 import AttitudeCommand, allocate_attitude
 from mavctl.allocator2 import AllocationResult, ThrustAllocator
@@ -32,8 +32,7 @@ class Law(StrEnum):
     NTSMC = "ntsmc"
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One controller step: rotor thrusts f [N] plus each block's diagnostics."""
 
     f: tuple[float, ...]
@@ -45,8 +44,10 @@ class ControlOutput:
     setpoint_rejected: bool
 
 
-def _finite(*vectors) -> bool:
-    return all(math.isfinite(x) for v in vectors for x in v)
+def _finite_setpoint(sp: Setpoint) -> bool:
+    """True if no component is NaN or inf (a sum of floats is finite only if every term is)."""
+    r, v, a = sp.r_G, sp.v_G, sp.a_G
+    return math.isfinite(r[0] + r[1] + r[2] + v[0] + v[1] + v[2] + a[0] + a[1] + a[2] + sp.psi_rad)
 
 
 class FlightController:
@@ -77,7 +78,7 @@ class FlightController:
 
     def step(self, state: VehicleState, setpoint: Setpoint) -> ControlOutput:
         rejected = False
-        if _finite(setpoint.r_G, setpoint.v_G, setpoint.a_G, (setpoint.psi_rad,)):
+        if _finite_setpoint(setpoint):
             self._setpoint = setpoint
         else:
             rejected = True

@@ -15,15 +15,14 @@ speed segments. The NTSMC baseline is this law with L3 = 0.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from math import copysign, sqrt
+from typing import NamedTuple
 
 from mavctl.config import PositionGains
-from mavctl.so3 import Vec3, dot, sig
+from mavctl.so3 import Vec3
 
 
-@dataclass(frozen=True)
-class PositionOutput:
+class PositionOutput(NamedTuple):
     """Fbar_G: force command [N] in G. rt [m], vt [m/s]: errors (47)-(48). Sp: (53)."""
 
     Fbar_G: Vec3
@@ -46,21 +45,31 @@ def position_law(
     L3, L4, G3, G4, C3, C4 = gains.L3, gains.L4, gains.G3, gains.G4, gains.C3, gains.C4
     rt = (r_G[0] - rbar_G[0], r_G[1] - rbar_G[1], r_G[2] - rbar_G[2])  # (47)
     vt = (v_G[0] - vbar_G[0], v_G[1] - vbar_G[1], v_G[2] - vbar_G[2])  # (48)
-    s3 = sig(rt, G3)
-    s4 = sig(vt, G4)
-    Sp = tuple(rt[i] + L3[i] * s3[i] + L4[i] * s4[i] for i in range(3))  # (53)
-    k = 1.0 / (math.sqrt(dot(Sp, Sp)) + gains.delta)  # (46)
-    rho_over_m = gains.rho_F_N / m
-    F = []
+    Sp = (  # (53)
+        rt[0]
+        + L3[0] * copysign(abs(rt[0]) ** G3[0], rt[0])
+        + L4[0] * copysign(abs(vt[0]) ** G4[0], vt[0]),
+        rt[1]
+        + L3[1] * copysign(abs(rt[1]) ** G3[1], rt[1])
+        + L4[1] * copysign(abs(vt[1]) ** G4[1], vt[1]),
+        rt[2]
+        + L3[2] * copysign(abs(rt[2]) ** G3[2], rt[2])
+        + L4[2] * copysign(abs(vt[2]) ** G4[2], vt[2]),
+    )
+    k = 1.0 / (sqrt(Sp[0] * Sp[0] + Sp[1] * Sp[1] + Sp[2] * Sp[2]) + gains.delta)  # (46)
+    c = gains.rho_F_N / m
+    F = [0.0, 0.0, 0.0]
     for i in range(3):
         Psi = Sp[i] * k
-        tail = (
-            (1.0 + L3[i] * G3[i] * abs(rt[i]) ** (G3[i] - 1.0))
-            * math.copysign(abs(vt[i]) ** (2.0 - G4[i]), vt[i])
+        e, de = rt[i], vt[i]
+        bracket = (
+            C3[i] * Psi
+            + C4[i] * Sp[i]
+            + c * Psi
+            + (1.0 + L3[i] * G3[i] * abs(e) ** (G3[i] - 1.0))
+            * copysign(abs(de) ** (2.0 - G4[i]), de)
             / (L4[i] * G4[i])
         )
-        bracket = C3[i] * Psi + C4[i] * Sp[i] + rho_over_m * Psi + tail
-        if i == 2:
-            bracket -= g  # - g e3
-        F.append(-m * bracket + m * abar_G[i])  # (54) + feedforward
-    return PositionOutput(Fbar_G=(F[0], F[1], F[2]), rt=rt, vt=vt, Sp=Sp)
+        F[i] = -m * bracket + m * abar_G[i]  # (54) + feedforward
+    F[2] += m * g  # the - g e3 inside the bracket of (54)
+    return PositionOutput((F[0], F[1], F[2]), rt, vt, Sp)

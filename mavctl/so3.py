@@ -48,10 +48,12 @@ def matvec(M: Mat3, v: Vec3) -> Vec3:
 
 def mat_mul_transpose(A: Mat3, B: Mat3) -> Mat3:
     """A B^T: element ij is row_i(A) . row_j(B)."""
+    (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = A
+    (b0, b1, b2), (b3, b4, b5), (b6, b7, b8) = B
     return (
-        (dot(A[0], B[0]), dot(A[0], B[1]), dot(A[0], B[2])),
-        (dot(A[1], B[0]), dot(A[1], B[1]), dot(A[1], B[2])),
-        (dot(A[2], B[0]), dot(A[2], B[1]), dot(A[2], B[2])),
+        (a0 * b0 + a1 * b1 + a2 * b2, a0 * b3 + a1 * b4 + a2 * b5, a0 * b6 + a1 * b7 + a2 * b8),
+        (a3 * b0 + a4 * b1 + a5 * b2, a3 * b3 + a4 * b4 + a5 * b5, a3 * b6 + a4 * b7 + a5 * b8),
+        (a6 * b0 + a7 * b1 + a8 * b2, a6 * b3 + a7 * b4 + a8 * b5, a6 * b6 + a7 * b7 + a8 * b8),
     )
 
 
