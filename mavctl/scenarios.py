@@ -40,6 +40,11 @@ ATTITUDE_BAND = 0.01  # MRP norm [-], about 4.6 deg
 POSITION_BAND = 0.05  # [m]
 PAPER_RHO_T_NM = 0.05  # |Td|_inf bound of the numerical scenarios (Sec. IV-A) [N m]
 PAPER_RHO_F_N = 0.7  # |Fd|_inf bound [N]
+# 6-DOF integration step: one RK4 step per 1 kHz control period. The motor lag (13) is
+# integrated exactly by sim.Multirotor, so RK4 only carries the rigid body, whose fastest
+# closed-loop dynamics are ~10 Hz; halving the step changes a flight by < 1e-6 m
+# (tests/test_scenarios.py::test_flight_integration_step_is_converged).
+SIM_DT_S = 0.001
 
 
 @dataclass
@@ -172,7 +177,7 @@ def flight(
     trajectory: Trajectory | None = None,
     rho_F_N: float = PAPER_RHO_F_N,
     rho_T_Nm: float = PAPER_RHO_T_NM,
-    sim_dt_s: float = 0.0005,
+    sim_dt_s: float = SIM_DT_S,
 ) -> ScenarioResult:
     """The whole hierarchy flying the 6-DOF simulator from rest on the ground."""
     traj = trajectory or flight_trajectory()
