@@ -1,0 +1,225 @@
+"""The vehicle link: what the controller and the vehicle (simulated or real) say to each other.
+
+Both processes encode and decode through this module, so the two sides cannot disagree.
+
+Vehicle -> controller, one state sample at vehicle time t:
+    ATTITUDE_QUATERNION  time_boot_ms, q (NED <- FRD), body rates (FRD) [rad/s]
+    LOCAL_POSITION_NED   the same time_boot_ms, x y z [m], vx vy vz [m/s] (NED)
+  or, alternatively, HIL_STATE_QUATERNION (time_usec, attitude, rates, lat/lon/alt about
+  the home origin, velocity in cm/s). A rate field sent as NaN means "not measured".
+
+Controller -> vehicle:
+    HIL_ACTUATOR_CONTROLS  time_usec = t of the state sample it answers [us];
+                           controls[i] = u_i / u_max in [0, 1] for rotor i (the airframe's
+                           rotor order; unused entries 0); mode has MAV_MODE_FLAG_SAFETY_ARMED
+                           when armed (disarmed: the rotors stop); flags bit 0 = lockstep.
+  SET_ACTUATOR_CONTROL_TARGET (group 0, controls in [0, 1]) is accepted by the vehicle too.
+
+Lockstep: the vehicle publishes the state at t_k and advances one step only after the
+HIL_ACTUATOR_CONTROLS with time_usec = t_k and the lockstep flag arrives. The state pair
+carries time_boot_ms, so a lockstep step is a whole number of milliseconds.
+
+Frames are converted only through mavctl.frames.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import NamedTuple
+
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 on every link
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from mavctl.frames import (  # noqa: E402
+    quat_gb_from_ned_frd,
+    quat_ned_frd_from_gb,
+    vec_flu_from_frd,
+    vec_frd_from_flu,
+    vec_g_from_ned,
+    vec_ned_from_g,
+)
+from mavctl.state import VehicleState  # noqa: E402
+
+LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls length
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius, flat-earth conversion about home
+
+
+class Home(NamedTuple):
+    """Origin of the local frame: latitude, longitude [deg], altitude AMSL [m]."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+class RotorCommand(NamedTuple):
+    """A decoded rotor command: t_us answers the state at that vehicle time [us]."""
+
+    t_us: int
+    controls: tuple[float, ...]
+    armed: bool
+    lockstep: bool
+
+
+def open_link(url: str, source_system: int, source_component: int, **kw) -> mavutil.mavfile:
+    """A pymavlink connection from a mavutil string (udpin:, udpout:, tcp:, tcpin:, serial).
+
+    Serial devices are written "DEVICE,BAUD" (e.g. /dev/ttyUSB0,921600), as pymavlink users
+    know them.
+    """
+    if "," in url and ":" not in url.split(",")[0]:
+        device, baud = url.split(",", 1)
+        kw.setdefault("baud", int(baud))
+        url = device
+    conn = mavutil.mavlink_connection(
+        url,
+        source_system=source_system,
+        source_component=source_component,
+        dialect="common",
+        autoreconnect=True,
+        **kw,
+    )
+    conn.mav.robust_parsing = True  # a malformed packet is dropped, never an exception
+    return conn
+
+
+def send_state(mav, t_s: float, state: VehicleState) -> None:
+    """Send one state sample (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) at vehicle time t_s."""
+    t_ms = int(round(t_s * 1000.0))
+    q = quat_ned_frd_from_gb(state.q_GB)
+    w = vec_frd_from_flu(state.Omega_B)
+    r = vec_ned_from_g(state.r_G)
+    v = vec_ned_from_g(state.v_G)
+    mav.attitude_quaternion_send(t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2])
+    mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
+
+
+def send_rotor_commands(
+    mav, t_us: int, controls: tuple[float, ...], armed: bool, lockstep: bool
+) -> None:
+    """Send HIL_ACTUATOR_CONTROLS for the state at t_us; controls in [0, 1]."""
+    padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
+    mav.hil_actuator_controls_send(
+        int(t_us), padded, ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
+    )
+
+
+def decode_rotor_commands(msg, nr: int) -> RotorCommand | None:
+    """HIL_ACTUATOR_CONTROLS or SET_ACTUATOR_CONTROL_TARGET (group 0) -> RotorCommand.
+
+    Returns None for anything else. Non-finite controls become 0 (rotor stopped); values
+    are clipped to [0, 1].
+    """
+    kind = msg.get_type()
+    if kind == "HIL_ACTUATOR_CONTROLS":
+        armed = bool(msg.mode & ARMED_FLAG)
+        lockstep = bool(msg.flags & LOCKSTEP_FLAG)
+    elif kind == "SET_ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0:
+        armed, lockstep = True, False
+    else:
+        return None
+    controls = tuple(
+        0.0 if not c > 0.0 else 1.0 if c > 1.0 else float(c) for c in msg.controls[:nr]
+    )
+    return RotorCommand(int(msg.time_usec), controls, armed, lockstep)
+
+
+def _finite_or_zero(x: float) -> float:
+    return x if math.isfinite(x) else 0.0
+
+
+class StateAssembler:
+    """Builds one consistent VehicleState from the vehicle's state messages.
+
+    ATTITUDE_QUATERNION and LOCAL_POSITION_NED are paired by their time_boot_ms; a
+    HIL_STATE_QUATERNION is a complete sample by itself. `feed` returns the new state when
+    a sample completes, else None. Rates sent as NaN (not measured) are reported in
+    `rates_measured` and passed on as 0 (a rate estimator is a later addition).
+    """
+
+    def __init__(self, home: Home | None = None) -> None:
+        self.home = home
+        self._att = None
+        self._pos = None
+        self.rates_measured = True
+        self.last: VehicleState | None = None
+
+    def feed(self, msg) -> VehicleState | None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE_QUATERNION":
+            self._att = msg
+        elif kind == "LOCAL_POSITION_NED":
+            self._pos = msg
+        elif kind == "HIL_STATE_QUATERNION" and self.home is not None:
+            return self._from_hil_state(msg)
+        else:
+            return None
+        a, p = self._att, self._pos
+        if a is None or p is None or a.time_boot_ms != p.time_boot_ms:
+            return None
+        self._att = self._pos = None
+        rates = (a.rollspeed, a.pitchspeed, a.yawspeed)
+        self.rates_measured = all(math.isfinite(x) for x in rates)
+        q = (a.q1, a.q2, a.q3, a.q4)
+        n = math.sqrt(sum(c * c for c in q))
+        if not (math.isfinite(n) and n > 0.5):
+            return None  # not an attitude: drop the sample
+        state = VehicleState(
+            t_s=a.time_boot_ms * 1e-3,
+            r_G=vec_g_from_ned((p.x, p.y, p.z)),
+            v_G=vec_g_from_ned((p.vx, p.vy, p.vz)),
+            q_GB=quat_gb_from_ned_frd(tuple(c / n for c in q)),
+            Omega_B=vec_flu_from_frd(tuple(_finite_or_zero(x) for x in rates)),
+        )
+        if not all(math.isfinite(x) for x in state.r_G + state.v_G):
+            return None
+        self.last = state
+        return state
+
+    def _from_hil_state(self, m) -> VehicleState | None:
+        north, east, down = ned_from_global(self.home, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+        q = tuple(m.attitude_quaternion)
+        n = math.sqrt(sum(c * c for c in q))
+        if not (math.isfinite(n) and n > 0.5):
+            return None
+        state = VehicleState(
+            t_s=m.time_usec * 1e-6,
+            r_G=vec_g_from_ned((north, east, down)),
+            v_G=vec_g_from_ned((m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)),
+            q_GB=quat_gb_from_ned_frd(tuple(c / n for c in q)),
+            Omega_B=vec_flu_from_frd(
+                tuple(_finite_or_zero(x) for x in (m.rollspeed, m.pitchspeed, m.yawspeed))
+            ),
+        )
+        self.last = state
+        return state
+
+
+def global_from_ned(home: Home, north: float, east: float, down: float) -> tuple[float, ...]:
+    """(lat [deg], lon [deg], alt AMSL [m]) of a local NED point (flat earth about home)."""
+    lat = home.lat_deg + math.degrees(north / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(
+        east / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg)))
+    )
+    return lat, lon, home.alt_m - down
+
+
+def ned_from_global(home: Home, lat: float, lon: float, alt: float) -> tuple[float, ...]:
+    """Inverse of global_from_ned."""
+    north = math.radians(lat - home.lat_deg) * EARTH_RADIUS_M
+    east = math.radians(lon - home.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
+    return north, east, home.alt_m - alt
+
+
+def mav_type_for(nr: int) -> int:
+    """MAV_TYPE from the rotor count (coaxial X8 reports as an octorotor)."""
+    return {
+        4: mavlink.MAV_TYPE_QUADROTOR,
+        6: mavlink.MAV_TYPE_HEXAROTOR,
+        8: mavlink.MAV_TYPE_OCTOROTOR,
+    }.get(nr, mavlink.MAV_TYPE_GENERIC)
