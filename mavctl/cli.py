@@ -12,11 +12,15 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
 from mavctl.params import ParamsError, load_airframe, load_gains, resolve_params_path
 
+DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
+DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
+DEFAULT_HOME = "-23.2123,-45.8739,610.0"  # ITA, Sao Jose dos Campos (the paper's lab)
 DEFAULT_GAINS = {"attitude-step": "numerical", "position-step": "numerical", "flight": "flight"}
 
 
@@ -50,6 +54,67 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", metavar="FILE", help="write metrics as JSON (- for stdout)")
     sim.add_argument("--plot", metavar="FILE.png", help="write time histories + phase planes")
     sim.add_argument("--csv", metavar="FILE", help="write the time histories as CSV")
+
+    run = sub.add_parser("run", help="the controller process (MAVLink)")
+    run.add_argument(
+        "--vehicle",
+        default=DEFAULT_VEHICLE_URL,
+        help="vehicle link, a mavutil connection string (default %(default)s; "
+        "serial: /dev/ttyUSB0,921600)",
+    )
+    run.add_argument(
+        "--gcs",
+        default=DEFAULT_GCS_URL,
+        help="ground-station link (default %(default)s, where QGroundControl and MAVProxy listen)",
+    )
+    run.add_argument("--airframe", default="quad_x", help="airframe file or name")
+    run.add_argument("--gains", default="flight", help="gains file or name (loop rates too)")
+    run.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc"])
+    run.add_argument(
+        "--attitude-rate",
+        type=float,
+        metavar="HZ",
+        help="override the gains file's attitude/allocation loop rate",
+    )
+    run.add_argument(
+        "--position-rate",
+        type=float,
+        metavar="HZ",
+        help="override the gains file's position loop rate",
+    )
+    run.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="pace the loop by vehicle time (with `mavctl sim --lockstep`)",
+    )
+    run.add_argument(
+        "--gcs-rate",
+        type=float,
+        default=20.0,
+        metavar="HZ",
+        help="telemetry rate to the GCS, vehicle time (default 20)",
+    )
+    run.add_argument(
+        "--link-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="vehicle link declared lost after this silence (default 0.5 s)",
+    )
+    run.add_argument(
+        "--home",
+        default=DEFAULT_HOME,
+        metavar="LAT,LON,ALT",
+        help="local origin [deg, deg, m AMSL] (default %(default)s)",
+    )
+    run.add_argument("--tlog", metavar="FILE", help="write a .tlog of the GCS link")
+    run.add_argument("--stats-json", metavar="FILE", help="write loop statistics as JSON")
+    run.add_argument("--duration", type=float, metavar="S", help="stop after S s wall time")
+    run.add_argument("-v", "--verbose", action="store_true", help="log more")
+
+    sub.add_parser(
+        "sim", help="the simulated vehicle process (MAVLink); see mavctl sim -h", add_help=False
+    )
     return parser
 
 
@@ -106,8 +171,77 @@ def _write_csv(results, path: str) -> None:
                 )
 
 
+def parse_home(text: str):
+    from mavctl.vehicle_link import Home
+
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ParamsError(
+            f"--home: expected LAT,LON,ALT in degrees and metres, got {text!r}"
+        ) from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise ParamsError(f"--home: latitude/longitude out of range in {text!r}")
+    return Home(lat, lon, alt)
+
+
+def _run_controller(args: argparse.Namespace) -> int:
+    import logging
+    from dataclasses import replace
+
+    from mavctl.service import ControllerService
+
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(name)s: %(message)s",
+    )
+    airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
+    gains = load_gains(resolve_params_path(args.gains, "gains"))
+    if args.attitude_rate or args.position_rate:
+        att = args.attitude_rate or gains.attitude_rate_hz
+        pos = args.position_rate or gains.position_rate_hz
+        ratio = att / pos
+        if not (att > 0 and pos > 0 and pos <= att and abs(ratio - round(ratio)) < 1e-9):
+            raise ParamsError(
+                f"--attitude-rate/--position-rate: need 0 < position <= attitude "
+                f"with an integer ratio (got {att} Hz / {pos} Hz)"
+            )
+        gains = replace(gains, attitude_rate_hz=att, position_rate_hz=pos)
+    service = ControllerService(
+        airframe,
+        gains,
+        args.law,
+        args.vehicle,
+        args.gcs,
+        args.lockstep,
+        parse_home(args.home),
+        gcs_rate_hz=args.gcs_rate,
+        link_timeout_s=args.link_timeout,
+        tlog_path=args.tlog,
+    )
+    try:
+        service.run(args.duration)
+    finally:
+        service.close()
+        print(service.stats.format())
+        if args.stats_json:
+            service.stats.write_json(args.stats_json, {"counters": service.counters})
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["sim"]:
+        from sim.service import main as sim_main
+
+        return sim_main(argv[1:])
     args = _build_parser().parse_args(argv)
+    if args.command == "run":
+        try:
+            return _run_controller(args)
+        except ParamsError as exc:
+            print(f"mavctl: error: {exc}", file=sys.stderr)
+            return 2
     try:
         results = _run(args)
     except ParamsError as exc:

@@ -1,0 +1,318 @@
+"""The controller process, `mavctl run`: the FlightController between a vehicle and a GCS.
+
+Vehicle side (mavctl.vehicle_link): state from ATTITUDE_QUATERNION + LOCAL_POSITION_NED
+(or HIL_STATE_QUATERNION); rotor commands out as HIL_ACTUATOR_CONTROLS.
+- Lockstep (--lockstep): paced by vehicle time. Every state sample t_k is answered with a
+  command for t_k; the hierarchy runs when t_k reaches the next control instant (the
+  attitude period), otherwise the held command is sent again. A re-sent sample (same t_k)
+  gets the same command, never a second controller step.
+- Real time: paced by the controller's own monotonic clock with a drift-free schedule
+  (t_next += period; after a stall of more than 10 periods the schedule restarts from now
+  and the stall counts as an overrun). Each tick uses the latest state sample.
+- When no state arrives for --link-timeout seconds (wall clock) the controller says so
+  (STATUSTEXT to the GCS and a log line), keeps serving the GCS, sends no rotor commands
+  computed from stale data (the vehicle's own watchdog cuts the rotors), and resumes
+  control when samples come back (the allocator restarts from the last thrusts).
+
+GCS side: HEARTBEAT and SYS_STATUS at 1 Hz (wall clock); ATTITUDE, LOCAL_POSITION_NED and
+ACTUATOR_OUTPUT_STATUS (the commanded, normalised rotor outputs) at --gcs-rate on vehicle
+time; vehicle STATUSTEXTs forwarded. Commands: see mavctl.commander. Optional .tlog of the
+GCS link (both directions). Loop statistics printed on exit and written by --stats-json.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import signal
+import time
+
+from mavctl.commander import Ack, Commander, Text
+from mavctl.config import Airframe, Gains
+from mavctl.controller import FlightController, Law
+from mavctl.frames import (
+    euler_ned_from_quat,
+    quat_ned_frd_from_gb,
+    vec_frd_from_flu,
+    vec_ned_from_g,
+)
+from mavctl.loop_stats import LoopStats
+from mavctl.state import VehicleState
+from mavctl.tlog import TlogWriter
+from mavctl.vehicle_link import (
+    Home,
+    StateAssembler,
+    mav_type_for,
+    mavlink,
+    open_link,
+    send_rotor_commands,
+)
+
+log = logging.getLogger("mavctl.run")
+
+SYS_ID = 1
+COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
+VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+)
+
+
+class ControllerService:
+    """Owns the two links, the clock and the FlightController."""
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        gains: Gains,
+        law: Law | str,
+        vehicle_url: str,
+        gcs_url: str,
+        lockstep: bool,
+        home: Home,
+        gcs_rate_hz: float = 20.0,
+        link_timeout_s: float = 0.5,
+        tlog_path: str | None = None,
+    ) -> None:
+        self.airframe = airframe
+        self.act = airframe.actuator
+        self.ctl = FlightController(airframe, gains, law)
+        self.period_s = self.ctl.attitude_period_s
+        self.lockstep = lockstep
+        self.home = home
+        self.gcs_period_s = 1.0 / gcs_rate_hz
+        self.link_timeout_s = link_timeout_s
+        self.commander = Commander()
+        self.assembler = StateAssembler(home)
+        self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
+        self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
+        self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
+        self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
+        self.stop = False
+        self.state: VehicleState | None = None
+        self._state_wall = -math.inf  # wall time of the last state sample
+        self.link_ok = False
+        self._ever_linked = False
+        self._controls: tuple[float, ...] = (0.0,) * airframe.nr
+        self._f_last: tuple[float, ...] | None = None
+        self._answered_t_us = -1
+        self._t_next_ctl = -math.inf
+        self._t_next_gcs = -math.inf
+        self._wall_next_hb = 0.0
+        self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
+
+    # ------------------------------------------------------------------ control
+    def _control(self, state: VehicleState) -> None:
+        """Run the hierarchy on `state` (if armed) and store the normalised rotor commands."""
+        if not self.commander.armed:
+            self._controls = (0.0,) * self.airframe.nr
+            self._f_last = None
+            return
+        out = self.ctl.step(state, self.commander.setpoint(state.t_s))
+        self._f_last = out.f
+        self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
+
+    def _send_command(self, t_s: float) -> None:
+        send_rotor_commands(
+            self.vehicle.mav,
+            int(round(t_s * 1e6)),
+            self._controls,
+            self.commander.armed,
+            self.lockstep,
+        )
+
+    def _on_state_lockstep(self, state: VehicleState) -> None:
+        t_us = int(round(state.t_s * 1e6))
+        if t_us != self._answered_t_us:
+            if state.t_s + 1e-9 >= self._t_next_ctl or state.t_s < self._t_next_ctl - 2 * (
+                self.period_s
+            ):  # due, or vehicle time went back (vehicle restarted): resync
+                start = time.perf_counter()
+                self._control(state)
+                self.stats.record(state.t_s, time.perf_counter() - start)
+                self._t_next_ctl = (
+                    self._t_next_ctl + self.period_s
+                    if state.t_s < self._t_next_ctl + self.period_s
+                    else state.t_s + self.period_s
+                )
+            self._answered_t_us = t_us
+        self._send_command(state.t_s)
+
+    # ------------------------------------------------------------------ links
+    def _drain_vehicle(self) -> None:
+        while True:
+            try:
+                msg = self.vehicle.recv_msg()
+            except Exception:  # noqa: BLE001 - a broken packet must not stop the loop
+                self.counters["bad_msgs"] += 1
+                continue
+            if msg is None:
+                return
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self.counters["bad_msgs"] += 1
+                continue
+            self.counters["vehicle_msgs"] += 1
+            if kind == "STATUSTEXT":
+                self._text(msg.severity, f"vehicle: {msg.text}")
+                continue
+            state = self.assembler.feed(msg)
+            if state is None:
+                continue
+            self.state = state
+            self._state_wall = time.monotonic()
+            if not self.link_ok:
+                self._link_restored()
+            if self.lockstep:
+                self._on_state_lockstep(state)
+
+    def _drain_gcs(self) -> None:
+        while True:
+            try:
+                msg = self.gcs.recv_msg()
+            except Exception:  # noqa: BLE001
+                self.counters["bad_msgs"] += 1
+                continue
+            if msg is None:
+                return
+            if msg.get_type() == "BAD_DATA":
+                self.counters["bad_msgs"] += 1
+                continue
+            if self.tlog:
+                self.tlog.received(msg)
+            self.counters["gcs_msgs"] += 1
+            was_armed = self.commander.armed
+            for reply in self.commander.handle(msg, self.state, self.link_ok):
+                if isinstance(reply, Ack):
+                    self.gcs.mav.command_ack_send(reply.command, reply.result)
+                elif isinstance(reply, Text):
+                    self._text(reply.severity, reply.text)
+            if self.commander.armed and not was_armed:
+                self.ctl.reset()
+                self._t_next_ctl = -math.inf
+
+    def _link_restored(self) -> None:
+        self.link_ok = True
+        if self._ever_linked:
+            self._text(mavlink.MAV_SEVERITY_NOTICE, "Vehicle link restored")
+            self.ctl.reset(self._f_last)
+            self._t_next_ctl = -math.inf
+        else:
+            log.info("vehicle link up")
+        self._ever_linked = True
+
+    def _check_link(self, now_wall: float) -> None:
+        if self.link_ok and now_wall - self._state_wall > self.link_timeout_s:
+            self.link_ok = False
+            self.counters["link_losses"] += 1
+            self._text(mavlink.MAV_SEVERITY_CRITICAL, "Vehicle link lost")
+
+    def _text(self, severity: int, text: str) -> None:
+        log.warning(text) if severity <= mavlink.MAV_SEVERITY_WARNING else log.info(text)
+        self.gcs.mav.statustext_send(severity, text.encode()[:50])
+
+    # ------------------------------------------------------------------ telemetry
+    def _gcs_wall(self, now_wall: float) -> None:
+        if now_wall < self._wall_next_hb:
+            return
+        self._wall_next_hb = now_wall + 1.0
+        armed = self.commander.armed
+        base = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | (
+            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        )
+        status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+        self.gcs.mav.heartbeat_send(
+            mav_type_for(self.airframe.nr), mavlink.MAV_AUTOPILOT_GENERIC, base, 0, status
+        )
+        health = _SENSORS if self.link_ok else 0
+        self.gcs.mav.sys_status_send(_SENSORS, _SENSORS, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _gcs_data(self) -> None:
+        s = self.state
+        if s is None:
+            return
+        if s.t_s < self._t_next_gcs - 2 * self.gcs_period_s:  # vehicle time went back
+            self._t_next_gcs = s.t_s
+        if s.t_s < self._t_next_gcs:
+            return
+        self._t_next_gcs = max(self._t_next_gcs + self.gcs_period_s, s.t_s)
+        t_ms = int(round(s.t_s * 1000))
+        q = quat_ned_frd_from_gb(s.q_GB)
+        roll, pitch, yaw = euler_ned_from_quat(q)
+        w = vec_frd_from_flu(s.Omega_B)
+        r, v = vec_ned_from_g(s.r_G), vec_ned_from_g(s.v_G)
+        mav = self.gcs.mav
+        mav.attitude_send(t_ms, roll, pitch, yaw, w[0], w[1], w[2])
+        mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
+        out = list(self._controls) + [0.0] * (32 - len(self._controls))
+        mav.actuator_output_status_send(int(round(s.t_s * 1e6)), (1 << self.airframe.nr) - 1, out)
+
+    # ------------------------------------------------------------------ loop
+    def _fds(self) -> list:
+        return [c.fd for c in (self.vehicle, self.gcs) if getattr(c, "fd", None) is not None]
+
+    def _wait(self, timeout_s: float) -> None:
+        fds = self._fds()
+        if fds:
+            try:
+                select.select(fds, [], [], max(0.0, timeout_s))
+            except (OSError, ValueError):
+                time.sleep(min(timeout_s, 0.01))
+        else:
+            time.sleep(min(timeout_s, 0.001))
+
+    def _heartbeat_to_vehicle(self, now_wall: float) -> None:
+        # lets a udpin vehicle learn our address; also keeps serial/TCP peers informed
+        if now_wall >= getattr(self, "_veh_hb_next", 0.0):
+            self._veh_hb_next = now_wall + 1.0
+            self.vehicle.mav.heartbeat_send(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
+
+    def run(self, duration_s: float | None = None) -> int:
+        """Serve until stopped (SIGINT/SIGTERM) or for duration_s of wall time."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: setattr(self, "stop", True))
+        end = time.monotonic() + duration_s if duration_s else math.inf
+        t_next = time.monotonic()
+        while not self.stop and time.monotonic() < end:
+            now = time.monotonic()
+            self._heartbeat_to_vehicle(now)
+            if self.lockstep:
+                self._wait(0.01)
+                self._drain_vehicle()
+            else:
+                if now < t_next:
+                    self._wait(min(t_next - now, 0.01))
+                    self._drain_vehicle()
+                    self._drain_gcs()
+                    continue
+                late = now - t_next
+                t_next += self.period_s
+                if late > 10 * self.period_s:
+                    t_next = now + self.period_s
+                self._drain_vehicle()
+                if self.link_ok and self.state is not None:
+                    start = time.perf_counter()
+                    self._control(self.state)
+                    self._send_command(self.state.t_s)
+                    self.stats.record(now, time.perf_counter() - start, late)
+            self._drain_gcs()
+            now = time.monotonic()
+            self._check_link(now)
+            self._gcs_wall(now)
+            self._gcs_data()
+        return 0
+
+    def close(self) -> None:
+        if self.tlog:
+            self.tlog.close()
+        for c in (self.vehicle, self.gcs):
+            try:
+                c.close()
+            except Exception:  # noqa: BLE001
+                pass
