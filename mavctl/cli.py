@@ -235,6 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         from sim.service import main as sim_main
 
         return sim_main(argv[1:])
+    if argv[:1] == ["demo"]:
+        from mavctl.demo import main as demo_main
+
+        return demo_main(argv[1:])
     args = _build_parser().parse_args(argv)
     if args.command == "run":
         try:

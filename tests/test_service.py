@@ -1,0 +1,388 @@
+"""The two processes over real sockets (loopback only) and a serial link (a pty pair).
+
+Every process is started as a real subprocess and always killed at the end; every wait
+is bounded. Ports are free ports picked at run time, so tests can run in parallel.
+Bounds (documented in the README): in lockstep the vehicle reaches a 1.41 m target
+within 0.05 m in 8 s of vehicle time; a real-time hover holds its target within 0.15 m.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tty
+from pathlib import Path
+
+import pytest
+
+from mavctl.commander import heading_of
+from mavctl.controller import FlightController
+from mavctl.demo import free_udp_port
+from mavctl.params import load_airframe, load_gains
+from mavctl.state import Setpoint, VehicleState
+from mavctl.vehicle_link import (
+    StateAssembler,
+    decode_rotor_commands,
+    mavlink,
+    open_link,
+    send_state,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = [sys.executable, "-m", "mavctl.cli"]
+QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+class Procs:
+    """Subprocesses that are always stopped, with their output kept for messages."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, args: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "w")  # noqa: SIM115
+        p = subprocess.Popen(PY + args, stdout=log, stderr=subprocess.STDOUT, env=ENV, cwd=ROOT)
+        self.procs[name] = p
+        return p
+
+    def output(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text()
+
+    def kill(self, name: str, sig=signal.SIGKILL) -> None:
+        p = self.procs.pop(name)
+        if p.poll() is None:
+            p.send_signal(sig)
+        p.wait(timeout=10)
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.kill(name, signal.SIGTERM)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    yield ps
+    ps.stop_all()
+
+
+class Gcs:
+    """A pymavlink ground station on the controller's GCS port."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = open_link(f"udpout:127.0.0.1:{port}", 255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        self.texts: list[str] = []
+
+    def recv(self, types, timeout_s: float, cond=None):
+        end = time.monotonic() + timeout_s
+        next_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_hb:
+                next_hb = time.monotonic() + 0.5
+                self.conn.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+            m = self.conn.recv_match(type=types + ["STATUSTEXT"], blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            if m.get_type() == "STATUSTEXT":
+                self.texts.append(m.text)
+                if "STATUSTEXT" not in types:
+                    continue
+            if cond is None or cond(m):
+                return m
+        return None
+
+    def target(self, north: float, east: float, down: float) -> None:
+        self.conn.mav.set_position_target_local_ned_send(
+            0,
+            1,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            0b110111111000,
+            north,
+            east,
+            down,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def arm(self, arm: bool = True):
+        self.conn.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1 if arm else 0, 0, 0, 0, 0, 0, 0
+        )
+        return self.recv(["COMMAND_ACK"], 10.0)
+
+
+def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") -> Path:
+    trace = tmp / f"trace{name}.csv"
+    gcs_port = free_udp_port()
+    procs.start(
+        f"sim{name}",
+        [
+            "sim",
+            "--lockstep",
+            "--endpoint",
+            vehicle_sim_url,
+            "--seed",
+            str(seed),
+            "--disturbance",
+            "uniform",
+            "--trace-csv",
+            str(trace),
+        ],
+    )
+    procs.start(
+        f"ctl{name}",
+        ["run", "--lockstep", "--vehicle", vehicle_ctl_url, "--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+    )
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["HEARTBEAT"], 20) is not None, procs.output(f"ctl{name}")
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output(f"sim{name}")
+        gcs.target(1.0, 1.0, -1.0)  # NED: 1 m north, 1 m east, 1 m up
+        ack = gcs.arm()
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        at_8s = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms >= 8000)
+        assert at_8s is not None, "vehicle time did not reach 8 s"
+        err = ((at_8s.x - 1) ** 2 + (at_8s.y - 1) ** 2 + (at_8s.z + 1) ** 2) ** 0.5
+        assert err < 0.05, f"position error {err:.3f} m at t = 8 s"
+    finally:
+        gcs.conn.close()
+        procs.kill(f"ctl{name}", signal.SIGTERM)
+        procs.kill(f"sim{name}", signal.SIGTERM)
+    return trace
+
+
+def _rows(path: Path, t_max: float) -> list[list[str]]:
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    return [r for r in rows[1:] if float(r[0]) <= t_max]
+
+
+def test_lockstep_udp_reaches_target_and_is_deterministic(procs, tmp_path):
+    traces = []
+    for run in ("a", "b"):
+        port = free_udp_port()
+        traces.append(
+            _fly_to_target(
+                procs,
+                tmp_path,
+                f"udpin:127.0.0.1:{port}",
+                f"udpout:127.0.0.1:{port}",
+                seed=5,
+                name=run,
+            )
+        )
+    a, b = _rows(traces[0], 8.0), _rows(traces[1], 8.0)
+    assert len(a) > 7000 and len(a) == len(b)
+    assert a == b  # bit-identical trajectories for the same seed
+
+
+@pytest.fixture
+def pty_pair():
+    """Two serial devices wired together (as socat pty,raw pty,raw would do)."""
+    fds = [pty.openpty() for _ in range(2)]
+    for _, slave in fds:
+        tty.setraw(slave)
+    names = [os.ttyname(slave) for _, slave in fds]
+    stop = threading.Event()
+
+    def bridge():
+        (ma, _), (mb, _) = fds
+        while not stop.is_set():
+            ready, _, _ = select.select([ma, mb], [], [], 0.05)
+            for fd in ready:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:
+                    continue
+                os.write(mb if fd == ma else ma, data)
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    yield names
+    stop.set()
+    thread.join(timeout=2)
+    for m, s in fds:
+        os.close(m)
+        os.close(s)
+
+
+def test_lockstep_flight_over_a_serial_link(procs, tmp_path, pty_pair):
+    dev_sim, dev_ctl = pty_pair
+    _fly_to_target(procs, tmp_path, f"{dev_sim},921600", f"{dev_ctl},921600", seed=1)
+
+
+def _as_received(state: VehicleState) -> VehicleState:
+    """The state after the wire's float32 encoding, as the controller decodes it."""
+    from pymavlink.dialects.v20 import common
+
+    from mavctl.frames import quat_ned_frd_from_gb, vec_frd_from_flu, vec_ned_from_g
+
+    enc = common.MAVLink(None, 1, 1)
+    q, w = quat_ned_frd_from_gb(state.q_GB), vec_frd_from_flu(state.Omega_B)
+    r, v = vec_ned_from_g(state.r_G), vec_ned_from_g(state.v_G)
+    asm = StateAssembler()
+    out = None
+    for m in (enc.attitude_quaternion_encode(0, *q, *w), enc.local_position_ned_encode(0, *r, *v)):
+        out = asm.feed(enc.decode(bytearray(m.pack(enc)))) or out
+    return out
+
+
+def test_actuator_output_status_equals_the_allocator_output(procs):
+    """Act as the vehicle (lockstep): the controller's HIL_ACTUATOR_CONTROLS and its GCS
+    ACTUATOR_OUTPUT_STATUS both equal what the FlightController computes for that state."""
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)
+    procs.start(
+        "ctl",
+        [
+            "run",
+            "--lockstep",
+            "--vehicle",
+            f"udpout:127.0.0.1:{veh_port}",
+            "--gcs",
+            f"udpin:127.0.0.1:{gcs_port}",
+        ],
+    )
+    gcs = Gcs(gcs_port)
+    q = (0.999, 0.02, -0.03, 0.01)
+    n = sum(c * c for c in q) ** 0.5
+    seen = _as_received(
+        VehicleState(
+            0.0, (0.3, -0.2, 1.0), (0.1, 0.0, -0.05), tuple(c / n for c in q), (0.05, -0.02, 0.01)
+        )
+    )
+    try:
+        assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        send_state(vehicle.mav, 0.0, seen)
+        assert gcs.recv(["HEARTBEAT"], 20) is not None
+        gcs.target(0.0, 0.0, -1.0)
+        send_state(vehicle.mav, 0.0, seen)  # the link must be fresh (< 0.5 s) to arm
+        time.sleep(0.05)  # two sockets: let the state arrive before the arm request
+        ack = gcs.arm()
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED, (gcs.texts, procs.output("ctl"))
+        # 150 lockstep steps of the same (frozen) state at t = k ms, k = 1..150
+        for k in range(1, 151):
+            t = k * 1e-3
+            send_state(vehicle.mav, t, VehicleState(t, seen.r_G, seen.v_G, seen.q_GB, seen.Omega_B))
+            cmd = None
+            end = time.monotonic() + 5
+            while time.monotonic() < end and cmd is None:
+                m = vehicle.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=True, timeout=0.5)
+                if m is not None and m.time_usec == round(t * 1e6):
+                    cmd = decode_rotor_commands(m, QUAD.nr)
+            assert cmd is not None and cmd.armed and cmd.lockstep
+        status = gcs.recv(["ACTUATOR_OUTPUT_STATUS"], 10, cond=lambda m: m.time_usec >= 100_000)
+        assert status is not None and status.active == 0b1111
+        # the same computation in-process: 150 steps on the same state reach a fixed point
+        ctl = FlightController(QUAD, load_gains(ROOT / "params/gains/flight.toml"))
+        sp = Setpoint(r_G=(0.0, 0.0, 1.0), psi_rad=heading_of(seen.q_GB))
+        for k in range(150):
+            out = ctl.step(VehicleState(k * 1e-3, seen.r_G, seen.v_G, seen.q_GB, seen.Omega_B), sp)
+        expected = [QUAD.actuator.control_for_thrust(f) for f in out.f]
+        assert list(cmd.controls) == pytest.approx(expected, abs=1e-6)
+        assert list(status.actuator[:4]) == pytest.approx(expected, abs=1e-6)
+        assert max(expected) > min(expected)  # a real, non-trivial allocation
+    finally:
+        gcs.conn.close()
+        vehicle.close()
+
+
+def test_real_time_hover_then_controller_loss_then_simulator_restart(procs, tmp_path):
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    sim_args = ["sim", "--endpoint", f"udpin:127.0.0.1:{veh_port}", "--command-timeout", "0.5"]
+    ctl_args = [
+        "run",
+        "--vehicle",
+        f"udpout:127.0.0.1:{veh_port}",
+        "--gcs",
+        f"udpin:127.0.0.1:{gcs_port}",
+        "--stats-json",
+        str(tmp_path / "stats.json"),
+    ]
+    procs.start("sim", sim_args)
+    procs.start("ctl", ctl_args)
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
+        gcs.target(0.0, 0.0, -1.0)
+        assert gcs.arm().result == mavlink.MAV_RESULT_ACCEPTED
+        # hover: after 4 s of vehicle time, hold 1 m within 0.15 m for 2 s
+        first = gcs.recv(["LOCAL_POSITION_NED"], 30, cond=lambda m: m.time_boot_ms > 4000)
+        assert first is not None
+        t_end = first.time_boot_ms + 2000
+        worst = 0.0
+        while True:
+            m = gcs.recv(["LOCAL_POSITION_NED"], 10)
+            assert m is not None
+            worst = max(worst, (m.x**2 + m.y**2 + (m.z + 1.0) ** 2) ** 0.5)
+            if m.time_boot_ms > t_end:
+                break
+        assert worst < 0.15, f"hover error {worst:.3f} m"
+
+        # the simulator dies and comes back: the controller reports both and resumes
+        procs.kill("sim")
+        lost = gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "link lost" in m.text)
+        assert lost is not None
+        procs.start("sim", sim_args)
+        back = gcs.recv(["STATUSTEXT"], 20, cond=lambda m: "link restored" in m.text)
+        assert back is not None
+        fresh = gcs.recv(["LOCAL_POSITION_NED"], 20, cond=lambda m: m.time_boot_ms < 60_000)
+        assert fresh is not None  # telemetry flows again, from the new vehicle's clock
+        took_off = gcs.recv(["LOCAL_POSITION_NED"], 30, cond=lambda m: m.z < -0.5)
+        assert took_off is not None  # still armed with its target: it climbs back to 1 m
+
+        # the controller dies: the simulator cuts the rotors after its timeout
+        procs.kill("ctl")
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and "rotors cut" not in procs.output("sim"):
+            time.sleep(0.2)
+        assert "rotors cut" in procs.output("sim")
+        probe = open_link(f"udpout:127.0.0.1:{veh_port}", 1, 191)  # take the controller's place
+        try:
+            landed = None
+            end = time.monotonic() + 20
+            while time.monotonic() < end and landed is None:
+                probe.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+                m = probe.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+                if m is not None and m.z > -0.01 and abs(m.vz) < 1e-6:
+                    landed = m
+            assert landed is not None, "vehicle did not come down after the rotors were cut"
+        finally:
+            probe.close()
+    finally:
+        gcs.conn.close()
+
+
+def test_demo_failure_is_reported_and_leaves_no_process(tmp_path):
+    proc = subprocess.run(
+        PY + ["demo", "--out", str(tmp_path), "--airframe", "no_such_frame", "--timeout", "30"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert proc.returncode == 1
+    assert "FAILED" in proc.stderr and "exited with code 2" in proc.stderr
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(tmp_path) not in ps
