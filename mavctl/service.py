@@ -102,6 +102,7 @@ class ControllerService:
         self._answered_t_us = -1
         self._t_next_ctl = -math.inf
         self._t_next_gcs = -math.inf
+        self._wall_next_gcs = 0.0
         self._wall_next_hb = 0.0
         self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
 
@@ -231,15 +232,18 @@ class ControllerService:
         health = _SENSORS if self.link_ok else 0
         self.gcs.mav.sys_status_send(_SENSORS, _SENSORS, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
 
-    def _gcs_data(self) -> None:
+    def _gcs_data(self, now_wall: float) -> None:
+        """Telemetry on vehicle time; at least 1 Hz of wall time when vehicle time stalls
+        (e.g. a lockstep vehicle waiting to be armed), so a GCS always sees the state."""
         s = self.state
         if s is None:
             return
         if s.t_s < self._t_next_gcs - 2 * self.gcs_period_s:  # vehicle time went back
             self._t_next_gcs = s.t_s
-        if s.t_s < self._t_next_gcs:
+        if s.t_s < self._t_next_gcs and now_wall < self._wall_next_gcs:
             return
         self._t_next_gcs = max(self._t_next_gcs + self.gcs_period_s, s.t_s)
+        self._wall_next_gcs = now_wall + 1.0
         t_ms = int(round(s.t_s * 1000))
         q = quat_ned_frd_from_gb(s.q_GB)
         roll, pitch, yaw = euler_ned_from_quat(q)
@@ -305,7 +309,7 @@ class ControllerService:
             now = time.monotonic()
             self._check_link(now)
             self._gcs_wall(now)
-            self._gcs_data()
+            self._gcs_data(now)
         return 0
 
     def close(self) -> None:
