@@ -708,9 +708,12 @@ class _Link:
     stream parser with robust parsing.
     """
 
-    def __init__(self, conn: Any, stats: VehicleStats) -> None:
+    def __init__(
+        self, conn: Any, stats: VehicleStats, on_text: Callable[[Message], None] | None = None
+    ) -> None:
         self.conn = conn
         self.stats = stats
+        self.on_text = on_text  # called with every STATUSTEXT sent
         self.udp = hasattr(conn, "udp_server") and hasattr(conn, "port")
         self.fd = getattr(conn, "fd", None)
         self._seen: set[Any] = set()
@@ -788,6 +791,8 @@ class _Link:
         mav = self.conn.mav
         chunk = bytearray()
         for m in msgs:
+            if self.on_text is not None and m.get_type() == "STATUSTEXT":
+                self.on_text(m)
             try:
                 buf = m.pack(mav)
             except Exception:
@@ -841,11 +846,18 @@ def run(
     duration_s: float | None = None,
     should_stop: Callable[[], bool] = lambda: False,
     clock: Callable[[], float] = time.monotonic,
-    log: TextIO = sys.stderr,
+    log: TextIO | None = None,
 ) -> RunResult:
     """Drive ``vehicle`` over the pymavlink connection ``conn`` until should_stop() or
-    ``duration_s`` [s] of sim time. Returns the run's figures."""
-    link = _Link(conn, vehicle.stats)
+    ``duration_s`` [s] of sim time. Returns the run's figures. Every STATUSTEXT sent and
+    the first few handler errors are also written to ``log`` (default stderr)."""
+    log = log if log is not None else sys.stderr
+
+    def echo(m: Message) -> None:
+        severity = mavlink.enums["MAV_SEVERITY"][m.severity].name.removeprefix("MAV_SEVERITY_")
+        print(f"mavctl sim: t = {vehicle.t_s:.3f} s: {severity}: {m.text}", file=log, flush=True)
+
+    link = _Link(conn, vehicle.stats, on_text=echo)
     stats = vehicle.stats
     errors_logged = 0
     wall0 = clock()

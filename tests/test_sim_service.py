@@ -518,6 +518,7 @@ def test_real_time_watchdog_cuts_and_the_vehicle_lands(tmp_path, controller_fact
         assert hb is not None and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         out = stop(proc, log)
     assert "1 watchdog cuts" in out
+    assert "WARNING: rotor commands lost for" in out  # also in the process's log
 
 
 def test_home_option_moves_the_origin():
