@@ -58,7 +58,7 @@ Lockstep (--lockstep)
     The vehicle publishes the state at t_k and advances one step of --dt (a whole number of
     ms) only when the HIL_ACTUATOR_CONTROLS with the lockstep flag and time_usec ==
     round(t_k 1e6) arrives; any other rotor command (stale or future time, no lockstep flag,
-    SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.5 s of wall
+    SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
     time the state messages of t_k are sent again (a lost datagram or a restarted controller
     cannot hang the run) and a HEARTBEAT at least every 1 s of wall time.
     Determinism rule: sim time stays at 0 (the vehicle resting, disarmed) until the first
@@ -140,7 +140,8 @@ DEFAULT_ENDPOINT = "udpin:127.0.0.1:14660"
 DEFAULT_HOME = Home(-23.2123, -45.8739, 610.0)
 G0_M_S2 = 9.80665  # standard gravity, the unit of mG in HIL_STATE_QUATERNION
 MAX_SUBSTEP_US = 1000  # physics sub-step <= 1 ms (RK4, as the in-process flights)
-RESEND_WALL_S = 0.5  # lockstep: re-send the state while waiting [s of wall time]
+RESEND_WALL_S = 0.1  # lockstep: re-send the state while waiting [s of wall time]; well
+# inside the controller's 0.5 s link timeout, so a vehicle waiting to be armed is not "lost"
 HEARTBEAT_WALL_S = 1.0  # lockstep: heartbeat at least this often [s of wall time]
 PEER_TIMEOUT_S = 5.0  # udpin: drop a silent peer after this when another is active
 DATAGRAM_BYTES = 1200  # UDP: messages sent together share datagrams up to this size
@@ -444,7 +445,7 @@ class SimVehicle:
         return []
 
     def idle(self, wall_s: float) -> list[Message]:
-        """Lockstep, while waiting: the state again every 0.5 s, a HEARTBEAT every 1 s of
+        """Lockstep, while waiting: the state again every 0.1 s, a HEARTBEAT every 1 s of
         wall time. Real time: nothing (the watchdog runs in :meth:`step`)."""
         if not self.lockstep or not self._started:
             return []

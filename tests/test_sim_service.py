@@ -31,7 +31,7 @@ from mavctl.vehicle_link import (
     open_link,
     send_rotor_commands,
 )
-from sim.service import DEFAULT_HOME, SimVehicle, main
+from sim.service import DEFAULT_HOME, RESEND_WALL_S, SimVehicle, main
 
 REPO = Path(__file__).resolve().parent.parent
 AIRFRAME = load_airframe(resolve_params_path("quad_x", "airframes"))
@@ -133,10 +133,13 @@ def test_lockstep_advances_only_on_the_matching_command():
 def test_lockstep_resends_state_and_heartbeat_on_the_wall_clock():
     v = SimVehicle(AIRFRAME, lockstep=True)
     v.start(100.0)
-    assert v.idle(100.2) == []
-    assert types(v.idle(100.5)) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
+    assert v.idle(100.0 + 0.4 * RESEND_WALL_S) == []
+    assert types(v.idle(100.0 + 1.01 * RESEND_WALL_S)) == [
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+    ]
     assert types(v.idle(101.0)) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HEARTBEAT"]
-    assert v.next_wall_event() == pytest.approx(101.5)
+    assert v.next_wall_event() == pytest.approx(101.0 + RESEND_WALL_S)
     assert v.t_us == 0  # the wall clock never moves the sim
     assert "LOCAL_POSITION_NED" in types(v.announce(101.1))
 
