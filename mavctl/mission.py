@@ -12,10 +12,10 @@ Addressing
     A request is handled only if target_system is this sysid and target_component is this
     compid, MAV_COMP_ID_ALL (0) or MAV_COMP_ID_MISSIONPLANNER (190), as PX4 does; anything
     else, target_system 0 (broadcast) included, is ignored silently (MAVProxy addresses
-    system 0 until it has seen the vehicle's HEARTBEAT). A client is identified by (source system, source component).
-    Every answer is addressed to the requesting client (target_system/target_component =
-    its source) and echoes the request's mission_type. MISSION_CURRENT and
-    MISSION_ITEM_REACHED have no target (broadcast).
+    system 0 until it has seen the vehicle's HEARTBEAT). A client is identified by (source
+    system, source component). Every answer is addressed to the requesting client
+    (target_system/target_component = its source) and echoes the request's mission_type.
+    MISSION_CURRENT and MISSION_ITEM_REACHED have no target (broadcast).
 
 Upload (client -> vehicle)
     MISSION_COUNT  count 0: the mission is cleared, MISSION_ACK ACCEPTED.
