@@ -165,6 +165,17 @@ class Demo:
                 return msg
         return None
 
+    def _command(self, gcs, command: int, *params: float):
+        """COMMAND_LONG and its COMMAND_ACK (None if none came within 10 s)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        gcs.mav.command_long_send(1, 1, command, 0, *p)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            ack = self._recv(gcs, "COMMAND_ACK", max(0.1, end - time.monotonic()))
+            if ack is not None and ack.command == command:
+                return ack
+        return None
+
     def _send_target(self, gcs, t_s: float) -> tuple:
         sp = self.traj.setpoint(t_s)
         r, v = vec_ned_from_g(sp.r_G), vec_ned_from_g(sp.v_G)
@@ -194,11 +205,15 @@ class Demo:
             raise DemoError("no HEARTBEAT from the controller within 20 s")
         if self._recv(gcs, "LOCAL_POSITION_NED", 20.0) is None:
             raise DemoError("no vehicle state (LOCAL_POSITION_NED) within 20 s")
+        # as PX4 offboard clients do: a setpoint first, then OFFBOARD mode, then arm
         self._send_target(gcs, 0.0)
-        gcs.mav.command_long_send(
-            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
-        )
-        ack = self._recv(gcs, "COMMAND_ACK", 10.0)
+        ack = self._command(
+            gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6
+        )  # PX4 OFFBOARD
+        if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise DemoError(f"OFFBOARD mode refused: {ack}")
+        self._send_target(gcs, 0.0)
+        ack = self._command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError(f"arming refused: {ack}")
         print("demo: armed, taking off", flush=True)
@@ -245,10 +260,7 @@ class Demo:
         if len(reached) != len(self.wps):
             missed = sorted(set(range(len(self.wps))) - set(reached))
             raise DemoError(f"waypoints not reached: {missed}")
-        gcs.mav.command_long_send(
-            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0
-        )
-        ack = self._recv(gcs, "COMMAND_ACK", 10.0)
+        ack = self._command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError(f"disarm refused after landing: {ack}")
         print(

@@ -300,6 +300,7 @@ class Navigator:
 
     def __init__(self, home: Home, params: NavParams | None = None) -> None:
         self.home = home
+        self.home_G: Vec3 = _ZERO3  # RTL target (DO_SET_HOME); the origin of G by default
         self.params = params or NavParams()
         self.mode = NavMode.IDLE
         self.cruise_speed_m_s = self.params.cruise_speed_m_s
@@ -552,8 +553,10 @@ class Navigator:
         def climb(s: Vec3) -> Vec3:
             return (s[0], s[1], max(s[2], p.rtl_return_alt_m))
 
+        hx, hy, _ = self.home_G
+
         def home(s: Vec3) -> Vec3:
-            return (0.0, 0.0, s[2])
+            return (hx, hy, s[2])
 
         return [
             _Move("climb", climb, p.max_climb_speed_m_s, p.acceptance_radius_m),

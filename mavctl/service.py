@@ -28,22 +28,14 @@ import select
 import signal
 import time
 
-from mavctl.commander import Ack, Commander, Text
 from mavctl.config import Airframe, Gains
 from mavctl.controller import FlightController, Law
-from mavctl.frames import (
-    euler_ned_from_quat,
-    quat_ned_frd_from_gb,
-    vec_frd_from_flu,
-    vec_ned_from_g,
-)
 from mavctl.loop_stats import LoopStats
 from mavctl.state import VehicleState
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
     Home,
     StateAssembler,
-    mav_type_for,
     mavlink,
     open_link,
     send_rotor_commands,
@@ -77,6 +69,7 @@ class ControllerService:
         gcs_rate_hz: float = 20.0,
         link_timeout_s: float = 0.5,
         tlog_path: str | None = None,
+        params=None,
     ) -> None:
         self.airframe = airframe
         self.act = airframe.actuator
@@ -86,7 +79,17 @@ class ControllerService:
         self.home = home
         self.gcs_period_s = 1.0 / gcs_rate_hz
         self.link_timeout_s = link_timeout_s
-        self.commander = Commander()
+        from mavctl.autopilot import Autopilot
+        from mavctl.parameters import ParameterServer
+
+        self.law = law
+        from mavctl.autopilot import PARAM_ENCODING
+
+        self.params = params or ParameterServer(
+            gains, None, SYS_ID, COMP_ID, encoding=PARAM_ENCODING
+        )
+        self.params.on_change = self._param_changed
+        self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.assembler = StateAssembler(home)
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
@@ -100,20 +103,28 @@ class ControllerService:
         self._controls: tuple[float, ...] = (0.0,) * airframe.nr
         self._f_last: tuple[float, ...] | None = None
         self._answered_t_us = -1
+        self._answered_armed = False
         self._t_next_ctl = -math.inf
         self._t_next_gcs = -math.inf
         self._wall_next_gcs = 0.0
         self._wall_next_hb = 0.0
+        self._last_t = math.nan
+        self._t_moved_wall = 0.0
         self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
 
     # ------------------------------------------------------------------ control
     def _control(self, state: VehicleState) -> None:
         """Run the hierarchy on `state` (if armed) and store the normalised rotor commands."""
-        if not self.commander.armed:
+        was_armed = self.autopilot.armed
+        setpoint, msgs = self.autopilot.update(state, time.monotonic())
+        self._send_gcs(msgs)
+        if setpoint is None:
             self._controls = (0.0,) * self.airframe.nr
             self._f_last = None
             return
-        out = self.ctl.step(state, self.commander.setpoint(state.t_s))
+        if not was_armed:
+            self.ctl.reset()
+        out = self.ctl.step(state, setpoint)
         self._f_last = out.f
         self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
 
@@ -122,13 +133,15 @@ class ControllerService:
             self.vehicle.mav,
             int(round(t_s * 1e6)),
             self._controls,
-            self.commander.armed,
+            self.autopilot.armed,
             self.lockstep,
         )
 
     def _on_state_lockstep(self, state: VehicleState) -> None:
         t_us = int(round(state.t_s * 1e6))
-        if t_us != self._answered_t_us:
+        # a re-sent sample gets the same answer, unless arming changed since (the vehicle
+        # waits at t = 0 for the first armed command)
+        if t_us != self._answered_t_us or self.autopilot.armed != self._answered_armed:
             if state.t_s + 1e-9 >= self._t_next_ctl or state.t_s < self._t_next_ctl - 2 * (
                 self.period_s
             ):  # due, or vehicle time went back (vehicle restarted): resync
@@ -141,6 +154,7 @@ class ControllerService:
                     else state.t_s + self.period_s
                 )
             self._answered_t_us = t_us
+            self._answered_armed = self.autopilot.armed
         self._send_command(state.t_s)
 
     # ------------------------------------------------------------------ links
@@ -186,15 +200,36 @@ class ControllerService:
             if self.tlog:
                 self.tlog.received(msg)
             self.counters["gcs_msgs"] += 1
-            was_armed = self.commander.armed
-            for reply in self.commander.handle(msg, self.state, self.link_ok):
-                if isinstance(reply, Ack):
-                    self.gcs.mav.command_ack_send(reply.command, reply.result)
-                elif isinstance(reply, Text):
-                    self._text(reply.severity, reply.text)
-            if self.commander.armed and not was_armed:
+            was_armed = self.autopilot.armed
+            self._send_gcs(self.autopilot.handle(msg, self.state, self.link_ok, time.monotonic()))
+            if self.autopilot.armed and not was_armed:
                 self.ctl.reset()
                 self._t_next_ctl = -math.inf
+
+    def _send_gcs(self, msgs) -> None:
+        for m in msgs:
+            if m.get_type() == "STATUSTEXT":
+                text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+                severity = m.severity
+                log.warning(text) if severity <= mavlink.MAV_SEVERITY_WARNING else log.info(text)
+            self.gcs.mav.send(m)
+
+    def _param_changed(self, name: str, value) -> None:
+        """A parameter was set live: rebuild the controller with the new gains/rates."""
+        from mavctl.parameters import ParamRejected
+
+        if name.startswith("LOOP_") and self.autopilot.armed:
+            raise ParamRejected("disarm first")
+        if name.startswith(("ATT_", "POS_", "LOOP_")):
+            self.ctl = FlightController(self.airframe, self.params.gains, self.law)
+            self.ctl.reset(self._f_last)
+            self.period_s = self.ctl.attitude_period_s
+            self.stats.period_s = self.period_s
+            self._t_next_ctl = -math.inf
+            if name.startswith("LOOP_"):
+                self.params.mark_restarted()
+        else:
+            self.autopilot.service_changed()
 
     def _link_restored(self) -> None:
         self.link_ok = True
@@ -213,47 +248,18 @@ class ControllerService:
             self._text(mavlink.MAV_SEVERITY_CRITICAL, "Vehicle link lost")
 
     def _text(self, severity: int, text: str) -> None:
-        log.warning(text) if severity <= mavlink.MAV_SEVERITY_WARNING else log.info(text)
-        self.gcs.mav.statustext_send(severity, text.encode()[:50])
+        self._send_gcs([self.autopilot.text(severity, text)])
 
     # ------------------------------------------------------------------ telemetry
-    def _gcs_wall(self, now_wall: float) -> None:
-        if now_wall < self._wall_next_hb:
-            return
-        self._wall_next_hb = now_wall + 1.0
-        armed = self.commander.armed
-        base = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | (
-            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    def _telemetry(self, now_wall: float) -> None:
+        if self.state is not None and self.state.t_s != self._last_t:
+            self._last_t = self.state.t_s
+            self._t_moved_wall = now_wall
+        stalled = now_wall - self._t_moved_wall > 0.2
+        self._send_gcs(self.autopilot.tick(now_wall))
+        self._send_gcs(
+            self.autopilot.telemetry(self.state, now_wall, stalled, self._controls, self.link_ok)
         )
-        status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
-        self.gcs.mav.heartbeat_send(
-            mav_type_for(self.airframe.nr), mavlink.MAV_AUTOPILOT_GENERIC, base, 0, status
-        )
-        health = _SENSORS if self.link_ok else 0
-        self.gcs.mav.sys_status_send(_SENSORS, _SENSORS, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
-
-    def _gcs_data(self, now_wall: float) -> None:
-        """Telemetry on vehicle time; at least 1 Hz of wall time when vehicle time stalls
-        (e.g. a lockstep vehicle waiting to be armed), so a GCS always sees the state."""
-        s = self.state
-        if s is None:
-            return
-        if s.t_s < self._t_next_gcs - 2 * self.gcs_period_s:  # vehicle time went back
-            self._t_next_gcs = s.t_s
-        if s.t_s < self._t_next_gcs and now_wall < self._wall_next_gcs:
-            return
-        self._t_next_gcs = max(self._t_next_gcs + self.gcs_period_s, s.t_s)
-        self._wall_next_gcs = now_wall + 1.0
-        t_ms = int(round(s.t_s * 1000))
-        q = quat_ned_frd_from_gb(s.q_GB)
-        roll, pitch, yaw = euler_ned_from_quat(q)
-        w = vec_frd_from_flu(s.Omega_B)
-        r, v = vec_ned_from_g(s.r_G), vec_ned_from_g(s.v_G)
-        mav = self.gcs.mav
-        mav.attitude_send(t_ms, roll, pitch, yaw, w[0], w[1], w[2])
-        mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
-        out = list(self._controls) + [0.0] * (32 - len(self._controls))
-        mav.actuator_output_status_send(int(round(s.t_s * 1e6)), (1 << self.airframe.nr) - 1, out)
 
     # ------------------------------------------------------------------ loop
     def _fds(self) -> list:
@@ -308,8 +314,7 @@ class ControllerService:
             self._drain_gcs()
             now = time.monotonic()
             self._check_link(now)
-            self._gcs_wall(now)
-            self._gcs_data(now)
+            self._telemetry(now)
         return 0
 
     def close(self) -> None:

@@ -81,6 +81,7 @@ class Gcs:
     def __init__(self, port: int) -> None:
         self.conn = open_link(f"udpout:127.0.0.1:{port}", 255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
         self.texts: list[str] = []
+        self._target: tuple[float, float, float] | None = None
 
     def recv(self, types, timeout_s: float, cond=None):
         end = time.monotonic() + timeout_s
@@ -91,6 +92,8 @@ class Gcs:
                 self.conn.mav.heartbeat_send(
                     mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
+                if self._target is not None:  # offboard: keep the setpoint stream alive
+                    self._send_target()
             m = self.conn.recv_match(type=types + ["STATUSTEXT"], blocking=True, timeout=0.1)
             if m is None:
                 continue
@@ -102,31 +105,29 @@ class Gcs:
                 return m
         return None
 
-    def target(self, north: float, east: float, down: float) -> None:
+    def _send_target(self) -> None:
+        north, east, down = self._target
         self.conn.mav.set_position_target_local_ned_send(
-            0,
-            1,
-            1,
-            mavlink.MAV_FRAME_LOCAL_NED,
-            0b110111111000,
-            north,
-            east,
-            down,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, north, east, down,
+            0, 0, 0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+
+    def command(self, command: int, *params: float):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(1, 1, command, 0, *p)
+        return self.recv(["COMMAND_ACK"], 10.0, cond=lambda m: m.command == command)
+
+    def target(self, north: float, east: float, down: float) -> None:
+        """Stream a position target (NED) and switch to OFFBOARD, as PX4 clients do."""
+        self._target = (north, east, down)
+        self._send_target()
+        ack = self.command(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6
+        )  # PX4 OFFBOARD
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, self.texts
 
     def arm(self, arm: bool = True):
-        self.conn.mav.command_long_send(
-            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1 if arm else 0, 0, 0, 0, 0, 0, 0
-        )
-        return self.recv(["COMMAND_ACK"], 10.0)
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1 if arm else 0)
 
 
 def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") -> Path:
@@ -161,7 +162,7 @@ def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") 
         at_8s = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms >= 8000)
         assert at_8s is not None, "vehicle time did not reach 8 s"
         err = ((at_8s.x - 1) ** 2 + (at_8s.y - 1) ** 2 + (at_8s.z + 1) ** 2) ** 0.5
-        assert err < 0.05, f"position error {err:.3f} m at t = 8 s"
+        assert err < 0.05, f"position error {err:.3f} m at t = 8 s; {gcs.texts}"
     finally:
         gcs.conn.close()
         procs.kill(f"ctl{name}", signal.SIGTERM)

@@ -1,0 +1,298 @@
+"""The PX4-like autopilot (mavctl.autopilot): modes, commands, offboard, failsafes, telemetry.
+
+Messages are built with pymavlink's encoder and round-tripped through pack/decode, so they
+are wire-valid; closed-loop cases fly the FlightController on the 6-DOF simulator in-process
+at 1 kHz (the process-level flights are in test_service.py and test_mavproxy.py).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from mavctl.autopilot import Autopilot
+from mavctl.controller import FlightController
+from mavctl.parameters import ParameterServer
+from mavctl.params import load_airframe, load_gains
+from mavctl.px4_modes import Mode
+from mavctl.vehicle_link import Home, global_from_ned, mavlink
+from sim.multirotor import Multirotor
+
+ROOT = Path(__file__).resolve().parent.parent
+QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
+GAINS = load_gains(ROOT / "params/gains/flight.toml")
+HOME = Home(-23.2123, -45.8739, 610.0)
+A = mavlink
+
+
+class Bench:
+    """Autopilot + FlightController + simulator, one control step per ms."""
+
+    def __init__(self) -> None:
+        self.params = ParameterServer(GAINS)
+        self.ap = Autopilot(QUAD.nr, HOME, self.params)
+        self.ctl = FlightController(QUAD, GAINS)
+        self.sim = Multirotor(QUAD, dt_s=0.001)
+        self.gcs = mavlink.MAVLink(None, 255, 190)
+        self.wall = 0.0
+        self.out: list = []
+        self._armed = False
+
+    @property
+    def state(self):
+        return self.sim.state()
+
+    def send(self, msg) -> list:
+        wire = self.gcs.decode(bytearray(msg.pack(self.gcs)))
+        replies = self.ap.handle(wire, self.state, True, self.wall)
+        self.out += replies
+        return replies
+
+    def command(self, cmd: int, *params: float, use_int: bool = False):
+        p = list(params) + [0.0] * (7 - len(params))
+        if use_int:
+            msg = self.gcs.command_int_encode(
+                1, 1, 0, cmd, 0, 0, *p[:4], int(p[4]), int(p[5]), p[6]
+            )
+        else:
+            msg = self.gcs.command_long_encode(1, 1, cmd, 0, *p)
+        acks = [m for m in self.send(msg) if m.get_type() == "COMMAND_ACK"]
+        assert len(acks) == 1 and acks[0].command == cmd
+        return acks[0].result
+
+    def run(self, seconds: float, heartbeat: bool = True) -> None:
+        for _ in range(int(round(seconds * 1000))):
+            self.wall += 0.001
+            if heartbeat and int(self.wall * 1000) % 1000 == 0:
+                self.send(
+                    self.gcs.heartbeat_encode(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                )
+            state = self.state
+            sp, msgs = self.ap.update(state, self.wall)
+            self.out += msgs + self.ap.tick(self.wall)
+            if sp is None:
+                self.sim.advance([0.0] * QUAD.nr, 0.001)
+                self._armed = False
+                continue
+            if not self._armed:
+                self.ctl.reset()
+                self._armed = True
+            f = self.ctl.step(state, sp).f
+            self.sim.advance([QUAD.actuator.command_for_thrust(x) for x in f], 0.001)
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.out if m.get_type() == "STATUSTEXT"]
+
+    def of_type(self, name: str) -> list:
+        return [m for m in self.out if m.get_type() == name]
+
+
+def test_heartbeat_is_px4_with_custom_mode():
+    b = Bench()
+    hb = [
+        m
+        for m in b.ap.telemetry(b.state, 0.0, False, (0.0,) * 4, True)
+        if m.get_type() == "HEARTBEAT"
+    ][0]
+    assert hb.autopilot == A.MAV_AUTOPILOT_PX4 and hb.type == A.MAV_TYPE_QUADROTOR
+    assert hb.base_mode & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED
+    assert Mode.from_custom_mode(hb.custom_mode) is Mode.AUTO_LOITER
+    assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3
+    for mode in Mode:
+        assert Mode.from_custom_mode(mode.custom_mode) is mode
+
+
+def test_every_command_is_answered():
+    b = Bench()
+    assert (
+        b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        == A.MAV_RESULT_TEMPORARILY_REJECTED
+    )  # disarmed
+    assert b.command(A.MAV_CMD_MISSION_START) == A.MAV_RESULT_DENIED  # no mission
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_DENIED  # no setpoint
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 42) == A.MAV_RESULT_UNSUPPORTED
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 4, 3) == A.MAV_RESULT_ACCEPTED
+    assert (
+        b.command(A.MAV_CMD_SET_MESSAGE_INTERVAL, A.MAVLINK_MSG_ID_ATTITUDE, 200_000)
+        == A.MAV_RESULT_ACCEPTED
+    )
+    assert b.command(A.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1) == A.MAV_RESULT_UNSUPPORTED
+    before = len(b.out)
+    assert (
+        b.command(A.MAV_CMD_REQUEST_MESSAGE, A.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        == A.MAV_RESULT_ACCEPTED
+    )
+    version = [m for m in b.out[before:] if m.get_type() == "AUTOPILOT_VERSION"]
+    assert version and version[0].capabilities & A.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert version[0].capabilities & A.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    assert version[0].capabilities & A.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert (
+        b.command(A.MAV_CMD_REQUEST_MESSAGE, A.MAVLINK_MSG_ID_HOME_POSITION)
+        == A.MAV_RESULT_ACCEPTED
+    )
+    assert b.command(A.MAV_CMD_GET_HOME_POSITION) == A.MAV_RESULT_ACCEPTED
+    assert b.of_type("HOME_POSITION")[-1].latitude == round(HOME.lat_deg * 1e7)
+    assert b.command(A.MAV_CMD_DO_SET_HOME, 1) == A.MAV_RESULT_ACCEPTED
+    assert b.command(A.MAV_CMD_DO_CHANGE_SPEED, 1, 1.5) == A.MAV_RESULT_ACCEPTED
+    assert (
+        b.command(A.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, -23.2, -45.87, 615.0)
+        == A.MAV_RESULT_TEMPORARILY_REJECTED
+    )  # disarmed
+    assert b.command(A.MAV_CMD_NAV_LAND) == A.MAV_RESULT_TEMPORARILY_REJECTED
+    assert b.command(A.MAV_CMD_NAV_RETURN_TO_LAUNCH) == A.MAV_RESULT_TEMPORARILY_REJECTED
+    assert b.command(A.MAV_CMD_DO_FLIGHTTERMINATION, 1) == A.MAV_RESULT_UNSUPPORTED
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1, use_int=True) == A.MAV_RESULT_ACCEPTED
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 0) == A.MAV_RESULT_ACCEPTED  # on ground
+
+
+def test_takeoff_then_loiter_then_land_ends_disarmed_where_it_was():
+    b = Bench()
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    assert (
+        b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 3.0)
+        == A.MAV_RESULT_ACCEPTED
+    )
+    assert b.ap.mode is Mode.AUTO_TAKEOFF
+    b.run(6.0)
+    assert b.ap.mode is Mode.AUTO_LOITER  # PX4 switches to hold after the takeoff
+    assert b.state.r_G[2] == pytest.approx(3.0, abs=0.1)
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 0) == A.MAV_RESULT_DENIED  # in the air
+    # reposition 3 m north (COMMAND_INT with lat/lon as PX4 clients send it)
+    lat, lon, _ = global_from_ned(HOME, 3.0, 0.0, 0.0)
+    assert (
+        b.command(
+            A.MAV_CMD_DO_REPOSITION,
+            -1,
+            0,
+            0,
+            math.nan,
+            lat * 1e7,
+            lon * 1e7,
+            HOME.alt_m + 3.0,
+            use_int=True,
+        )
+        == A.MAV_RESULT_ACCEPTED
+    )
+    b.run(6.0)
+    assert math.dist(b.state.r_G, (3.0, 0.0, 3.0)) < 0.2
+    assert b.command(A.MAV_CMD_NAV_LAND) == A.MAV_RESULT_ACCEPTED
+    assert b.ap.mode is Mode.AUTO_LAND
+    b.run(12.0)
+    assert not b.ap.armed and "Landed: disarmed" in b.texts()
+    assert b.state.r_G[2] == 0.0 and math.hypot(b.state.r_G[0] - 3.0, b.state.r_G[1]) < 0.2
+
+
+def test_rtl_returns_home_and_disarms():
+    b = Bench()
+    b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 2.0)
+    b.run(4.0)
+    lat, lon, _ = global_from_ned(HOME, 4.0, -3.0, 0.0)
+    b.command(A.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, HOME.alt_m + 2.0)
+    b.run(5.0)
+    assert math.hypot(b.state.r_G[0] - 4.0, b.state.r_G[1] - 3.0) < 0.3  # east is -y_G
+    assert b.command(A.MAV_CMD_NAV_RETURN_TO_LAUNCH) == A.MAV_RESULT_ACCEPTED
+    b.run(25.0)
+    assert not b.ap.armed
+    assert b.state.r_G[2] == 0.0 and math.hypot(*b.state.r_G[:2]) < 0.3
+    landed = b.ap.telemetry(b.state, b.wall + 100, False, (0,) * 4, True)
+    ext = [m for m in landed if m.get_type() == "EXTENDED_SYS_STATE"]
+    assert ext and ext[0].landed_state == A.MAV_LANDED_STATE_ON_GROUND
+
+
+def _offboard_target(b: Bench, north: float, east: float, down: float):
+    return b.gcs.set_position_target_local_ned_encode(
+        0, 1, 1, A.MAV_FRAME_LOCAL_NED, 0b110111111000, north, east, down, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def test_offboard_needs_a_stream_and_its_loss_triggers_the_failsafe():
+    b = Bench()
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_DENIED
+    assert any("no setpoint" in t for t in b.texts())
+    b.send(_offboard_target(b, 0.0, 0.0, -2.0))
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_ACCEPTED
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    for _ in range(30):  # stream at 10 Hz for 3 s
+        b.send(_offboard_target(b, 0.0, 0.0, -2.0))
+        b.run(0.1)
+    assert b.ap.mode is Mode.OFFBOARD and b.state.r_G[2] == pytest.approx(2.0, abs=0.15)
+    # the stream stops: after COM_OF_LOSS_T (1 s) the action COM_OBL_ACT (set: hold)
+    assert b.params.set("COM_OBL_ACT", 1) is None
+    b.run(1.5)
+    assert b.ap.mode is Mode.AUTO_LOITER
+    assert any("offboard lost" in t for t in b.texts())
+    assert b.state.r_G[2] == pytest.approx(2.0, abs=0.15)
+
+
+def test_gcs_link_loss_triggers_rtl():
+    b = Bench()
+    b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 2.0)
+    b.run(4.0)
+    assert b.params.set("COM_DL_LOSS_T", 2.0) is None
+    b.run(3.0, heartbeat=False)
+    assert b.ap.mode is Mode.AUTO_RTL and any("GCS lost" in t for t in b.texts())
+
+
+def test_geofence_breach_takes_the_action():
+    b = Bench()
+    assert b.params.set("GF_MAX_VER_DIST", 3.0) is None
+    b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 5.0)
+    b.run(6.0)
+    assert any("geofence" in t for t in b.texts())
+    assert b.ap.mode is Mode.AUTO_RTL
+
+
+def test_setting_a_gain_changes_the_flight():
+    """POS_C4_Z live: a stiffer vertical reaching law climbs the first second faster."""
+    heights = []
+    for c4 in (None, 4.0):
+        b = Bench()
+        if c4 is not None:
+            assert b.params.set("POS_C4_Z", c4) is None
+            b.ctl = FlightController(QUAD, b.params.gains)
+            assert b.params.gains.position.C4[2] == c4
+        b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        b.send(_offboard_target(b, 0.0, 0.0, -2.0))
+        b.command(A.MAV_CMD_DO_SET_MODE, 1, 6)
+        b.run(0.8)
+        heights.append(b.state.r_G[2])
+    assert heights[1] > heights[0] + 0.02
+    assert b.params.set("POS_G4_Z", 2.0) is not None  # the paper's 1 < g4 < 2 holds
+
+
+def test_mission_flies_every_item_and_reports_it():
+    b = Bench()
+    enc = b.gcs
+    items = [
+        (A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, A.MAV_CMD_NAV_TAKEOFF, 0, 0, (0.0, 0.0, 2.0)),
+        (A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, A.MAV_CMD_NAV_WAYPOINT, 0, 0.3, (3.0, 0.0, 2.0)),
+        (A.MAV_FRAME_LOCAL_NED, A.MAV_CMD_NAV_WAYPOINT, 0.5, 0.3, (3.0, 2.0, -2.5)),
+        (A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, A.MAV_CMD_NAV_LAND, 0, 0, (0.0, 2.0, 0.0)),
+    ]
+    b.send(enc.mission_count_encode(1, 1, len(items), 0))
+    for seq, (frame, cmd, hold, radius, (n, e, d)) in enumerate(items):
+        if frame == A.MAV_FRAME_LOCAL_NED:
+            x, y, z = int(n * 1e4), int(e * 1e4), d
+        else:
+            lat, lon, _ = global_from_ned(HOME, n, e, 0.0)
+            x, y, z = round(lat * 1e7), round(lon * 1e7), d
+        b.send(
+            enc.mission_item_int_encode(
+                1, 1, seq, frame, cmd, 0, 1, hold, radius, 0, math.nan, x, y, z, 0
+            )
+        )
+    acks = b.of_type("MISSION_ACK")
+    assert acks and acks[-1].type == A.MAV_MISSION_ACCEPTED
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 4, 4) == A.MAV_RESULT_ACCEPTED  # AUTO.MISSION
+    b.run(35.0)
+    reached = [m.seq for m in b.of_type("MISSION_ITEM_REACHED")]
+    assert reached == [0, 1, 2, 3]
+    assert not b.ap.armed and b.state.r_G[2] == 0.0
+    assert math.hypot(b.state.r_G[0], b.state.r_G[1] + 2.0) < 0.3  # landed at (0, 2 east)
