@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from mavctl.commander import heading_of
 from mavctl.frames import (
     euler_ned_from_quat,
     heading_g_from_yaw_ned,
@@ -44,6 +43,7 @@ from mavctl.parameters import (
     param_capabilities,
 )
 from mavctl.px4_modes import Mode, base_mode
+from mavctl.so3 import heading_of
 from mavctl.state import Setpoint, Vec3, VehicleState
 from mavctl.vehicle_link import Home, global_from_ned, mav_type_for, mavlink, ned_from_global
 

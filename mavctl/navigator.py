@@ -123,9 +123,9 @@ from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import NamedTuple
 
-from mavctl.commander import heading_of
 from mavctl.frames import heading_g_from_yaw_ned
 from mavctl.mission_types import GLOBAL_FRAMES_AMSL, GLOBAL_FRAMES_RELATIVE, MissionItem
+from mavctl.so3 import heading_of
 from mavctl.state import Setpoint, Vec3, VehicleState
 from mavctl.trajectory import Leg
 from mavctl.vehicle_link import Home, mavlink

@@ -14,10 +14,9 @@ Vehicle side (mavctl.vehicle_link): state from ATTITUDE_QUATERNION + LOCAL_POSIT
   computed from stale data (the vehicle's own watchdog cuts the rotors), and resumes
   control when samples come back (the allocator restarts from the last thrusts).
 
-GCS side: HEARTBEAT and SYS_STATUS at 1 Hz (wall clock); ATTITUDE, LOCAL_POSITION_NED and
-ACTUATOR_OUTPUT_STATUS (the commanded, normalised rotor outputs) at --gcs-rate on vehicle
-time; vehicle STATUSTEXTs forwarded. Commands: see mavctl.commander. Optional .tlog of the
-GCS link (both directions). Loop statistics printed on exit and written by --stats-json.
+GCS side: mavctl.autopilot (a PX4-like autopilot: modes, commands, missions, parameters,
+failsafes, telemetry); vehicle STATUSTEXTs are forwarded. Optional .tlog of the GCS link
+(both directions). Loop statistics printed on exit and written by --stats-json.
 """
 
 from __future__ import annotations

@@ -119,3 +119,9 @@ def euler123_attitude_matrix(phi: float, theta: float, psi: float) -> Mat3:
 def quat_from_euler123(phi: float, theta: float, psi: float) -> Quat:
     """q_GB whose attitude matrix is (58)."""
     return quat_from_attitude_matrix(euler123_attitude_matrix(phi, theta, psi))
+
+
+def heading_of(q_GB: Quat) -> float:
+    """Heading [rad] of the body x axis about z_G (from x_G), as the CA1 psi of a level pose."""
+    x_axis = attitude_matrix(q_GB)[0]
+    return math.atan2(x_axis[1], x_axis[0])

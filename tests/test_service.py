@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pytest
 
-from mavctl.commander import heading_of
 from mavctl.controller import FlightController
 from mavctl.demo import free_udp_port
 from mavctl.params import load_airframe, load_gains
+from mavctl.so3 import heading_of
 from mavctl.state import Setpoint, VehicleState
 from mavctl.vehicle_link import (
     StateAssembler,
