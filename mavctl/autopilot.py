@@ -15,7 +15,8 @@ Failsafes (each with a STATUSTEXT and a visible mode change):
 - GCS HEARTBEAT lost for COM_DL_LOSS_T (after one was seen), while flying -> NAV_DLL_ACT;
 - geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
   (0 = off) -> GF_ACTION.
-Auto-disarm: COM_DISARM_LAND seconds after landing.
+Auto-disarm: COM_DISARM_LAND seconds after landing; COM_DISARM_PRFLT seconds after arming
+if the vehicle never left the ground.
 """
 
 from __future__ import annotations
@@ -141,6 +142,8 @@ class Autopilot:
         self._last_setpoint: Setpoint | None = None
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._pending: list = []  # messages produced by update()
+        self._airborne = False  # left the ground since arming
+        self._armed_t = 0.0  # vehicle time of arming [s]
 
     # ------------------------------------------------------------------ helpers
     def _nav_params(self):
@@ -288,6 +291,8 @@ class Autopilot:
             if not self.armed:
                 self.armed = True
                 self._landed_since = None
+                self._airborne = False
+                self._armed_t = state.t_s
                 if not self.home_set:
                     self._set_home_here(state)
                 if self.mode is Mode.AUTO_MISSION:
@@ -575,6 +580,17 @@ class Autopilot:
             sp = nav.setpoint
             for ev in nav.events:
                 out += self._nav_event(ev, state, now_wall)
+        # auto-disarm if armed but never took off (COM_DISARM_PRFLT)
+        if not self.on_ground(state):
+            self._airborne = True
+        elif (
+            not self._airborne
+            and s.disarm_preflight_s >= 0
+            and state.t_s - self._armed_t > s.disarm_preflight_s
+        ):
+            self.armed = False
+            out.append(self.text(mavlink.MAV_SEVERITY_INFO, "No takeoff: disarmed"))
+            return None, out
         # auto-disarm after landing
         if self.on_ground(state) and self.mode in (
             Mode.AUTO_LAND,

@@ -296,3 +296,13 @@ def test_mission_flies_every_item_and_reports_it():
     assert reached == [0, 1, 2, 3]
     assert not b.ap.armed and b.state.r_G[2] == 0.0
     assert math.hypot(b.state.r_G[0], b.state.r_G[1] + 2.0) < 0.3  # landed at (0, 2 east)
+
+
+def test_armed_without_takeoff_disarms_after_com_disarm_prflt():
+    b = Bench()
+    assert b.params.set("COM_DISARM_PRFLT", 3.0) is None
+    assert b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    b.run(2.5)
+    assert b.ap.armed
+    b.run(1.0)
+    assert not b.ap.armed and "No takeoff: disarmed" in b.texts()
