@@ -125,6 +125,7 @@ class Autopilot:
         self.nr = nr
         self.home = home
         self.home_set = False
+        self.storage = None  # (gains file, service file) for PREFLIGHT_STORAGE
         self.params = params
         self.enc = mavlink.MAVLink(None, sysid, compid)
         self.missions = MissionServer(sysid, compid)
@@ -271,6 +272,7 @@ class Autopilot:
             A.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
             A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
             A.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
+            A.MAV_CMD_PREFLIGHT_STORAGE: self._cmd_storage,
         }.get(cmd)
         if handler is None:
             return [self.ack(cmd, A.MAV_RESULT_UNSUPPORTED, msg)]
@@ -449,6 +451,39 @@ class Autopilot:
         ):
             self.nav.start_mission(state, list(self.missions.items), self.missions.current_seq)
         return result, msgs
+
+    def _cmd_storage(self, p, xyz, state, link_ok, now_wall):
+        """PREFLIGHT_STORAGE param1: 0 = load the parameters from the files, 1 = save them.
+
+        The files are `storage` = (gains file, service file), in the params/ schemas.
+        """
+        A = mavlink
+        if self.storage is None or int(p[0]) not in (0, 1):
+            return A.MAV_RESULT_UNSUPPORTED, []
+        if self.armed:
+            return A.MAV_RESULT_TEMPORARILY_REJECTED, [
+                self.text(A.MAV_SEVERITY_WARNING, "Parameter storage: disarm first")
+            ]
+        gains_path, service_path = self.storage
+        try:
+            if int(p[0]) == 1:
+                self.params.save(gains_path, service_path)
+                return A.MAV_RESULT_ACCEPTED, [self.text(A.MAV_SEVERITY_INFO, "Parameters saved")]
+            from mavctl.parameters import load_service_settings
+            from mavctl.params import load_gains
+
+            loaded = ParameterServer(load_gains(gains_path), load_service_settings(service_path))
+        except (OSError, ValueError) as exc:
+            return A.MAV_RESULT_FAILED, [
+                self.text(A.MAV_SEVERITY_ERROR, f"Parameter storage: {exc}"[-50:])
+            ]
+        out = []
+        for name, value in loaded.values().items():
+            if value != self.params.value(name):
+                why = self.params.set(name, value)
+                if why is not None:
+                    out.append(self.text(A.MAV_SEVERITY_WARNING, f"{name}: {why}"))
+        return A.MAV_RESULT_ACCEPTED, out + [self.text(A.MAV_SEVERITY_INFO, "Parameters loaded")]
 
     def _cmd_capabilities(self, p, xyz, state, link_ok, now_wall):
         return mavlink.MAV_RESULT_ACCEPTED, [self._autopilot_version()]

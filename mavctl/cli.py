@@ -114,6 +114,13 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="LAT,LON,ALT",
         help="local origin [deg, deg, m AMSL] (default %(default)s)",
     )
+    run.add_argument(
+        "--param-store",
+        default="out/params",
+        metavar="DIR",
+        help="where MAV_CMD_PREFLIGHT_STORAGE saves/loads the parameters "
+        "(DIR/gains.toml, DIR/service.toml; default %(default)s)",
+    )
     run.add_argument("--tlog", metavar="FILE", help="write a .tlog of the GCS link")
     run.add_argument("--stats-json", metavar="FILE", help="write loop statistics as JSON")
     run.add_argument("--duration", type=float, metavar="S", help="stop after S s wall time")
@@ -241,6 +248,8 @@ def _run_controller(args: argparse.Namespace) -> int:
         tlog_path=args.tlog,
         params=params,
     )
+    store = Path(args.param_store)
+    service.autopilot.storage = (store / "gains.toml", store / "service.toml")
     try:
         service.run(args.duration)
     finally:

@@ -306,3 +306,17 @@ def test_armed_without_takeoff_disarms_after_com_disarm_prflt():
     assert b.ap.armed
     b.run(1.0)
     assert not b.ap.armed and "No takeoff: disarmed" in b.texts()
+
+
+def test_parameters_saved_and_loaded_by_preflight_storage(tmp_path):
+    b = Bench()
+    b.ap.storage = (tmp_path / "gains.toml", tmp_path / "service.toml")
+    assert b.params.set("ATT_C1_Z", 1.5) is None and b.params.set("MPC_XY_CRUISE", 3.0) is None
+    assert b.command(A.MAV_CMD_PREFLIGHT_STORAGE, 1) == A.MAV_RESULT_ACCEPTED
+    assert load_gains(tmp_path / "gains.toml").attitude.C1[2] == 1.5  # a valid gains file
+    assert b.params.set("ATT_C1_Z", 2.0) is None and b.params.set("MPC_XY_CRUISE", 1.0) is None
+    assert b.command(A.MAV_CMD_PREFLIGHT_STORAGE, 0) == A.MAV_RESULT_ACCEPTED
+    assert b.params.value("ATT_C1_Z") == 1.5 and b.params.value("MPC_XY_CRUISE") == 3.0
+    (tmp_path / "service.toml").write_text("MPC_XY_CRUISE = -1\n")
+    assert b.command(A.MAV_CMD_PREFLIGHT_STORAGE, 0) == A.MAV_RESULT_FAILED
+    assert b.params.value("MPC_XY_CRUISE") == 3.0  # a bad file changes nothing
