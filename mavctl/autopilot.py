@@ -662,11 +662,23 @@ class Autopilot:
             return [self.missions.item_reached_msg(ev.seq)]
         if name == "CurrentItem":
             self.missions.set_current(ev.seq)
-            return [self.missions.mission_current_msg(self._mission_state_now())]
+            return [
+                self.missions.mission_current_msg(self._mission_state_now(), self._mission_mode())
+            ]
         if name == "MissionFinished":
             self._mission_state = mavlink.MISSION_STATE_COMPLETE
-            return [self.missions.mission_current_msg(mavlink.MISSION_STATE_COMPLETE)]
+            return [
+                self.missions.mission_current_msg(
+                    mavlink.MISSION_STATE_COMPLETE, self._mission_mode()
+                )
+            ]
         return []
+
+    def _mission_mode(self) -> int:
+        """MISSION_CURRENT.mission_mode: 0 no mission, 1 in mission mode, 2 suspended."""
+        if not self.missions.items:
+            return 0
+        return 1 if self.mode is Mode.AUTO_MISSION else 2
 
     def _mission_state_now(self) -> int:
         if not self.missions.items:
@@ -824,7 +836,9 @@ class Autopilot:
                 )
             ]
         if name == "MISSION_CURRENT":
-            return [self.missions.mission_current_msg(self._mission_state_now())]
+            return [
+                self.missions.mission_current_msg(self._mission_state_now(), self._mission_mode())
+            ]
         return []
 
     def _autopilot_version(self):
