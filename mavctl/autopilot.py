@@ -31,7 +31,6 @@ from mavctl.frames import (
     vec_frd_from_flu,
     vec_g_from_ned,
     vec_ned_from_g,
-    yaw_ned_from_heading_g,
 )
 from mavctl.mission import MissionServer
 from mavctl.navigator import Landed, Navigator, TakeoffComplete
@@ -140,7 +139,6 @@ class Autopilot:
         self._gcs_lost = False
         self._fence_breached = False
         self._landed_since: float | None = None
-        self._last_setpoint: Setpoint | None = None
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._pending: list = []  # messages produced by update()
         self._airborne = False  # left the ground since arming
@@ -160,6 +158,16 @@ class Autopilot:
             acceptance_radius_m=s.acceptance_radius_m,
         )
 
+    def set_state_rate(self, rate_hz: float) -> None:
+        """Default rate [Hz] of the state streams (attitude, local position, outputs)."""
+        for name in (
+            "ATTITUDE",
+            "ATTITUDE_QUATERNION",
+            "LOCAL_POSITION_NED",
+            "ACTUATOR_OUTPUT_STATUS",
+        ):
+            self.intervals[name] = 1.0 / rate_hz
+
     def service_changed(self) -> None:
         """A service parameter changed: the navigator takes the new speeds and altitudes."""
         self.nav.params = self._nav_params()
@@ -172,9 +180,6 @@ class Autopilot:
         src_sys = msg.get_srcSystem() if msg is not None else 0
         src_comp = msg.get_srcComponent() if msg is not None else 0
         return self.enc.command_ack_encode(cmd, result, 0, 0, src_sys, src_comp)
-
-    def home_G(self) -> Vec3:
-        return (0.0, 0.0, 0.0)
 
     @staticmethod
     def on_ground(state: VehicleState) -> bool:
@@ -645,7 +650,6 @@ class Autopilot:
                 return None, out
         else:
             self._landed_since = None
-        self._last_setpoint = sp
         return sp, out
 
     _nav_landed = False
@@ -856,7 +860,3 @@ class Autopilot:
             1,
             bytes(18),
         )
-
-
-def yaw_deg_of(setpoint: Setpoint) -> float:
-    return math.degrees(yaw_ned_from_heading_g(setpoint.psi_rad))

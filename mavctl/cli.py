@@ -211,6 +211,9 @@ def _run_controller(args: argparse.Namespace) -> int:
     )
     airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
     gains = load_gains(resolve_params_path(args.gains, "gains"))
+    for opt, value in (("--gcs-rate", args.gcs_rate), ("--link-timeout", args.link_timeout)):
+        if not value > 0:
+            raise ParamsError(f"{opt}: must be > 0 (got {value})")
     if args.attitude_rate or args.position_rate:
         att = args.attitude_rate or gains.attitude_rate_hz
         pos = args.position_rate or gains.position_rate_hz

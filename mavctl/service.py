@@ -45,12 +45,6 @@ log = logging.getLogger("mavctl.run")
 SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-_SENSORS = (
-    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-)
 
 
 class ControllerService:
@@ -76,7 +70,6 @@ class ControllerService:
         self.period_s = self.ctl.attitude_period_s
         self.lockstep = lockstep
         self.home = home
-        self.gcs_period_s = 1.0 / gcs_rate_hz
         self.link_timeout_s = link_timeout_s
         from mavctl.autopilot import Autopilot
         from mavctl.parameters import ParameterServer
@@ -89,6 +82,7 @@ class ControllerService:
         )
         self.params.on_change = self._param_changed
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
+        self.autopilot.set_state_rate(gcs_rate_hz)
         self.assembler = StateAssembler(home)
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
@@ -104,9 +98,6 @@ class ControllerService:
         self._answered_t_us = -1
         self._answered_armed = False
         self._t_next_ctl = -math.inf
-        self._t_next_gcs = -math.inf
-        self._wall_next_gcs = 0.0
-        self._wall_next_hb = 0.0
         self._last_t = math.nan
         self._t_moved_wall = 0.0
         self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
