@@ -46,12 +46,15 @@ def free_udp_port() -> int:
 
 
 def square_mission(side_m: float, alt_m: float, speed_m_s: float) -> tuple[Trajectory, list]:
-    """Take-off, the square, back to the start and down; waypoints in G (z up) [m]."""
+    """Take-off, a square (north, then east), back to the start and down.
+
+    Waypoints in G [m]: North-West-Up (mavctl.frames), so east is -y_G.
+    """
     wps = [
         (0.0, 0.0, alt_m),
         (side_m, 0.0, alt_m),
-        (side_m, side_m, alt_m),
-        (0.0, side_m, alt_m),
+        (side_m, -side_m, alt_m),
+        (0.0, -side_m, alt_m),
         (0.0, 0.0, alt_m),
     ]
     traj = Trajectory((0.0, 0.0, 0.0)).line_to(wps[0], 0.5).hold(2.0)
@@ -246,13 +249,15 @@ class Demo:
                 if i not in reached and d < _ACCEPT_M and (i == 0 or i - 1 in reached):
                     reached[i] = tm
                     print(
-                        f"demo: t = {tm:5.1f} s  waypoint {i} {wp} reached (error {d:.2f} m)",
+                        f"demo: t = {tm:5.1f} s  waypoint {i} (north {wp[0]:.0f}, east "
+                        f"{0.0 - wp[1]:.0f}, up {wp[2]:.0f} m) reached (error {d:.2f} m)",
                         flush=True,
                     )
             if tm >= next_print:
                 next_print = tm + 2.0
                 print(
-                    f"demo: t = {tm:5.1f} s  position ({r[0]:6.2f}, {r[1]:6.2f}, {r[2]:5.2f}) m",
+                    f"demo: t = {tm:5.1f} s  north {r[0]:6.2f} m, east {0.0 - r[1]:6.2f} m, "
+                    f"up {r[2]:5.2f} m",
                     flush=True,
                 )
             if tm > self.traj.end_time_s and r[2] < 0.05:
