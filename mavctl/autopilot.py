@@ -281,7 +281,13 @@ class Autopilot:
         }.get(cmd)
         if handler is None:
             return [self.ack(cmd, A.MAV_RESULT_UNSUPPORTED, msg)]
-        result, extra = handler(p, (x, y, z), state, link_ok, now_wall)
+        try:
+            result, extra = handler(p, (x, y, z), state, link_ok, now_wall)
+        except (ValueError, OverflowError):  # e.g. NaN where an integer is expected
+            return [
+                self.ack(cmd, A.MAV_RESULT_DENIED, msg),
+                self.text(A.MAV_SEVERITY_WARNING, f"Command {cmd}: invalid parameter"),
+            ]
         return [self.ack(cmd, result, msg)] + extra
 
     def _cmd_arm(self, p, xyz, state, link_ok, now_wall):

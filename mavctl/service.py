@@ -191,7 +191,13 @@ class ControllerService:
                 self.tlog.received(msg)
             self.counters["gcs_msgs"] += 1
             was_armed = self.autopilot.armed
-            self._send_gcs(self.autopilot.handle(msg, self.state, self.link_ok, time.monotonic()))
+            try:
+                replies = self.autopilot.handle(msg, self.state, self.link_ok, time.monotonic())
+            except Exception:  # noqa: BLE001 - one bad message must not stop the autopilot
+                log.exception("error handling %s from the GCS", msg.get_type())
+                self.counters["bad_msgs"] += 1
+                continue
+            self._send_gcs(replies)
             if self.autopilot.armed and not was_armed:
                 self.ctl.reset()
                 self._t_next_ctl = -math.inf

@@ -387,3 +387,69 @@ def test_demo_failure_is_reported_and_leaves_no_process(tmp_path):
     assert "FAILED" in proc.stderr and "exited with code 2" in proc.stderr
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     assert str(tmp_path) not in ps
+
+
+def test_controller_survives_bad_gcs_input(procs):
+    """Garbage datagrams, NaN setpoints, impossible missions and odd commands: clear
+    replies, nothing crashes, the vehicle still flies afterwards."""
+    import socket
+
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    procs.start("sim", ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh_port}"])
+    ctl = procs.start(
+        "ctl",
+        [
+            "run",
+            "--lockstep",
+            "--vehicle",
+            f"udpout:127.0.0.1:{veh_port}",
+            "--gcs",
+            f"udpin:127.0.0.1:{gcs_port}",
+        ],
+    )
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None
+        junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for payload in (
+            b"\xfd" * 300,
+            b"\x00garbage",
+            bytes(range(256)),
+            b"\xfe\x09" + b"\x01" * 20,
+        ):
+            junk.sendto(payload, ("127.0.0.1", gcs_port))
+        junk.close()
+        # pymavlink parses UDP as a byte stream: a garbage header can swallow the next
+        # packet, so resynchronise first (a command answered), then check the replies
+        for _ in range(5):
+            ack = gcs.command(31999)
+            if ack is not None:
+                break
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_UNSUPPORTED
+        mav = gcs.conn.mav
+        nan = float("nan")
+        mav.set_position_target_local_ned_send(
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, nan, 0, -1, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+        rejected = gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "NaN" in m.text)
+        assert rejected is not None
+        mav.set_position_target_local_ned_send(
+            0, 1, 1, 77, 0b110111111000, 0, 0, -1, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+        assert gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "frame" in m.text) is not None
+        mav.mission_count_send(1, 1, 65535, 0)
+        ack = gcs.recv(["MISSION_ACK"], 10)
+        assert ack is not None and ack.type == mavlink.MAV_MISSION_NO_SPACE
+        assert gcs.command(31999, 1, 2, 3).result == mavlink.MAV_RESULT_UNSUPPORTED
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, nan, nan).result in (
+            mavlink.MAV_RESULT_UNSUPPORTED,
+            mavlink.MAV_RESULT_DENIED,
+        )
+        assert ctl.poll() is None  # still running
+        # and still flies: a valid target, OFFBOARD, arm, climb
+        gcs.target(0.0, 0.0, -1.0)
+        assert gcs.arm().result == mavlink.MAV_RESULT_ACCEPTED
+        up = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.z < -0.9)
+        assert up is not None
+    finally:
+        gcs.conn.close()
