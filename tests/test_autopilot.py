@@ -320,3 +320,87 @@ def test_parameters_saved_and_loaded_by_preflight_storage(tmp_path):
     (tmp_path / "service.toml").write_text("MPC_XY_CRUISE = -1\n")
     assert b.command(A.MAV_CMD_PREFLIGHT_STORAGE, 0) == A.MAV_RESULT_FAILED
     assert b.params.value("MPC_XY_CRUISE") == 3.0  # a bad file changes nothing
+
+
+_INT_BITS = {
+    "int8_t": 7,
+    "uint8_t": 8,
+    "int16_t": 15,
+    "uint16_t": 16,
+    "int32_t": 31,
+    "uint32_t": 32,
+}
+
+
+def _random_value(rng, ftype: str, length: int):
+    """One random field value: NaN, inf, huge or ordinary for floats; extremes for ints."""
+    if ftype in ("float", "double"):
+        return float(
+            rng.choice([math.nan, math.inf, -math.inf, 1e30, -1.0, 0.0, 1.0, rng.normal() * 100])
+        )
+    if ftype == "char":
+        return bytes(rng.integers(32, 127, size=max(1, length)).tolist())
+    bits = _INT_BITS.get(ftype, 31)
+    lo = -(2**bits) if ftype.startswith("int") else 0
+    hi = 2**bits - 1
+    return int(rng.choice([lo, hi, 0, 1, int(rng.integers(lo, hi))]))
+
+
+def _random_message(rng, name: str):
+    """A message of type `name` with every field random."""
+    cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    args = []
+    for f in cls.fieldnames:
+        ftype, length = types[f], lengths[f]
+        if length and ftype != "char":
+            args.append([_random_value(rng, ftype, 0) for _ in range(length)])
+        else:
+            args.append(_random_value(rng, ftype, length))
+    if name in ("COMMAND_LONG", "COMMAND_INT"):
+        args[cls.fieldnames.index("command")] = int(
+            rng.choice(
+                [16, 20, 21, 22, 176, 178, 179, 192, 224, 245, 300, 400, 410, 511, 512, 520, 31999]
+            )
+        )
+    for f in ("target_system", "target_component"):
+        if f in cls.fieldnames:
+            args[cls.fieldnames.index(f)] = 1
+    return cls(*args)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_random_and_non_finite_messages_never_break_the_autopilot(seed):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    b = Bench()
+    b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 2.0)
+    b.run(2.0)
+    names = [
+        "COMMAND_LONG",
+        "COMMAND_INT",
+        "SET_MODE",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "SET_POSITION_TARGET_GLOBAL_INT",
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_REQUEST_INT",
+        "MISSION_SET_CURRENT",
+        "PARAM_SET",
+        "PARAM_REQUEST_READ",
+        "HEARTBEAT",
+    ]
+    for _ in range(300):
+        msg = _random_message(rng, str(rng.choice(names)))
+        try:
+            wire = b.gcs.decode(bytearray(msg.pack(b.gcs)))
+        except Exception:  # noqa: BLE001 - pymavlink cannot encode this one: not our input
+            continue
+        b.ap.handle(wire, b.state, True, b.wall)  # must not raise
+        b.run(0.01)
+    sp, _ = b.ap.update(b.state, b.wall)
+    assert sp is None or all(math.isfinite(x) for x in sp.r_G + sp.v_G + (sp.psi_rad,))
+    assert all(math.isfinite(x) for x in b.state.r_G)
