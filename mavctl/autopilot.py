@@ -142,6 +142,7 @@ class Autopilot:
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._pending: list = []  # messages produced by update()
         self._airborne = False  # left the ground since arming
+        self._nav_landed = False  # the navigator reported a touchdown
         self._armed_t = 0.0  # vehicle time of arming [s]
 
     # ------------------------------------------------------------------ helpers
@@ -657,8 +658,6 @@ class Autopilot:
         else:
             self._landed_since = None
         return sp, out
-
-    _nav_landed = False
 
     def _nav_event(self, ev, state, now_wall) -> list:
         if isinstance(ev, TakeoffComplete) and self.mode is Mode.AUTO_TAKEOFF:

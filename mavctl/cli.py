@@ -16,7 +16,7 @@ import math
 import sys
 from pathlib import Path
 
-from mavctl.params import PARAMS_DIR, ParamsError, load_airframe, load_gains, resolve_params_path
+from mavctl.params import ParamsError, load_airframe, load_gains, resolve_params_path
 
 DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
@@ -72,10 +72,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc"])
     run.add_argument(
         "--service",
-        default="params/service.toml",
+        default=None,
         metavar="FILE",
-        help="service settings: speeds, altitudes, failsafes (MAVLink "
-        "parameters; default %(default)s)",
+        help="service settings: speeds, altitudes, failsafes, as MAVLink parameters "
+        "(default params/service.toml)",
     )
     run.add_argument(
         "--attitude-rate",
@@ -225,16 +225,10 @@ def _run_controller(args: argparse.Namespace) -> int:
             )
         gains = replace(gains, attitude_rate_hz=att, position_rate_hz=pos)
     from mavctl.autopilot import PARAM_ENCODING
-    from mavctl.parameters import ParameterServer, load_service_settings
+    from mavctl.parameters import SERVICE_FILE, ParameterServer, load_service_settings
     from mavctl.service import COMP_ID, SYS_ID
 
-    service_path = Path(args.service)
-    if not service_path.is_absolute() and not service_path.exists():
-        service_path = (
-            PARAMS_DIR / service_path.relative_to("params")
-            if (service_path.parts[:1] == ("params",))
-            else service_path
-        )
+    service_path = Path(args.service) if args.service else SERVICE_FILE
     params = ParameterServer(
         gains, load_service_settings(service_path), SYS_ID, COMP_ID, encoding=PARAM_ENCODING
     )

@@ -97,6 +97,7 @@ class ControllerService:
         self._f_last: tuple[float, ...] | None = None
         self._answered_t_us = -1
         self._answered_armed = False
+        self._veh_hb_next = 0.0  # wall time of the next HEARTBEAT to the vehicle
         self._t_next_ctl = -math.inf
         self._last_t = math.nan
         self._t_moved_wall = 0.0
@@ -273,7 +274,7 @@ class ControllerService:
 
     def _heartbeat_to_vehicle(self, now_wall: float) -> None:
         # lets a udpin vehicle learn our address; also keeps serial/TCP peers informed
-        if now_wall >= getattr(self, "_veh_hb_next", 0.0):
+        if now_wall >= self._veh_hb_next:
             self._veh_hb_next = now_wall + 1.0
             self.vehicle.mav.heartbeat_send(
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
