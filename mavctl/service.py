@@ -9,6 +9,9 @@ Vehicle side (mavctl.vehicle_link): state from ATTITUDE_QUATERNION + LOCAL_POSIT
 - Real time: paced by the controller's own monotonic clock with a drift-free schedule
   (t_next += period; after a stall of more than 10 periods the schedule restarts from now
   and the stall counts as an overrun). Each tick uses the latest state sample.
+- A vehicle without a rate sensor (rates sent as NaN) gets its body rate estimated from
+  the attitude (mavctl.rate_estimator: differencing + a 20 Hz, 0.6 second-order low-pass,
+  about 10 ms of lag).
 - When no state arrives for --link-timeout seconds (wall clock) the controller says so
   (STATUSTEXT to the GCS and a log line), keeps serving the GCS, sends no rotor commands
   computed from stale data (the vehicle's own watchdog cuts the rotors), and resumes
@@ -26,10 +29,12 @@ import math
 import select
 import signal
 import time
+from dataclasses import replace
 
 from mavctl.config import Airframe, Gains
 from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
+from mavctl.rate_estimator import RateEstimator
 from mavctl.state import VehicleState
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
@@ -84,6 +89,9 @@ class ControllerService:
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.autopilot.set_state_rate(gcs_rate_hz)
         self.assembler = StateAssembler(home)
+        # used when the vehicle reports no angular rate (NaN fields, e.g. an encoder rig);
+        # designed for the control period, as Quanser's 500 Hz lab controllers do
+        self.rate_estimator = RateEstimator(self.period_s)
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
@@ -169,6 +177,8 @@ class ControllerService:
             state = self.assembler.feed(msg)
             if state is None:
                 continue
+            if not self.assembler.rates_measured:  # no rate sensor: estimate from attitude
+                state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
             self.state = state
             self._state_wall = time.monotonic()
             if not self.link_ok:

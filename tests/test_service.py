@@ -453,3 +453,47 @@ def test_controller_survives_bad_gcs_input(procs):
         assert up is not None
     finally:
         gcs.conn.close()
+
+
+def test_vehicle_without_rate_sensor_gets_rates_estimated(procs):
+    """Rates sent as NaN (an encoder-only rig): the controller estimates them from the
+    attitude; its ATTITUDE telemetry shows the true rate once the filter has settled."""
+    import math as m
+
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)
+    procs.start(
+        "ctl",
+        [
+            "run",
+            "--lockstep",
+            "--vehicle",
+            f"udpout:127.0.0.1:{veh_port}",
+            "--gcs",
+            f"udpin:127.0.0.1:{gcs_port}",
+        ],
+    )
+    gcs = Gcs(gcs_port)
+    yaw_rate = 0.5  # about z_B (FLU), rad/s: MAVLink yawspeed (FRD) -0.5
+    try:
+        assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        assert gcs.recv(["HEARTBEAT"], 20) is not None
+        for k in range(600):
+            t = k * 1e-3
+            half = 0.5 * yaw_rate * t
+            q_ned = (m.cos(half), 0.0, 0.0, -m.sin(half))  # q_GB = (c, 0, 0, s) in NED
+            t_ms = k
+            vehicle.mav.attitude_quaternion_send(t_ms, *q_ned, m.nan, m.nan, m.nan)
+            vehicle.mav.local_position_ned_send(t_ms, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+            end = time.monotonic() + 5
+            while time.monotonic() < end:
+                c = vehicle.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=True, timeout=0.5)
+                if c is not None and c.time_usec == k * 1000:
+                    break
+        att = gcs.recv(["ATTITUDE"], 10, cond=lambda a: a.time_boot_ms >= 400)
+        assert att is not None
+        assert att.yawspeed == pytest.approx(-yaw_rate, abs=0.01)
+        assert abs(att.rollspeed) < 1e-3 and abs(att.pitchspeed) < 1e-3
+    finally:
+        gcs.conn.close()
+        vehicle.close()
