@@ -5,6 +5,8 @@
   of each rotor.
 * :mod:`sim.disturbances`: Fd_G, Td_B sources (uniform random inside the bounds (3), (8);
   sine waves; sums).
+* :class:`sim.quanser_rig.QuanserRig`: the Quanser 3-DOF Hover HIL rig (attitude on a
+  pivot, simulated translation, encoder-only measurement).
 * :mod:`sim.design_models`: the attitude (25)/(27) and position (51)-(52) design models on
   which the paper evaluates each law alone (Figs. 3-4).
 """
@@ -18,6 +20,7 @@ from sim.disturbances import (
     UniformDisturbance,
 )
 from sim.multirotor import Multirotor
+from sim.quanser_rig import QuanserRig
 
 __all__ = [
     "AttitudeDesignModel",
@@ -25,6 +28,7 @@ __all__ = [
     "Multirotor",
     "NoDisturbance",
     "PositionDesignModel",
+    "QuanserRig",
     "SinusoidalDisturbance",
     "Sum",
     "UniformDisturbance",
