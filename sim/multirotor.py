@@ -87,6 +87,14 @@ _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 _IDENTITY_Q: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
+def substeps(duration_s: float, dt_s: float) -> int:
+    """The whole number of fixed steps dt_s [s] in duration_s [s]; ValueError if not whole."""
+    n = round(duration_s / dt_s)
+    if n < 0 or abs(n * dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
+        raise ValueError(f"duration_s = {duration_s} is not a whole multiple of dt_s = {dt_s}")
+    return n
+
+
 def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     return (
         a[1] * b[2] - a[2] * b[1],
@@ -507,12 +515,7 @@ class Multirotor:
 
     def advance(self, ubar: Sequence[float], duration_s: float) -> None:
         """Hold the commands ubar for duration_s [s], an integer number of sub-steps dt_s."""
-        n = round(duration_s / self.dt_s)
-        if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
-            raise ValueError(
-                f"duration_s = {duration_s} is not a non-negative multiple of dt_s = {self.dt_s}"
-            )
-        self._integrate(ubar, n)
+        self._integrate(ubar, substeps(duration_s, self.dt_s))
 
     def _integrate(self, ubar: Sequence[float], n: int) -> None:
         """n sub-steps with ubar held; rotor states from the exact solution of (13)."""

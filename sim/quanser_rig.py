@@ -82,6 +82,7 @@ import numpy as np
 from mavctl.config import ActuatorModel, Airframe
 from mavctl.state import VehicleState
 from sim.disturbances import Disturbance, SinusoidalDisturbance
+from sim.multirotor import substeps
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -517,12 +518,7 @@ class QuanserRig:
 
     def advance(self, voltages: Sequence[float], duration_s: float) -> None:
         """Hold the voltage commands for duration_s, a whole number of sub-steps dt_s."""
-        n = round(duration_s / self.dt_s)
-        if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
-            raise ValueError(
-                f"duration_s = {duration_s} is not a non-negative multiple of dt_s = {self.dt_s}"
-            )
-        self._integrate(voltages, n)
+        self._integrate(voltages, substeps(duration_s, self.dt_s))
 
     def _integrate(self, voltages: Sequence[float], n: int) -> None:
         ub = self._clip(voltages)
