@@ -18,9 +18,11 @@ Symbols (the paper's, Section II and III):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
+Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
 
@@ -106,6 +108,118 @@ class Actuator:
         return c * self.u_max
 
 
+class RateSource(StrEnum):
+    """Where the controller's body rate Omega_B comes from.
+
+    GYRO:     the vehicle measures it (ATTITUDE_QUATERNION rollspeed, pitchspeed, yawspeed);
+              if a sample has no rate (NaN fields) it is estimated from the attitude for
+              that sample (mavctl.rate_estimator), so a missing rate is never used as 0.
+    ATTITUDE: there is no rate sensor (an encoder rig): always estimated from the attitude
+              by mavctl.rate_estimator, whatever the link reports.
+    """
+
+    GYRO = "gyro"
+    ATTITUDE = "attitude"
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """What the vehicle measures, as the controller must treat it (airframe ``[sensors]``).
+
+    rate_source: see RateSource.
+    rate_filter_cutoff_hz [Hz], rate_filter_damping [-]: the second-order low-pass of the
+        attitude-differentiating rate estimator (mavctl.rate_estimator); defaults 20 Hz and
+        0.6, Quanser's lab controllers for the 3-DOF Hover.
+    """
+
+    rate_source: RateSource = RateSource.GYRO
+    rate_filter_cutoff_hz: float = 20.0
+    rate_filter_damping: float = 0.6
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """The emulated Quanser 3-DOF Hover rig's properties beyond Table II (sim.quanser_rig).
+
+    Loaded from the ``[rig]`` table of an airframe file (mavctl.params); an airframe with a
+    rig is emulated by ``mavctl sim`` as the HIL bench. The controller never reads these.
+    NONE of these are published by Quanser or the paper: every default below is an
+    assumption, chosen as explained per field.
+
+    roll_limit_rad, pitch_limit_rad [rad]: mechanical stops on |phi|, |theta|. Default
+        30 deg: a generous travel for a frame of arm l = 0.1969 m on a centre pivot
+        (the paper's HIL attitude stays below 5 deg, so the stops only matter for
+        open-loop or failed runs); assumed, not measured.
+    spring_stiffness_Nm_per_rad (roll, pitch) [N m/rad]: restoring spring k_s towards
+        level. Default Jx = Jy = 0.0552, i.e. an undamped natural frequency of exactly
+        1 rad/s (0.16 Hz). Justification: at 1 deg the spring torque is
+        0.0552 * 0.01745 = 9.6e-4 N m, about the HIL's torque-disturbance bound
+        rho_T = 0.001 N m (Sec. IV-B), so the controller's designed robustness is used
+        up at about the 1 deg of residual oscillation the paper reports between
+        waypoints; the pull is weak (a front-back difference of 0.041 V holds 1 deg).
+    spring_damping_Nms_per_rad (roll, pitch) [N m s/rad]: damping c_s of that spring.
+        Default 0.0311, so that with the pivot friction below the total roll/pitch
+        damping is 0.0331 = 2 * 0.3 * sqrt(k_s J): damping ratio 0.3 (a lightly damped,
+        visibly oscillating return to level; damped frequency 0.954 rad/s).
+    friction_Nms_per_rad (x, y, z) [N m s/rad]: viscous pivot friction b per body axis.
+        Default 0.002 on each: a yaw spin-down time constant Jz / b = 55 s (bearing on a
+        slip ring), small against the spring damping on roll/pitch.
+    motor_time_constant_s [s]: first-order lag Tw of the motor voltage; None (default)
+        uses airframe.actuator.Tw_s (0.05 s in quanser_hover.toml, itself assumed).
+    voltage_min_V, voltage_max_V [V]: amplifier saturation of the commands; defaults 0
+        and None = airframe.actuator.u_max (24 V, the rig's amplifier range).
+    encoder_counts_per_rev [counts/rev]: resolution of the roll/pitch/yaw encoders;
+        8192 (quantum 2 pi / 8192 = 0.044 deg).
+    glitch_rate_per_s [1/s]: mean rate of contact-bounce glitches *per encoder channel*
+        (each 500 Hz sample of a channel glitches with probability rate / 500). Default
+        2 /s: occasional, as the paper's "contact bouncing" remark suggests.
+    glitch_size_counts [counts]: a glitch adds a uniform non-zero integer in
+        [-size, size] to that one sample. Default 20 counts (0.88 deg).
+    measurement_rate_hz [Hz]: sample rate of the encoders (and of the HIL's simulated
+        position); default 500 Hz.
+    """
+
+    roll_limit_rad: float = math.radians(30.0)
+    pitch_limit_rad: float = math.radians(30.0)
+    spring_stiffness_Nm_per_rad: Vec2 = (0.0552, 0.0552)
+    spring_damping_Nms_per_rad: Vec2 = (0.0311, 0.0311)
+    friction_Nms_per_rad: Vec3 = (0.002, 0.002, 0.002)
+    motor_time_constant_s: float | None = None
+    voltage_min_V: float = 0.0
+    voltage_max_V: float | None = None
+    encoder_counts_per_rev: int = 8192
+    glitch_rate_per_s: float = 2.0
+    glitch_size_counts: int = 20
+    measurement_rate_hz: float = 500.0
+
+    def __post_init__(self) -> None:
+        if not (
+            0.0 < self.roll_limit_rad < math.pi / 2 and 0.0 < self.pitch_limit_rad < math.pi / 2
+        ):
+            raise ValueError("roll/pitch limits must be in (0, pi/2) rad")
+        if len(self.spring_stiffness_Nm_per_rad) != 2 or len(self.spring_damping_Nms_per_rad) != 2:
+            raise ValueError("spring stiffness and damping take (roll, pitch) values")
+        if len(self.friction_Nms_per_rad) != 3:
+            raise ValueError("friction takes (x, y, z) values")
+        values = (
+            *self.spring_stiffness_Nm_per_rad,
+            *self.spring_damping_Nms_per_rad,
+            *self.friction_Nms_per_rad,
+        )
+        if min(values) < 0.0:
+            raise ValueError("spring, damping and friction coefficients must be >= 0")
+        if self.motor_time_constant_s is not None and not self.motor_time_constant_s > 0.0:
+            raise ValueError("motor_time_constant_s must be > 0")
+        if self.voltage_max_V is not None and not self.voltage_max_V > self.voltage_min_V:
+            raise ValueError("voltage_max_V must be > voltage_min_V")
+        if self.encoder_counts_per_rev < 1 or self.glitch_size_counts < 1:
+            raise ValueError("encoder_counts_per_rev and glitch_size_counts must be >= 1")
+        if not self.glitch_rate_per_s >= 0.0 or not self.measurement_rate_hz > 0.0:
+            raise ValueError("glitch_rate_per_s must be >= 0 and measurement_rate_hz > 0")
+        if self.glitch_rate_per_s > self.measurement_rate_hz:
+            raise ValueError("glitch_rate_per_s cannot exceed measurement_rate_hz")
+
+
 @dataclass(frozen=True)
 class Airframe:
     """A multirotor with an even number nr >= 4 of fixed rotors (Section II)."""
@@ -117,6 +231,8 @@ class Airframe:
     actuator: Actuator
     rotors: tuple[Rotor, ...]
     source: str = ""
+    sensors: Sensors = field(default_factory=Sensors)
+    rig: RigParams | None = None  # set: the airframe is the emulated Quanser HIL rig
 
     @property
     def nr(self) -> int:

@@ -4,8 +4,9 @@ Each file is read once with :mod:`tomllib`, checked strictly and turned into a f
 dataclass. Any problem raises :class:`ParamsError` whose message names the file, the key
 (dotted, with list indices: ``actuator.f_max_N``, ``rotors[3].spin``, ``attitude.G2[1]``;
 indices are 0-based, so ``rotors[0]`` is the paper's rotor 1) and the rule that was broken.
-Every key is required, unknown keys are rejected at every level, ints are accepted where a
-float is expected, bools never count as numbers, and every number must be finite.
+Every key is required (except the tables marked OPTIONAL), unknown keys are rejected at
+every level, ints are accepted where a float is expected, bools never count as numbers, and
+every number must be finite.
 
 Frames and units are the paper's: body B is FLU (x forward, y left, z up), SI units.
 
@@ -32,6 +33,24 @@ Airframe file (``params/airframes/<name>.toml``)::
     [[rotors]]                         # an even number nr >= 4 of these
     position_m = [x, y, z]             # a_i in B [m]
     spin = "cw"                        # "cw" -> Rotor.spin = -1, "ccw" -> +1 (seen from above)
+
+    [sensors]                          # OPTIONAL (default: a gyro, rate_source = "gyro")
+    rate_source = "attitude"           # "gyro" (measured; NaN samples estimated) or
+                                       # "attitude" (no rate sensor: always estimated)
+    rate_filter_cutoff_hz = 20.0       # > 0, estimator low-pass cut-off [Hz]
+    rate_filter_damping = 0.6          # > 0, its damping ratio [-]
+
+    [rig]                              # OPTIONAL, voltage model only: the airframe is the
+                                       # emulated Quanser 3-DOF Hover (sim.quanser_rig)
+    roll_limit_deg = 30.0              # in (0, 90), mechanical stop [deg]
+    pitch_limit_deg = 30.0             # in (0, 90) [deg]
+    spring_stiffness_Nm_per_rad = [k_roll, k_pitch]   # >= 0, restoring spring [N m/rad]
+    spring_damping_Nms_per_rad = [c_roll, c_pitch]    # >= 0, its damping [N m s/rad]
+    friction_Nms_per_rad = [bx, by, bz]               # >= 0, viscous pivot friction
+    encoder_counts_per_rev = 8192      # integer >= 1 [counts/rev]
+    glitch_rate_per_s = 2.0            # >= 0, <= measurement rate, per channel [1/s]
+    glitch_size_counts = 20            # integer >= 1, largest glitch [counts]
+    measurement_rate_hz = 500.0        # > 0, encoder sample rate [Hz]
 
 The rotor layout must give a Gamma (18) of rank 4, otherwise the collective thrust and the
 three torques are not independently controllable.
@@ -74,7 +93,10 @@ from mavctl.config import (
     AttitudeGains,
     Gains,
     PositionGains,
+    RateSource,
+    RigParams,
     Rotor,
+    Sensors,
     Vec3,
 )
 from mavctl.effectiveness import gamma_matrix
@@ -112,6 +134,19 @@ _ACTUATOR_KEYS = (
     "u_max",
 )
 _ROTOR_KEYS = ("position_m", "spin")
+_AIRFRAME_OPTIONAL = ("sensors", "rig")
+_SENSORS_KEYS = ("rate_source", "rate_filter_cutoff_hz", "rate_filter_damping")
+_RIG_KEYS = (
+    "roll_limit_deg",
+    "pitch_limit_deg",
+    "spring_stiffness_Nm_per_rad",
+    "spring_damping_Nms_per_rad",
+    "friction_Nms_per_rad",
+    "encoder_counts_per_rev",
+    "glitch_rate_per_s",
+    "glitch_size_counts",
+    "measurement_rate_hz",
+)
 _GAINS_KEYS = ("name", "attitude_rate_hz", "position_rate_hz", "attitude", "position")
 _ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
 _POSITION_KEYS = ("L3", "L4", "G3", "G4", "C3", "C4", "rho_F_N", "delta")
@@ -153,9 +188,17 @@ class _File:
 
     # -- structure
 
-    def keys(self, table: dict[str, Any], prefix: str, expected: Iterable[str]) -> None:
-        """Reject unknown keys (first, so a typo is named as such), then missing ones."""
-        expected = tuple(expected)
+    def keys(
+        self,
+        table: dict[str, Any],
+        prefix: str,
+        expected: Iterable[str],
+        optional: Iterable[str] = (),
+    ) -> None:
+        """Reject unknown keys (first, so a typo is named as such), then missing ones
+        (keys in ``optional`` may be absent)."""
+        required = tuple(expected)
+        expected = required + tuple(optional)
         for key in table:
             if key not in expected:
                 hint = difflib.get_close_matches(key, expected, n=1)
@@ -164,7 +207,7 @@ class _File:
                     _join(prefix, key),
                     f"unknown key (expected one of: {', '.join(expected)}){did_you_mean}",
                 )
-        for key in expected:
+        for key in required:
             if key not in table:
                 raise self.error(_join(prefix, key), "missing key")
 
@@ -243,7 +286,7 @@ def load_airframe(path: str | Path) -> Airframe:
     """Read, validate and return the airframe in the TOML file ``path`` (schema above)."""
     f = _File(Path(path))
     data = f.read()
-    f.keys(data, "", _AIRFRAME_KEYS)
+    f.keys(data, "", _AIRFRAME_KEYS, _AIRFRAME_OPTIONAL)
 
     name = f.string("name", data["name"])
     mass = f.positive("mass_kg", f.number("mass_kg", data["mass_kg"]))
@@ -251,6 +294,9 @@ def load_airframe(path: str | Path) -> Airframe:
     gravity = f.positive("gravity_m_s2", f.number("gravity_m_s2", data["gravity_m_s2"]))
     actuator = _actuator(f, f.table("actuator", data["actuator"]))
     rotors = _rotors(f, f.array_of_tables("rotors", data["rotors"]))
+
+    sensors = _sensors(f, f.table("sensors", data["sensors"])) if "sensors" in data else Sensors()
+    rig = _rig(f, f.table("rig", data["rig"]), actuator) if "rig" in data else None
 
     airframe = Airframe(
         name=name,
@@ -260,6 +306,8 @@ def load_airframe(path: str | Path) -> Airframe:
         actuator=actuator,
         rotors=rotors,
         source=str(f.path),
+        sensors=sensors,
+        rig=rig,
     )
     rank = int(np.linalg.matrix_rank(gamma_matrix(airframe)))
     if rank != 4:
@@ -321,6 +369,76 @@ def _rotors(f: _File, tables: list[dict[str, Any]]) -> tuple[Rotor, ...]:
             raise f.error(f"{p}.spin", f'must be "cw" or "ccw" (got {spin_text!r}; rotor {i + 1})')
         rotors.append(Rotor(position_B_m=position, spin=_SPINS[spin_text]))
     return tuple(rotors)
+
+
+def _sensors(f: _File, t: dict[str, Any]) -> Sensors:
+    p = "sensors"
+    f.keys(t, p, _SENSORS_KEYS)
+    text = f.string(f"{p}.rate_source", t["rate_source"])
+    try:
+        source = RateSource(text)
+    except ValueError:
+        choices = " or ".join(f'"{s.value}"' for s in RateSource)
+        raise f.error(f"{p}.rate_source", f"must be {choices} (got {text!r})") from None
+    cutoff = f.positive(
+        f"{p}.rate_filter_cutoff_hz",
+        f.number(f"{p}.rate_filter_cutoff_hz", t["rate_filter_cutoff_hz"]),
+    )
+    damping = f.positive(
+        f"{p}.rate_filter_damping", f.number(f"{p}.rate_filter_damping", t["rate_filter_damping"])
+    )
+    return Sensors(source, cutoff, damping)
+
+
+def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
+    p = "rig"
+    f.keys(t, p, _RIG_KEYS)
+    if actuator.model is not ActuatorModel.VOLTAGE:
+        raise f.error(p, 'the emulated Quanser rig needs actuator.model = "voltage"')
+    limits = {}
+    for k in ("roll_limit_deg", "pitch_limit_deg"):
+        x = f.number(f"{p}.{k}", t[k])
+        if not 0.0 < x < 90.0:
+            raise f.error(f"{p}.{k}", f"must be in (0, 90) deg (got {x})")
+        limits[k] = math.radians(x)
+    pair = {}
+    for k in ("spring_stiffness_Nm_per_rad", "spring_damping_Nms_per_rad"):
+        v = t[k]
+        if not isinstance(v, list) or len(v) != 2:
+            raise f.error(f"{p}.{k}", f"must be [roll, pitch], 2 numbers (got {_describe(v)})")
+        pair[k] = tuple(
+            f.nonnegative(f"{p}.{k}[{i}]", f.number(f"{p}.{k}[{i}]", x)) for i, x in enumerate(v)
+        )
+    friction = f.vec3(f"{p}.friction_Nms_per_rad", t["friction_Nms_per_rad"])
+    for i, x in enumerate(friction):
+        f.nonnegative(f"{p}.friction_Nms_per_rad[{i}]", x)
+    ints = {}
+    for k in ("encoder_counts_per_rev", "glitch_size_counts"):
+        v = t[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise f.error(f"{p}.{k}", f"must be an integer >= 1 (got {_describe(v)})")
+        ints[k] = v
+    rate = f.positive(
+        f"{p}.measurement_rate_hz", f.number(f"{p}.measurement_rate_hz", t["measurement_rate_hz"])
+    )
+    glitches = f.nonnegative(
+        f"{p}.glitch_rate_per_s", f.number(f"{p}.glitch_rate_per_s", t["glitch_rate_per_s"])
+    )
+    if glitches > rate:
+        raise f.error(
+            f"{p}.glitch_rate_per_s", f"must be <= measurement_rate_hz (got {glitches} > {rate})"
+        )
+    return RigParams(
+        roll_limit_rad=limits["roll_limit_deg"],
+        pitch_limit_rad=limits["pitch_limit_deg"],
+        spring_stiffness_Nm_per_rad=pair["spring_stiffness_Nm_per_rad"],  # type: ignore[arg-type]
+        spring_damping_Nms_per_rad=pair["spring_damping_Nms_per_rad"],  # type: ignore[arg-type]
+        friction_Nms_per_rad=friction,
+        encoder_counts_per_rev=ints["encoder_counts_per_rev"],
+        glitch_rate_per_s=glitches,
+        glitch_size_counts=ints["glitch_size_counts"],
+        measurement_rate_hz=rate,
+    )
 
 
 # --------------------------------------------------------------------------- gains

@@ -69,6 +69,9 @@ from __future__ import annotations
 import cmath
 import math
 
+from mavctl.config import Airframe, RateSource
+from mavctl.params import ParamsError
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
@@ -192,3 +195,26 @@ class RateEstimator:
         s2[2] = b2 * u2 - a2 * y2
         self._est = (y0, y1, y2)
         return self._est
+
+
+def rate_estimator_for(airframe: Airframe, sample_period_s: float) -> RateEstimator:
+    """The rate estimator the airframe file's ``[sensors]`` table asks for, at the control
+    period sample_period_s [s].
+
+    With ``rate_source = "attitude"`` (no rate sensor) it is used on every sample and its
+    cut-off must lie below the Nyquist frequency of the control rate (ParamsError naming the
+    setting otherwise). With ``"gyro"`` it only fills in samples whose rate is missing
+    (NaN); there the cut-off is capped at a quarter of the control rate so that any loop
+    rate works.
+    """
+    s = airframe.sensors
+    nyquist_hz = 0.5 / sample_period_s
+    cutoff = s.rate_filter_cutoff_hz
+    if s.rate_source is RateSource.ATTITUDE and not cutoff < nyquist_hz:
+        raise ParamsError(
+            f"{airframe.source or airframe.name}: sensors.rate_filter_cutoff_hz = {cutoff:g} Hz "
+            f"must be below half the attitude rate ({nyquist_hz:g} Hz)"
+        )
+    if s.rate_source is RateSource.GYRO:
+        cutoff = min(cutoff, 0.5 * nyquist_hz)
+    return RateEstimator(sample_period_s, cutoff, s.rate_filter_damping)

@@ -31,10 +31,10 @@ import signal
 import time
 from dataclasses import replace
 
-from mavctl.config import Airframe, Gains
+from mavctl.config import Airframe, Gains, RateSource
 from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
-from mavctl.rate_estimator import RateEstimator
+from mavctl.rate_estimator import rate_estimator_for
 from mavctl.state import VehicleState
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
@@ -89,9 +89,11 @@ class ControllerService:
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.autopilot.set_state_rate(gcs_rate_hz)
         self.assembler = StateAssembler(home)
-        # used when the vehicle reports no angular rate (NaN fields, e.g. an encoder rig);
-        # designed for the control period, as Quanser's 500 Hz lab controllers do
-        self.rate_estimator = RateEstimator(self.period_s)
+        # the airframe's [sensors]: always (no rate sensor, an encoder rig) or only for
+        # samples without a rate (NaN fields); designed for the control period, as Quanser's
+        # 500 Hz lab controllers do
+        self.rate_estimator = rate_estimator_for(airframe, self.period_s)
+        self.rates_from_attitude = airframe.sensors.rate_source is RateSource.ATTITUDE
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
@@ -177,7 +179,7 @@ class ControllerService:
             state = self.assembler.feed(msg)
             if state is None:
                 continue
-            if not self.assembler.rates_measured:  # no rate sensor: estimate from attitude
+            if self.rates_from_attitude or not self.assembler.rates_measured:
                 state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
             self.state = state
             self._state_wall = time.monotonic()
@@ -228,7 +230,13 @@ class ControllerService:
         if name.startswith("LOOP_") and self.autopilot.armed:
             raise ParamRejected("disarm first")
         if name.startswith(("ATT_", "POS_", "LOOP_")):
-            self.ctl = FlightController(self.airframe, self.params.gains, self.law)
+            ctl = FlightController(self.airframe, self.params.gains, self.law)
+            if ctl.attitude_period_s != self.period_s:
+                try:
+                    self.rate_estimator = rate_estimator_for(self.airframe, ctl.attitude_period_s)
+                except ValueError as exc:
+                    raise ParamRejected(str(exc)) from None
+            self.ctl = ctl
             self.ctl.reset(self._f_last)
             self.period_s = self.ctl.attitude_period_s
             self.stats.period_s = self.period_s

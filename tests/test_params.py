@@ -535,3 +535,103 @@ def test_directory_is_not_a_file(tmp_path: Path):
 
 def test_params_error_is_a_value_error():
     assert issubclass(ParamsError, ValueError)
+
+
+# --------------------------------------------------------------------------- [sensors], [rig]
+
+HOVER_BASE = tomllib.loads((PARAMS_DIR / "airframes" / "quanser_hover.toml").read_text())
+
+
+def test_quanser_hover_declares_no_rate_sensor_and_the_rig():
+    from mavctl.config import RateSource, RigParams
+
+    a = airframe("quanser_hover")
+    assert a.sensors.rate_source is RateSource.ATTITUDE
+    assert (a.sensors.rate_filter_cutoff_hz, a.sensors.rate_filter_damping) == (20.0, 0.6)
+    assert a.rig is not None
+    assert a.rig.encoder_counts_per_rev == 8192 and a.rig.measurement_rate_hz == 500.0
+    assert a.rig.roll_limit_rad == pytest.approx(math.radians(30.0))
+    assert a.rig == RigParams()  # the file states the documented defaults
+
+
+def test_sensors_and_rig_are_optional():
+    from mavctl.config import RateSource
+
+    a = airframe("quad_x")
+    assert a.sensors.rate_source is RateSource.GYRO and a.rig is None
+
+
+BAD_HOVERS = {
+    "bad rate source": (
+        _set("sensors", "rate_source", "imu"),
+        "sensors.rate_source",
+        'must be "gyro" or "attitude"',
+    ),
+    "zero cut-off": (
+        _set("sensors", "rate_filter_cutoff_hz", 0.0),
+        "sensors.rate_filter_cutoff_hz",
+        r"must be > 0",
+    ),
+    "missing sensors key": (
+        _delete("sensors", "rate_filter_damping"),
+        "sensors.rate_filter_damping",
+        "missing key",
+    ),
+    "rig typo": (
+        _rename("rig", "glitch_rate_per_s", "glitch_rate"),
+        "rig.glitch_rate",
+        r"unknown key .*did you mean 'glitch_rate_per_s'",
+    ),
+    "stop at 90 deg": (
+        _set("rig", "pitch_limit_deg", 90.0),
+        "rig.pitch_limit_deg",
+        r"must be in \(0, 90\) deg",
+    ),
+    "spring with three values": (
+        _set("rig", "spring_stiffness_Nm_per_rad", [0.1, 0.1, 0.1]),
+        "rig.spring_stiffness_Nm_per_rad",
+        r"must be \[roll, pitch\]",
+    ),
+    "negative friction": (
+        _set("rig", "friction_Nms_per_rad", [0.0, -1.0, 0.0]),
+        "rig.friction_Nms_per_rad[1]",
+        "must be >= 0",
+    ),
+    "fractional encoder": (
+        _set("rig", "encoder_counts_per_rev", 8192.5),
+        "rig.encoder_counts_per_rev",
+        "must be an integer >= 1",
+    ),
+    "glitches faster than samples": (
+        _set("rig", "glitch_rate_per_s", 600.0),
+        "rig.glitch_rate_per_s",
+        r"must be <= measurement_rate_hz",
+    ),
+    "rig on a speed-model airframe": (
+        _set("actuator", "model", "speed"),
+        "rig",
+        'the emulated Quanser rig needs actuator.model = "voltage"',
+    ),
+}
+
+
+@pytest.mark.parametrize(("mutate", "key", "rule"), list(BAD_HOVERS.values()), ids=list(BAD_HOVERS))
+def test_bad_sensors_or_rig_is_rejected(tmp_path: Path, mutate, key: str, rule: str):
+    path = write_variant(tmp_path, HOVER_BASE, mutate)
+    with pytest.raises(ParamsError, match=expect(key, rule)):
+        load_airframe(path)
+
+
+def test_rate_estimator_for_follows_the_airframe(tmp_path: Path):
+    from mavctl.rate_estimator import rate_estimator_for
+
+    hover = airframe("quanser_hover")
+    est = rate_estimator_for(hover, 1.0 / 500.0)
+    assert (est.cutoff_hz, est.damping, est.sample_period_s) == (20.0, 0.6, 0.002)
+    # no rate sensor: a cut-off above the control rate's Nyquist frequency is an error ...
+    with pytest.raises(ParamsError, match=r"rate_filter_cutoff_hz = 20 Hz must be below half"):
+        rate_estimator_for(hover, 1.0 / 30.0)
+    # ... a gyro vehicle only fills in missing samples: the cut-off is capped instead
+    quad = airframe("quad_x")
+    assert rate_estimator_for(quad, 1.0 / 1000.0).cutoff_hz == 20.0
+    assert rate_estimator_for(quad, 1.0 / 40.0).cutoff_hz == pytest.approx(10.0)
