@@ -1,10 +1,18 @@
 """The `mavctl` command line.
 
-    mavctl simulate --scenario attitude-step|position-step|flight [options]
+    mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
 stdout) writes the metrics, --plot FILE.png the time histories and phase planes, --csv FILE
 the time histories. --law both runs FNTSMC and NTSMC on the same seed and overlays them.
+
+hil-waypoints is the paper's HIL experiment (Sec. IV-B, Figs. 6-8, mavctl.hil) on the
+emulated Quanser 3-DOF Hover rig: airframe quanser_hover and gains hil by default (the
+airframe must have voltage actuators), --seed seeds the encoder glitches, --duration
+defaults to the whole mission (75 s). --json writes {"fntsmc": metrics, "ntsmc": metrics,
+"claims": paper claims} (only the laws run; "claims" is null unless both ran); --plot
+DIR/NAME.png writes the three figures DIR/NAME_fig6_hil_position.png,
+DIR/NAME_fig7_hil_attitude.png, DIR/NAME_fig8_hil_inputs.png; --csv the HIL records.
 """
 
 from __future__ import annotations
@@ -21,7 +29,14 @@ from mavctl.params import ParamsError, load_airframe, load_gains, resolve_params
 DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
 DEFAULT_HOME = "-23.2123,-45.8739,610.0"  # ITA, Sao Jose dos Campos (the paper's lab)
-DEFAULT_GAINS = {"attitude-step": "numerical", "position-step": "numerical", "flight": "flight"}
+DEFAULT_GAINS = {
+    "attitude-step": "numerical",
+    "position-step": "numerical",
+    "flight": "flight",
+    "hil-waypoints": "hil",
+}
+DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
+HIL_SCENARIO = "hil-waypoints"
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -29,27 +44,36 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run a closed-loop scenario in-process")
     sim.add_argument(
-        "--scenario", required=True, choices=["attitude-step", "position-step", "flight"]
+        "--scenario",
+        required=True,
+        choices=["attitude-step", "position-step", "flight", HIL_SCENARIO],
     )
     sim.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc", "both"])
     sim.add_argument(
         "--airframe",
-        default="quad_x",
-        help="airframe file or name in params/airframes (default quad_x)",
+        default=None,
+        help="airframe file or name in params/airframes (default quanser_hover for "
+        "hil-waypoints, quad_x for the others)",
     )
     sim.add_argument(
         "--gains",
         default=None,
         help="gains file or name in params/gains (default: numerical for the "
-        "design-model steps, flight for the 6-DOF flight)",
+        "design-model steps, flight for the 6-DOF flight, hil for hil-waypoints)",
     )
-    sim.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    sim.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="disturbance seed; for hil-waypoints the encoder-glitch seed (default 0)",
+    )
     sim.add_argument(
         "--duration",
         type=float,
         default=None,
         metavar="S",
-        help="seconds to simulate (default 10 s for steps, whole path for flight)",
+        help="seconds to simulate (default 10 s for steps, whole path for flight and "
+        "hil-waypoints)",
     )
     sim.add_argument("--json", metavar="FILE", help="write metrics as JSON (- for stdout)")
     sim.add_argument("--plot", metavar="FILE.png", help="write time histories + phase planes")
@@ -135,11 +159,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def _run(args: argparse.Namespace) -> list:
     from mavctl import scenarios
 
-    airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
-    gains = load_gains(resolve_params_path(args.gains or DEFAULT_GAINS[args.scenario], "gains"))
-    laws = ["fntsmc", "ntsmc"] if args.law == "both" else [args.law]
-    if args.duration is not None and not args.duration > 0:
-        raise ParamsError(f"--duration: must be > 0 s (got {args.duration})")
+    airframe, gains, laws = _load_simulate_inputs(args)
     results = []
     for law in laws:
         if args.scenario == "attitude-step":
@@ -159,6 +179,110 @@ def _run(args: argparse.Namespace) -> list:
             res = scenarios.flight(airframe, gains, law, args.seed, args.duration)
         results.append(res)
     return results
+
+
+def _load_simulate_inputs(args: argparse.Namespace) -> tuple:
+    """(airframe, gains, laws) of `mavctl simulate`, with the per-scenario defaults."""
+    name = args.airframe or DEFAULT_AIRFRAME.get(args.scenario, "quad_x")
+    airframe = load_airframe(resolve_params_path(name, "airframes"))
+    gains = load_gains(resolve_params_path(args.gains or DEFAULT_GAINS[args.scenario], "gains"))
+    laws = ["fntsmc", "ntsmc"] if args.law == "both" else [args.law]
+    if args.duration is not None and not args.duration > 0:
+        raise ParamsError(f"--duration: must be > 0 s (got {args.duration})")
+    return airframe, gains, laws
+
+
+def _run_hil(args: argparse.Namespace) -> list:
+    """The hil-waypoints scenario: one mavctl.hil.HilRecord per law."""
+    from mavctl import hil
+
+    airframe, gains, laws = _load_simulate_inputs(args)
+    try:
+        hil.require_rig_airframe(airframe)
+    except ValueError as exc:
+        raise ParamsError(f"--airframe {airframe.source or airframe.name}: {exc}") from None
+    return [hil.fly_hil_in_process(airframe, gains, law, args.seed, args.duration) for law in laws]
+
+
+def _fmt_opt(x: float | None, fmt: str, none: str = "n/a") -> str:
+    return none if x is None else format(x, fmt)
+
+
+def _hil_summary_line(m: dict) -> str:
+    """One line: peaks per waypoint [deg], settling times [s], RMS torque, final error."""
+    wps = m["waypoints"].items()
+    peaks = ", ".join(
+        f"{n} {_fmt_opt(w['peak_roll_deg'], '.2f')}/{_fmt_opt(w['peak_pitch_deg'], '.2f')}"
+        for n, w in wps
+    )
+    settle = ", ".join(
+        f"{n} {_fmt_opt(w['settling_time_s'], '.2f', 'not settled' if w['reached'] else 'n/a')}"
+        for n, w in wps
+    )
+    return (
+        f"{HIL_SCENARIO} {m['law']}: peak roll/pitch [deg] {peaks}; "
+        f"settling (band {m['settling_band_m']:g} m) [s] {settle}; "
+        f"rms Tbar_xy {m['rms_Tbar_xy_Nm']:.4g} N m, rms |Fbar| {m['rms_Fbar_N']:.4g} N; "
+        f"final |r - w3| {m['final_distance_to_w3_m']:.4g} m"
+    )
+
+
+def _write_hil_csv(records, path: str) -> None:
+    """law, t_s, r_G, rbar_G [m], rig roll/pitch/yaw [rad], Tbar_B [N m], |Fbar| [N]."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            ["law", "t_s"]
+            + [f"{name}_{a}_m" for name in ("r", "rbar") for a in "xyz"]
+            + ["roll_rad", "pitch_rad", "yaw_rad"]
+            + [f"Tbar_{a}_Nm" for a in "xyz"]
+            + ["Fbar_N"]
+        )
+        for rec in records:
+            for k in range(len(rec.t_s)):
+                w.writerow(
+                    [rec.law, f"{rec.t_s[k]:.6f}"]
+                    + [
+                        f"{v:.9g}"
+                        for arr in (rec.r_G, rec.rbar_G, rec.euler_rad, rec.Tbar_B)
+                        for v in arr[k]
+                    ]
+                    + [f"{rec.Fbar_N[k]:.9g}"]
+                )
+
+
+def _write_json(payload, dest: str) -> None:
+    text = json.dumps(payload, indent=2)
+    if dest == "-":
+        print(text)
+    else:
+        Path(dest).parent.mkdir(parents=True, exist_ok=True)
+        Path(dest).write_text(text + "\n")
+
+
+def _simulate_hil(args: argparse.Namespace) -> int:
+    from mavctl import hil
+
+    try:
+        records = _run_hil(args)
+    except ParamsError as exc:
+        print(f"mavctl: error: {exc}", file=sys.stderr)
+        return 2
+    metrics = {rec.law: hil.hil_metrics(rec) for rec in records}
+    for m in metrics.values():
+        print(_hil_summary_line(m), file=sys.stderr if args.json == "-" else sys.stdout)
+    if args.json:
+        claims = hil.paper_claims(metrics) if len(metrics) == 2 else None
+        _write_json({**metrics, "claims": claims}, args.json)
+    if args.plot:
+        from mavctl.plots import plot_hil_figures
+
+        plot = Path(args.plot)
+        plot_hil_figures(records, plot.parent, prefix=f"{plot.stem}_")
+    if args.csv:
+        _write_hil_csv(records, args.csv)
+    return 0
 
 
 def _write_csv(results, path: str) -> None:
@@ -274,6 +398,8 @@ def main(argv: list[str] | None = None) -> int:
         except ParamsError as exc:
             print(f"mavctl: error: {exc}", file=sys.stderr)
             return 2
+    if args.scenario == HIL_SCENARIO:
+        return _simulate_hil(args)
     try:
         results = _run(args)
     except ParamsError as exc:
@@ -295,13 +421,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr if args.json == "-" else sys.stdout,
         )
     if args.json:
-        payload = summaries[0] if len(summaries) == 1 else summaries
-        text = json.dumps(payload, indent=2)
-        if args.json == "-":
-            print(text)
-        else:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(text + "\n")
+        _write_json(summaries[0] if len(summaries) == 1 else summaries, args.json)
     if args.plot:
         from mavctl.plots import plot_results
 

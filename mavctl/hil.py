@@ -17,7 +17,8 @@ one process, with the body rate estimated from the encoder attitude (mavctl.rate
 as the real rig has no rate sensor. Another producer (a two-process MAVLink run) may build
 a HilRecord from logged data: a HilRecord is a plain container.
 
-Metrics (`hil_metrics`), all from the recorded time histories; t_i = waypoint_times_s[i]:
+Metrics (`hil_metrics`), all from the recorded time histories; t_i = waypoint_times_s[i];
+the metrics of a waypoint the run does not reach (t_end < t_i) are None:
 - peaks: max |roll|, |pitch| over the window [t_i - PEAK_WINDOW_S[0], t_i + PEAK_WINDOW_S[1]]
   (clipped to the run) around the command's arrival at w_i; Fig. 7's "peaks of less than
   5 degrees" at the waypoints.
@@ -175,9 +176,9 @@ def hil_metrics(rec: HilRecord) -> dict:
         prev = tw[i - 1] if i > 0 else 0.0
         nxt = tw[i + 1] if i + 1 < len(tw) else math.inf
         lo, hi = ti - PEAK_WINDOW_S[0], ti + PEAK_WINDOW_S[1]
-        osc_r = oscillation_deg(t, roll, 0.5 * (prev + ti), ti)
-        osc_p = oscillation_deg(t, pitch, 0.5 * (prev + ti), ti)
         reached = t_end >= ti
+        osc_r = oscillation_deg(t, roll, 0.5 * (prev + ti), ti) if reached else None
+        osc_p = oscillation_deg(t, pitch, 0.5 * (prev + ti), ti) if reached else None
         waypoints[name] = {
             "t_s": ti,
             "reached": bool(reached),
