@@ -1,8 +1,9 @@
-"""Regenerate the paper's Figs. 3 and 4: FNTSMC against NTSMC on the same disturbance seed.
+"""Regenerate the paper's Figs. 3-4 and 6-8: FNTSMC against NTSMC on the same seed.
 
 Usage::
 
     PYTHONPATH=. python scripts/paper_figures.py OUTDIR [--seed N] [--duration S]
+                                                 [--hil-duration S]
 
 Writes
 
@@ -12,13 +13,24 @@ Writes
                                     params/airframes/quad_x.toml;
     OUTDIR/fig4_position_step.png   Fig. 4: the position law (54) on its design model,
                                     step to (1, 1, 1) m, same gains, m and g of quad_x;
+    OUTDIR/fig6_hil_position.png    Figs. 6-8: the HIL experiment (Sec. IV-B) in-process
+    OUTDIR/fig7_hil_attitude.png    on the emulated Quanser 3-DOF Hover
+    OUTDIR/fig8_hil_inputs.png      (params/airframes/quanser_hover.toml, gains
+                                    params/gains/hil.toml): the waypoint mission
+                                    w0 -> w1 -> w2 -> w3 at 0.5 m/s, then a hold
+                                    (mavctl.hil), position, rig roll/pitch, torque and
+                                    force commands; --seed seeds the encoder glitches,
+                                    --hil-duration shortens the 75 s mission;
     OUTDIR/summary.json             both laws' summaries (ScenarioResult.summary()) for
-                                    both figures, with the FNTSMC/NTSMC settling-time ratio;
+                                    Figs. 3-4, with the FNTSMC/NTSMC settling-time ratio,
+                                    and under "hil" both laws' mavctl.hil.hil_metrics and
+                                    the paper's claims (mavctl.hil.paper_claims);
 
-and prints the settling times of both laws for both figures. The scenarios are
-mavctl.scenarios.attitude_step and position_step (disturbances uniform inside the paper's
-bounds, redrawn every control period from --seed, the same sequence for both laws); the
-figures are drawn by mavctl.plots.plot_results.
+and prints the settling times of both laws for Figs. 3-4 and the HIL peaks, settling
+times, RMS torques and claims. The scenarios of Figs. 3-4 are mavctl.scenarios.attitude_step
+and position_step (disturbances uniform inside the paper's bounds, redrawn every control
+period from --seed, the same sequence for both laws); the figures are drawn by
+mavctl.plots.plot_results and plot_hil_figures.
 """
 
 from __future__ import annotations
@@ -31,6 +43,8 @@ from pathlib import Path
 
 GAINS = "numerical"
 AIRFRAME = "quad_x"
+HIL_GAINS = "hil"
+HIL_AIRFRAME = "quanser_hover"
 FIGURES = (
     ("fig3_attitude_step", "Fig. 3, attitude step"),
     ("fig4_position_step", "Fig. 4, position step"),
@@ -48,8 +62,43 @@ def _fmt(t: float | None) -> str:
     return "not settled" if t is None else f"{t:.3f} s"
 
 
-def run(outdir: Path, seed: int = 0, duration_s: float = 10.0) -> dict:
-    """Run both scenarios for both laws, write the figures and summary.json; return it."""
+def _deg(a: float | None) -> str:
+    return "n/a" if a is None else f"{a:.2f} deg"
+
+
+def run_hil(outdir: Path, seed: int = 0, duration_s: float | None = None) -> dict:
+    """Figs. 6-8: the HIL mission for both laws; write the figures, return the summary entry."""
+    from mavctl.hil import fly_hil_in_process, hil_metrics, paper_claims
+    from mavctl.params import load_airframe, load_gains, resolve_params_path
+    from mavctl.plots import plot_hil_figures
+
+    gains_path = resolve_params_path(HIL_GAINS, "gains")
+    airframe_path = resolve_params_path(HIL_AIRFRAME, "airframes")
+    gains = load_gains(gains_path)
+    airframe = load_airframe(airframe_path)
+    records = [
+        fly_hil_in_process(airframe, gains, law, seed, duration_s) for law in ("fntsmc", "ntsmc")
+    ]
+    pngs = plot_hil_figures(records, outdir)
+    metrics = {rec.law: hil_metrics(rec) for rec in records}
+    return {
+        "figures": [p.name for p in pngs],
+        "seed": seed,
+        "gains": str(gains_path),
+        "airframe": str(airframe_path),
+        **metrics,
+        "claims": paper_claims(metrics),
+    }
+
+
+def run(
+    outdir: Path, seed: int = 0, duration_s: float = 10.0, hil_duration_s: float | None = None
+) -> dict:
+    """Run every scenario for both laws, write the figures and summary.json; return it.
+
+    duration_s: Figs. 3-4's step runs [s]; hil_duration_s: Figs. 6-8's HIL run [s]
+    (None: the whole mission).
+    """
     from mavctl.controller import Law
     from mavctl.params import load_airframe, load_gains, resolve_params_path
     from mavctl.plots import plot_results
@@ -86,6 +135,7 @@ def run(outdir: Path, seed: int = 0, duration_s: float = 10.0) -> dict:
             entry[Law.FNTSMC.value]["settling_time_s"], entry[Law.NTSMC.value]["settling_time_s"]
         )
         summary[key] = entry
+    summary["hil"] = run_hil(outdir, seed, hil_duration_s)
     (outdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -104,22 +154,48 @@ def report(summary: dict) -> str:
             f"{title} (band {band:g}): settling FNTSMC {_fmt(t_f)}, NTSMC {_fmt(t_n)}, "
             f"FNTSMC/NTSMC {ratio_text}  -> {entry['figure']}"
         )
+    hil = summary["hil"]
+    for law in ("fntsmc", "ntsmc"):
+        m = hil[law]
+        peaks = ", ".join(
+            f"{name} {_deg(w['peak_roll_deg'])}/{_deg(w['peak_pitch_deg'])}"
+            for name, w in m["waypoints"].items()
+        )
+        settle = ", ".join(
+            f"{name} {_fmt(w['settling_time_s'])}" for name, w in m["waypoints"].items()
+        )
+        lines.append(
+            f"Figs. 6-8, HIL {law.upper()} ({m['duration_s']:g} s): peak roll/pitch {peaks}; "
+            f"settling (band {m['settling_band_m']:g} m) {settle}; "
+            f"rms Tbar_xy {m['rms_Tbar_xy_Nm']:.4g} N m; "
+            f"final |r - w3| {m['final_distance_to_w3_m']:.3g} m"
+        )
+    claims = ", ".join(f"{name} {c['ok']}" for name, c in hil["claims"].items())
+    lines.append(f"Figs. 6-8 paper claims: {claims}  -> {', '.join(hil['figures'])}")
     return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        description="Regenerate Figs. 3-4 (FNTSMC vs NTSMC) with summary.json."
+        description="Regenerate Figs. 3-4 and 6-8 (FNTSMC vs NTSMC) with summary.json."
     )
     parser.add_argument("outdir", type=Path, help="output folder (created if missing)")
     parser.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
     parser.add_argument(
         "--duration", type=float, default=10.0, help="seconds to simulate (default 10)"
     )
+    parser.add_argument(
+        "--hil-duration",
+        type=float,
+        default=None,
+        help="seconds of the HIL mission of Figs. 6-8 (default: all of it, 75 s)",
+    )
     args = parser.parse_args(argv)
     if not args.duration > 0.0:
         parser.error(f"--duration must be > 0 (got {args.duration})")
-    summary = run(args.outdir, args.seed, args.duration)
+    if args.hil_duration is not None and not args.hil_duration > 0.0:
+        parser.error(f"--hil-duration must be > 0 (got {args.hil_duration})")
+    summary = run(args.outdir, args.seed, args.duration, args.hil_duration)
     print(report(summary))
     print(f"wrote {args.outdir / 'summary.json'}")
     return 0
