@@ -19,6 +19,7 @@ SCRIPTS = ROOT / "scripts"
 TIMEOUT_S = 600
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("fig3_attitude_step", "fig4_position_step")
+HIL_FIGURES = ("fig6_hil_position", "fig7_hil_attitude", "fig8_hil_inputs")
 
 
 def run_script(*args: str) -> subprocess.CompletedProcess:
@@ -50,7 +51,7 @@ def test_paper_figures_exits_zero(figures):
     assert proc.returncode == 0, proc.stderr
 
 
-@pytest.mark.parametrize("name", FIGURES)
+@pytest.mark.parametrize("name", FIGURES + HIL_FIGURES)
 def test_paper_figures_writes_valid_pngs(figures, name):
     _, outdir = figures
     png = outdir / f"{name}.png"
@@ -83,6 +84,31 @@ def test_paper_figures_summary_fntsmc_settles_first(figures, name):
     # the settling times are also printed
     assert f"FNTSMC {times['fntsmc']:.3f} s" in proc.stdout
     assert f"NTSMC {times['ntsmc']:.3f} s" in proc.stdout
+
+
+def test_paper_figures_summary_hil_metrics_and_claims(figures):
+    """Figs. 6-8: the whole 75 s HIL mission for both laws (--duration only sets Figs. 3-4)."""
+    proc, outdir = figures
+    hil = json.loads((outdir / "summary.json").read_text())["hil"]
+    assert hil["figures"] == [f"{name}.png" for name in HIL_FIGURES]
+    for law in ("fntsmc", "ntsmc"):
+        m = hil[law]
+        assert m["law"] == law and m["duration_s"] == pytest.approx(75.0)
+        assert set(m["waypoints"]) == {"w1", "w2", "w3"}
+        for w in m["waypoints"].values():
+            assert max(w["peak_roll_deg"], w["peak_pitch_deg"]) < 5.0
+        assert m["final_distance_to_w3_m"] < 0.1
+        assert f"HIL {law.upper()} (75 s)" in proc.stdout
+    claims = hil["claims"]
+    assert set(claims) == {
+        "peaks_below_5_deg",
+        "oscillation_about_1_deg",
+        "fntsmc_settles_faster",
+        "fntsmc_larger_torques",
+    }
+    assert all(isinstance(c["ok"], bool) for c in claims.values())
+    assert claims["peaks_below_5_deg"]["ok"]
+    assert "Figs. 6-8 paper claims:" in proc.stdout
 
 
 def test_bench_quick_prints_its_rows(bench):
