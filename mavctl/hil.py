@@ -40,17 +40,13 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mavctl.config import ActuatorModel, Airframe, Gains
+from mavctl.config import ActuatorModel, Airframe, Gains, RigParams
 from mavctl.controller import FlightController, Law
-from mavctl.rate_estimator import RateEstimator
+from mavctl.rate_estimator import RateEstimator, rate_estimator_for
 from mavctl.trajectory import Trajectory
-
-if TYPE_CHECKING:
-    from sim.quanser_rig import RigParams
 
 Vec3 = tuple[float, float, float]
 
@@ -302,8 +298,11 @@ def require_rig_airframe(airframe: Airframe) -> None:
 
 
 def _rate_estimator(airframe: Airframe, period_s: float) -> RateEstimator:
-    """The body-rate estimator of the rig (no rate sensor): the ONE place it is chosen."""
-    return RateEstimator(period_s)
+    """The body-rate estimator (the airframe's [sensors] table): the ONE place it is chosen.
+
+    The rig never measures a rate, so the estimate is used on every sample.
+    """
+    return rate_estimator_for(airframe, period_s)
 
 
 def fly_hil_in_process(
@@ -321,6 +320,8 @@ def fly_hil_in_process(
     simulated r_G, v_G) with the body rate estimated from the attitude; the record holds the
     true rig attitude and the controller's commands at each step. seed: the rig's rng
     (encoder glitches). duration_s: default the whole mission (hil_trajectory(hold_s)).
+    rig_params: the emulated rig's properties (default: the airframe's [rig] table, else
+    the RigParams defaults).
     """
     from sim.quanser_rig import QuanserRig  # sim depends on mavctl, not the reverse
 
