@@ -305,6 +305,20 @@ class QuanserRig:
         """Equal voltages with F = m g (the + layout gives zero torque): m g / (nr kf) [V]."""
         return [self._m * self._g / (self._nr * self._kf)] * self._nr
 
+    def accelerations(self) -> tuple[Vec3, Vec3]:
+        """(vdot_G [m/s^2], Omegadot_B [rad/s^2]) now, as Multirotor.accelerations: the
+        free-flight translation (6)-(7) and the pivot dynamics with the effective voltages,
+        the disturbance of the last sub-step; the ground reaction is not included."""
+        c = self._coeffs(self._u)  # V_i = Vbar_i: the current voltages, e factor 0
+        landed, self._landed = self._landed, False
+        try:
+            d = self._rates(
+                self._x, c[0], (c[2] + self._Td[0], c[4] + self._Td[1], c[6] + self._Td[2])
+            )
+        finally:
+            self._landed = landed
+        return (d[3], d[4], d[5]), (d[10], d[11], d[12])
+
     # ------------------------------------------------------------------ measurement
 
     def measurement(self, t_s: float | None = None) -> RigMeasurement:

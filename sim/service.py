@@ -91,7 +91,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -107,6 +107,7 @@ from mavctl.frames import (
 )
 from mavctl.params import ParamsError, load_airframe, resolve_params_path
 from mavctl.so3 import attitude_matrix, matvec
+from mavctl.state import VehicleState
 from mavctl.vehicle_link import (
     Home,
     RotorCommand,
@@ -124,6 +125,7 @@ from sim.disturbances import (
     UniformDisturbance,
 )
 from sim.multirotor import Multirotor
+from sim.quanser_rig import QuanserRig
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -190,6 +192,9 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_GPS
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
+# the emulated rig: no IMU, no magnetometer, no barometer; the (simulated) position and
+# the motor outputs
+_RIG_SENSORS = mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 # HIGHRES_IMU fields_updated: acc, gyro, mag (bits 0-8), abs pressure, pressure alt, temperature
 _IMU_FIELDS = 0x1FF | 0x200 | 0x800 | 0x1000
 _INT16 = (-32768, 32767)
@@ -293,6 +298,7 @@ class SimVehicle:
         compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
         trace: TextIO | None = None,
         initial_altitude_m: float = 0.0,
+        seed: int = 0,
     ) -> None:
         """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
         (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
@@ -300,7 +306,15 @@ class SimVehicle:
         state pair's rate in real time [Hz]; home: origin of the local frame; sysid, compid:
         this vehicle's MAVLink address (used for command targeting and ACKs); trace: text
         file receiving one CSV row per physics step; initial_altitude_m: start this high
-        [m] with the rotors at hover speed (0: resting on the ground, rotors stopped).
+        [m] with the rotors at hover speed (0: resting on the ground, rotors stopped);
+        seed: the encoder-glitch generator of an emulated rig.
+
+        An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
+        bench, :class:`sim.quanser_rig.QuanserRig`: the state pair carries its encoder
+        measurement (no rate: NaN fields) sampled at the rig's measurement rate, which in
+        lockstep must be 1 / dt_s; there is no HIGHRES_IMU; disturbance None means the
+        paper's HIL force (0.01 N sine at pi rad/s). Otherwise :class:`Multirotor` (None:
+        no disturbance).
         """
         dt_us = round(dt_s * 1e6)
         if not (dt_us >= 1 and abs(dt_s * 1e6 - dt_us) < 1e-6):
@@ -325,13 +339,32 @@ class SimVehicle:
         self.mav_type = mav_type_for(self.nr)
 
         n_sub = -(-dt_us // MAX_SUBSTEP_US)  # ceil: sub-steps of at most 1 ms
-        self.multirotor = Multirotor(
-            airframe,
-            dt_s=self.dt_s / n_sub,
-            r_G=(0.0, 0.0, float(initial_altitude_m)),
-            at_hover=initial_altitude_m > 0.0,
-            disturbance=disturbance if disturbance is not None else NoDisturbance(),
-        )
+        self.rig: QuanserRig | None = None
+        self.plant: Multirotor | QuanserRig
+        if airframe.rig is not None:
+            rig = QuanserRig(
+                airframe,
+                dt_s=self.dt_s / n_sub,
+                rng=np.random.default_rng(seed),
+                disturbance=disturbance,
+            )
+            sample_us = 1e6 / airframe.rig.measurement_rate_hz
+            if lockstep and abs(dt_us - sample_us) > 1e-6:
+                raise ValueError(
+                    f"in lockstep the rig's step must be its measurement period "
+                    f"{sample_us / 1e6:g} s (got {dt_s})"
+                )
+            if initial_altitude_m > 0.0:
+                rig.reset(r_G=(0.0, 0.0, float(initial_altitude_m)), voltages=rig.hover_voltages())
+            self.rig = self.plant = rig
+        else:
+            self.plant = Multirotor(
+                airframe,
+                dt_s=self.dt_s / n_sub,
+                r_G=(0.0, 0.0, float(initial_altitude_m)),
+                at_hover=initial_altitude_m > 0.0,
+                disturbance=disturbance if disturbance is not None else NoDisturbance(),
+            )
         self._enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._g = airframe.gravity_m_s2
 
@@ -348,10 +381,20 @@ class SimVehicle:
 
         intervals = dict(_DEFAULT_INTERVALS_US)
         intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
+        self._sensors = _SENSORS
+        if self.rig is not None:  # encoders only: no IMU; the state no fresher than a sample
+            del intervals["HIGHRES_IMU"]
+            intervals["STATE"] = max(intervals["STATE"], round(sample_us))
+            self._sensors = _RIG_SENSORS
         self._defaults = intervals
         self._sched = {name: _Schedule(iv) for name, iv in intervals.items()}
 
     # ------------------------------------------------------------------ read-only state
+
+    @property
+    def multirotor(self) -> Multirotor | QuanserRig:
+        """The simulated vehicle (the same object as ``plant``)."""
+        return self.plant
 
     @property
     def t_us(self) -> int:
@@ -395,7 +438,7 @@ class SimVehicle:
     def interval_us(self, message_id: int) -> int | None:
         """Current interval [us] of the stream of a message id (-1 off), None if unknown."""
         name = STREAM_OF_MESSAGE_ID.get(message_id)
-        return None if name is None else self._sched[name].interval_us
+        return None if name not in self._sched else self._sched[name].interval_us
 
     # ------------------------------------------------------------------ entry points
 
@@ -410,6 +453,7 @@ class SimVehicle:
             cols += ["v_G_z_m_s", "q_GB_0", "q_GB_1", "q_GB_2", "q_GB_3"]
             cols += ["Omega_B_x_rad_s", "Omega_B_y_rad_s", "Omega_B_z_rad_s"]
             cols += [f"f_{i + 1}_N" for i in range(self.nr)]
+            cols += [f"u_{i + 1}" for i in range(self.nr)]
             self.trace.write(",".join(cols) + "\n")
             self._trace_row()
         return self._publish(wall_s)
@@ -535,7 +579,7 @@ class SimVehicle:
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = _message_id(msg.param1)
             name = STREAM_OF_MESSAGE_ID.get(mid) if mid is not None else None
-            if name is None:
+            if name not in self._sched:
                 return [self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
             return [self._ack(msg, mavlink.MAV_RESULT_ACCEPTED), *self._emit(name, wall_s)]
         return [self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
@@ -543,7 +587,7 @@ class SimVehicle:
     def _set_interval(self, param1: float, param2: float) -> int:
         mid = _message_id(param1)
         name = STREAM_OF_MESSAGE_ID.get(mid) if mid is not None else None
-        if name is None:
+        if name not in self._sched:
             return mavlink.MAV_RESULT_UNSUPPORTED
         if not math.isfinite(param2) or param2 != round(param2) or param2 < -1:
             return mavlink.MAV_RESULT_DENIED
@@ -558,7 +602,7 @@ class SimVehicle:
     # ------------------------------------------------------------------ physics + streams
 
     def _advance(self, wall_s: float) -> list[Message]:
-        self.multirotor.advance(self.rotor_commands, self.dt_s)
+        self.plant.advance(self.rotor_commands, self.dt_s)
         self._k += 1
         self.stats.steps = self._k
         if self.trace is not None:
@@ -566,15 +610,17 @@ class SimVehicle:
         return self._publish(wall_s)
 
     def _trace_row(self) -> None:
-        x = self.multirotor.state()
-        values = (self.t_s, *x.r_G, *x.v_G, *x.q_GB, *x.Omega_B, *self.multirotor.thrusts_N)
+        x = self.plant.state()
+        values = (self.t_s, *x.r_G, *x.v_G, *x.q_GB, *x.Omega_B, *self.plant.thrusts_N)
+        values += tuple(self.rotor_commands)
         self.trace.write(",".join(map(repr, values)) + "\n")  # repr: exact round trip
 
     def _publish(self, wall_s: float) -> list[Message]:
         t_us = self.t_us
         out: list[Message] = []
         for name in _STREAM_ORDER:
-            if self._sched[name].due(t_us):
+            sched = self._sched.get(name)  # the rig has no HIGHRES_IMU
+            if sched is not None and sched.due(t_us):
                 out += self._emit(name, wall_s)
         return out
 
@@ -582,7 +628,7 @@ class SimVehicle:
         """The message(s) of one stream at the current sim time."""
         if name == "STATE":
             box = _Outbox(self._enc)
-            send_state(box, self.t_s, self.multirotor.state())
+            send_state(box, self.t_s, self.measured_state())
             self._last_state_wall = wall_s
             return box.msgs
         if name == "HEARTBEAT":
@@ -600,6 +646,14 @@ class SimVehicle:
             c = list(self.applied_controls) + [0.0] * (32 - self.nr)
             return [self._enc.actuator_output_status_encode(self.t_us, (1 << self.nr) - 1, c)]
         raise KeyError(name)
+
+    def measured_state(self) -> VehicleState:
+        """What the vehicle reports as its state: the true state, or for an emulated rig its
+        encoder measurement (the sample of the current period; Omega_B NaN, no sensor)."""
+        if self.rig is None:
+            return self.plant.state()
+        y = self.rig.measurement(self.t_s)
+        return replace(y.as_vehicle_state(), t_s=self.t_s)
 
     def _state_messages(self, wall_s: float) -> list[Message]:
         """The state at t_k: the pair, plus HIL_STATE_QUATERNION if that stream is on."""
@@ -627,14 +681,15 @@ class SimVehicle:
         return self._enc.statustext_encode(severity, text[:50].encode())
 
     def _sys_status(self) -> Message:
-        health = _SENSORS & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if self._cut else _SENSORS
+        sensors = self._sensors
+        health = sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if self._cut else sensors
         errors = min(self.stats.malformed_in + self.stats.handler_errors, 65535)
         return self._enc.sys_status_encode(
-            _SENSORS, _SENSORS, health, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0
+            sensors, sensors, health, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0
         )
 
     def _attitude(self) -> Message:
-        x = self.multirotor.state()
+        x = self.measured_state()
         roll, pitch, yaw = euler_ned_from_quat(quat_ned_frd_from_gb(x.q_GB))
         p, q, r = vec_frd_from_flu(x.Omega_B)
         return self._enc.attitude_encode(round(self.t_us / 1000), roll, pitch, yaw, p, q, r)
@@ -642,16 +697,16 @@ class SimVehicle:
     def specific_force_frd(self) -> tuple[float, float, float]:
         """Accelerometer reading [m/s^2] in FRD: R(q_GB)^T (vdot_G + g e3), vdot_G = 0 at
         rest on the ground."""
-        x = self.multirotor.state()
-        if self.multirotor.landed:
+        x = self.plant.state()
+        if self.plant.landed:
             a = (0.0, 0.0, self._g)
         else:
-            vdot, _ = self.multirotor.accelerations()
+            vdot = self.plant.accelerations()[0]
             a = (vdot[0], vdot[1], vdot[2] + self._g)
         return vec_frd_from_flu(matvec(attitude_matrix(x.q_GB), a))
 
     def _highres_imu(self) -> Message:
-        x = self.multirotor.state()
+        x = self.plant.state()
         D = attitude_matrix(x.q_GB)
         acc = self.specific_force_frd()
         gyro = vec_frd_from_flu(x.Omega_B)
@@ -670,7 +725,7 @@ class SimVehicle:
         )
 
     def _hil_state(self) -> Message:
-        x = self.multirotor.state()
+        x = self.plant.state()
         north, east, down = vec_ned_from_g(x.r_G)
         lat, lon, alt = global_from_ned(self.home, north, east, down)
         v = vec_ned_from_g(x.v_G)
@@ -936,9 +991,10 @@ def build_parser() -> argparse.ArgumentParser:
     add("--seed", type=int, default=0, help="disturbance seed (default 0)")
     add(
         "--disturbance",
-        default="none",
-        choices=["none", "uniform", "sine"],
-        help="none; uniform in the bounds (3), (8), redrawn every --dt; sine on the force",
+        default="auto",
+        choices=["auto", "none", "uniform", "sine"],
+        help="auto (default): sine for an emulated rig (the paper's HIL force), else none; "
+        "none; uniform in the bounds (3), (8), redrawn every --dt; sine on the force",
     )
     add("--rho-F", type=float, default=0.7, metavar="N", help="uniform force bound (0.7 N)")
     add("--rho-T", type=float, default=0.05, metavar="NM", help="uniform torque bound (0.05)")
@@ -953,9 +1009,10 @@ def build_parser() -> argparse.ArgumentParser:
     add(
         "--dt",
         type=float,
-        default=0.001,
+        default=None,
         metavar="S",
-        help="physics/lockstep step (default 0.001; lockstep: whole ms)",
+        help="physics/lockstep step (default 0.001, or an emulated rig's measurement period, "
+        "0.002 for quanser_hover; lockstep: whole ms)",
     )
     add("--lockstep", action="store_true", help="advance one step per matching command")
     add(
@@ -968,9 +1025,10 @@ def build_parser() -> argparse.ArgumentParser:
     add(
         "--state-rate",
         type=float,
-        default=250.0,
+        default=None,
         metavar="HZ",
-        help="real time: rate of the ATTITUDE_QUATERNION + LOCAL_POSITION_NED pair (250)",
+        help="real time: rate of the ATTITUDE_QUATERNION + LOCAL_POSITION_NED pair (default "
+        "250, or an emulated rig's measurement rate)",
     )
     add(
         "--home",
@@ -978,7 +1036,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LAT,LON,ALT",
         help="origin of the local frame [deg, deg, m AMSL] (default %(default)s)",
     )
-    add("--trace-csv", metavar="FILE", help="write the state and rotor thrusts every step")
+    add(
+        "--trace-csv",
+        metavar="FILE",
+        help="write the true state, rotor thrusts and rotor commands every step",
+    )
     add("--duration", type=float, default=None, metavar="S", help="stop after this sim time")
     add("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     add(
@@ -1016,7 +1078,8 @@ def _check(args: argparse.Namespace) -> None:
     if not math.isfinite(args.sine_omega):
         raise _UsageError(f"--sine-omega: must be finite (got {args.sine_omega})")
     finite("--command-timeout", args.command_timeout, strict=True)
-    finite("--state-rate", args.state_rate, strict=True)
+    if args.state_rate is not None:
+        finite("--state-rate", args.state_rate, strict=True)
     if args.duration is not None:
         finite("--duration", args.duration, strict=True)
     if args.seed < 0:
@@ -1025,6 +1088,8 @@ def _check(args: argparse.Namespace) -> None:
         raise _UsageError(f"--sysid: must be in 1..255 (got {args.sysid})")
     if not 1 <= args.compid <= 255:
         raise _UsageError(f"--compid: must be in 1..255 (got {args.compid})")
+    if args.dt is None:
+        return
     dt_us = args.dt * 1e6
     if not (math.isfinite(dt_us) and 1 <= dt_us <= 100_000 and abs(dt_us - round(dt_us)) < 1e-6):
         raise _UsageError(f"--dt: must be a whole number of us in [1e-6, 0.1] s (got {args.dt})")
@@ -1032,7 +1097,9 @@ def _check(args: argparse.Namespace) -> None:
         raise _UsageError(f"--dt: in lockstep must be a whole number of ms (got {args.dt})")
 
 
-def _disturbance(args: argparse.Namespace) -> Disturbance:
+def _disturbance(args: argparse.Namespace, airframe: Airframe) -> Disturbance:
+    if args.disturbance == "auto":
+        args.disturbance = "sine" if airframe.rig is not None else "none"
     if args.disturbance == "uniform":
         rng = np.random.default_rng(args.seed)
         return UniformDisturbance(args.rho_F, args.rho_T, rng, hold_s=round(args.dt * 1e6) * 1e-6)
@@ -1050,6 +1117,12 @@ def main(argv: list[str] | None = None) -> int:
         _check(args)
         home = _parse_home(args.home)
         airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
+        rig = airframe.rig
+        if args.dt is None:
+            args.dt = 1.0 / rig.measurement_rate_hz if rig is not None else 0.001
+            _check(args)
+        if args.state_rate is None:
+            args.state_rate = rig.measurement_rate_hz if rig is not None else 250.0
     except (ParamsError, _UsageError) as exc:
         print(f"mavctl sim: error: {exc}", file=sys.stderr)
         return 2
@@ -1069,18 +1142,26 @@ def main(argv: list[str] | None = None) -> int:
             trace.close()
         return 2
 
-    vehicle = SimVehicle(
-        airframe,
-        dt_s=args.dt,
-        lockstep=args.lockstep,
-        disturbance=_disturbance(args),
-        command_timeout_s=args.command_timeout,
-        state_rate_hz=args.state_rate,
-        home=home,
-        sysid=args.sysid,
-        compid=args.compid,
-        trace=trace,
-    )
+    try:
+        vehicle = SimVehicle(
+            airframe,
+            dt_s=args.dt,
+            lockstep=args.lockstep,
+            disturbance=_disturbance(args, airframe),
+            command_timeout_s=args.command_timeout,
+            state_rate_hz=args.state_rate,
+            home=home,
+            sysid=args.sysid,
+            compid=args.compid,
+            trace=trace,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        print(f"mavctl sim: error: {exc}", file=sys.stderr)
+        conn.close()
+        if trace is not None:
+            trace.close()
+        return 2
     stop = [False]
 
     def on_signal(signum: int, frame: Any) -> None:

@@ -427,7 +427,8 @@ def test_lockstep_process_heartbeat_and_200_steps(tmp_path, controller_factory):
         out = stop(proc, log)
     assert "stopped at t = 0.200 s sim: 200 steps" in out
     rows = read_trace(trace)
-    assert rows[0][:2] == ["t_s", "r_G_x_m"] and len(rows[0]) == 14 + 4
+    assert rows[0][:2] == ["t_s", "r_G_x_m"] and len(rows[0]) == 14 + 4 + 4
+    assert rows[0][-4:] == ["u_1", "u_2", "u_3", "u_4"]  # the applied rotor commands
     assert len(rows) == 1 + 201 and float(rows[-1][0]) == pytest.approx(0.2)
 
 
@@ -540,5 +541,58 @@ def test_real_time_duration_stops_by_itself(tmp_path):
     out = log.read_text()
     assert "6 rotors" in out and "stopped at t = 0.200 s sim: 200 steps" in out
     rows = read_trace(trace)
-    assert len(rows) == 1 + 201 and len(rows[0]) == 14 + 6
+    assert len(rows) == 1 + 201 and len(rows[0]) == 14 + 6 + 6
     assert all(float(r[3]) == 0.0 for r in rows[1:])  # disarmed: resting on the ground
+
+
+# --------------------------------------------------------------------------- the emulated rig
+
+HOVER = load_airframe(resolve_params_path("quanser_hover", "airframes"))
+
+
+def _rig_state(msgs):
+    """(ZYX roll, pitch, yaw of q_GB [rad], the FRD rates, t_ms) of the state pair."""
+    from mavctl.frames import quat_ned_frd_from_gb
+    from sim.quanser_rig import euler_zyx_from_quat
+
+    aq = of_type(msgs, "ATTITUDE_QUATERNION")[0]
+    q_ned = (aq.q1, aq.q2, aq.q3, aq.q4)
+    q_gb = quat_ned_frd_from_gb(q_ned)  # the map is its own inverse (T q T)
+    return euler_zyx_from_quat(q_gb), (aq.rollspeed, aq.pitchspeed, aq.yawspeed), aq.time_boot_ms
+
+
+def test_rig_vehicle_reports_encoder_angles_and_no_rate():
+    v = SimVehicle(HOVER, lockstep=True, dt_s=0.002, initial_altitude_m=2.0)
+    assert v.rig is not None and v.plant is v.rig
+    v.rig.reset(r_G=(0, 0, 2), euler_rad=(0.03, -0.02, 0.5), voltages=v.rig.hover_voltages())
+    first = v.start(0.0)
+    assert "HIGHRES_IMU" not in types(first)  # encoders only: no IMU stream
+    euler, rates, t_ms = _rig_state(first)
+    assert t_ms == 0 and all(math.isnan(w) for w in rates)  # no rate sensor: NaN fields
+    quantum = 2 * math.pi / 8192
+    for angle, true in zip(euler, (0.03, -0.02, 0.5), strict=True):
+        counts = angle / quantum
+        assert counts == pytest.approx(round(counts), abs=1e-6)  # whole encoder counts
+        assert abs(angle - true) <= quantum  # within one count (no glitch at this seed)
+    att = of_type(first, "ATTITUDE")[0]
+    assert math.isnan(att.rollspeed) and att.roll == pytest.approx(euler[0], abs=1e-6)
+    status = of_type(first, "SYS_STATUS")[0]
+    assert not status.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    ack = v.handle(command_msg(mavlink.MAV_CMD_REQUEST_MESSAGE, 105), 0.0)  # HIGHRES_IMU
+    assert ack[0].result == mavlink.MAV_RESULT_UNSUPPORTED
+    # one step of 2 ms (two 1 ms sub-steps), the next encoder sample
+    c = (0.6, 0.6, 0.6, 0.6)
+    out = v.handle(rotor_msg(0, c), 0.0)
+    assert v.t_us == 2000 and _rig_state(out)[2] == 2
+    assert v.rig.commands == pytest.approx((14.4,) * 4)  # c * 24 V: voltage commands
+
+
+def test_rig_commands_are_volts_saturated_and_the_step_is_the_sample_period():
+    v = SimVehicle(HOVER, lockstep=True, dt_s=0.002)
+    v.start(0.0)
+    v.handle(rotor_msg(0, (1.0, 0.0, 0.5, 2.0)), 0.0)  # 2.0 is clipped to 1: 24 V
+    assert v.rig.commands == pytest.approx((24.0, 0.0, 12.0, 24.0))
+    with pytest.raises(ValueError, match="measurement period 0.002 s"):
+        SimVehicle(HOVER, lockstep=True, dt_s=0.001)
+    rt = SimVehicle(HOVER, dt_s=0.001, state_rate_hz=1000.0)  # real time: state at 500 Hz
+    assert rt.interval_us(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION) == 2000
