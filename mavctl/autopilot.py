@@ -31,6 +31,7 @@ from mavctl.frames import (
     vec_frd_from_flu,
     vec_g_from_ned,
     vec_ned_from_g,
+    yaw_ned_from_heading_g,
 )
 from mavctl.mission import MissionServer
 from mavctl.navigator import Landed, Navigator, TakeoffComplete
@@ -69,6 +70,7 @@ DEFAULT_INTERVALS = {
     "VFR_HUD": 0.25,
     "ACTUATOR_OUTPUT_STATUS": 0.05,
     "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 0.05,
 }
 _WALL_CLOCK_STREAMS = ("HEARTBEAT", "SYS_STATUS")  # also sent while vehicle time stalls
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111000, 0b111000000
@@ -144,6 +146,7 @@ class Autopilot:
         self._airborne = False  # left the ground since arming
         self._nav_landed = False  # the navigator reported a touchdown
         self._armed_t = 0.0  # vehicle time of arming [s]
+        self.setpoint: Setpoint | None = None  # the position command being flown
 
     # ------------------------------------------------------------------ helpers
     def _nav_params(self):
@@ -588,7 +591,13 @@ class Autopilot:
         return out + self.missions.tick(now_wall) + self.params.tick(now_wall)
 
     def update(self, state: VehicleState | None, now_wall: float) -> tuple[Setpoint | None, list]:
-        """Mode logic for one control step: the setpoint to fly (None: disarmed)."""
+        """Mode logic for one control step: the setpoint to fly (None: disarmed); it is
+        kept as `setpoint` for the POSITION_TARGET_LOCAL_NED stream."""
+        sp, out = self._update(state, now_wall)
+        self.setpoint = sp
+        return sp, out
+
+    def _update(self, state: VehicleState | None, now_wall: float) -> tuple[Setpoint | None, list]:
         out, self._pending = self._pending, []
         if state is None:
             return None, out
@@ -842,6 +851,24 @@ class Autopilot:
             return [
                 e.actuator_output_status_encode(
                     int(round(state.t_s * 1e6)), (1 << self.nr) - 1, outs
+                )
+            ]
+        if name == "POSITION_TARGET_LOCAL_NED":
+            sp = self.setpoint
+            if sp is None:  # disarmed: no target (as PX4)
+                return []
+            return [
+                e.position_target_local_ned_encode(
+                    t_ms,
+                    A.MAV_FRAME_LOCAL_NED,
+                    _IGNORE_ACC | _IGNORE_YAW_RATE,
+                    *vec_ned_from_g(sp.r_G),
+                    *vec_ned_from_g(sp.v_G),
+                    0.0,
+                    0.0,
+                    0.0,
+                    yaw_ned_from_heading_g(sp.psi_rad),
+                    0.0,
                 )
             ]
         if name == "MISSION_CURRENT":
