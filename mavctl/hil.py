@@ -17,16 +17,17 @@ one process, with the body rate estimated from the encoder attitude (mavctl.rate
 as the real rig has no rate sensor. Another producer (a two-process MAVLink run) may build
 a HilRecord from logged data: a HilRecord is a plain container.
 
-Metrics (`hil_metrics`), all from the recorded time histories; t_i = waypoint_times_s[i];
-the metrics of a waypoint the run does not reach (t_end < t_i) are None:
+Metrics (`hil_metrics`), all from the recorded time histories. t_1, t_2, t_3 =
+waypoint_times_s, when the command reaches w1, w2, w3; t_0 = t_1 - 20 s, when it leaves w0.
+The metrics of a waypoint the run does not reach (t_end < t_i) are None.
 - peaks: max |roll|, |pitch| over the window [t_i - PEAK_WINDOW_S[0], t_i + PEAK_WINDOW_S[1]]
   (clipped to the run) around the command's arrival at w_i; Fig. 7's "peaks of less than
   5 degrees" at the waypoints.
-- oscillation between waypoints: over the second half of each leg, [t_{i-1} + (t_i -
-  t_{i-1}) / 2, t_i) (t_{-1} = 0 for the climb w0 -> w1), after the corner transient has
-  decayed: the half peak-to-peak (max - min) / 2 and the RMS about the window mean, of
-  roll and pitch. For a sine of amplitude A these are A and A / sqrt(2). Fig. 7's "small
-  amplitude (around 1 degree)".
+- oscillation between waypoints: over the second half of the leg ending at w_i,
+  [(t_{i-1} + t_i) / 2, t_i), after the corner transient has decayed: the half
+  peak-to-peak (max - min) / 2 and the RMS about the window mean, of roll and pitch. For a
+  sine of amplitude A these are A and A / sqrt(2). Fig. 7's "small amplitude (around 1
+  degree)".
 - settling after each waypoint: the time after t_i from which |r_G - rbar_G| stays inside
   SETTLING_BAND_M until the next waypoint's time (the end of the run for w3); 0 if it never
   leaves the band, None if it is outside at the window's last sample (never settles).
@@ -166,10 +167,13 @@ def hil_metrics(rec: HilRecord) -> dict:
     err = np.linalg.norm(rec.r_G - rec.rbar_G, axis=1)
     tw = [float(x) for x in rec.waypoint_times_s]
     t_end = float(t[-1])
+    # the command leaves w0 one climb (|w1 - w0| / vbar = 20 s) before reaching w1; t_s may
+    # have another origin (e.g. a logged run), so this is not assumed to be t = 0
+    t_w0 = tw[0] - math.dist(HIL_WAYPOINTS_G[0], HIL_WAYPOINTS_G[1]) / HIL_SPEED_M_S
     waypoints = {}
     for i, ti in enumerate(tw):
         name = f"w{i + 1}"
-        prev = tw[i - 1] if i > 0 else 0.0
+        prev = tw[i - 1] if i > 0 else t_w0
         nxt = tw[i + 1] if i + 1 < len(tw) else math.inf
         lo, hi = ti - PEAK_WINDOW_S[0], ti + PEAK_WINDOW_S[1]
         reached = t_end >= ti
