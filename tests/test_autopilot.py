@@ -404,3 +404,28 @@ def test_random_and_non_finite_messages_never_break_the_autopilot(seed):
     sp, _ = b.ap.update(b.state, b.wall)
     assert sp is None or all(math.isfinite(x) for x in sp.r_G + sp.v_G + (sp.psi_rad,))
     assert all(math.isfinite(x) for x in b.state.r_G)
+
+
+def test_position_target_stream_reports_the_command_in_ned():
+    b = Bench()
+
+    def targets():
+        return [
+            m
+            for m in b.ap.telemetry(b.state, b.wall, False, (0.0,) * 4, True)
+            if m.get_type() == "POSITION_TARGET_LOCAL_NED"
+        ]
+
+    b.run(0.1)
+    assert targets() == []  # disarmed: no command, no target (as PX4)
+    b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 3.0)
+    b.run(1.0)  # climbing at MPC_TKO_SPEED (1 m/s)
+    b.ap._next_due.clear()
+    (t,) = targets()
+    sp = b.ap.setpoint
+    assert t.coordinate_frame == A.MAV_FRAME_LOCAL_NED
+    assert (t.x, t.y, t.z) == pytest.approx((sp.r_G[0], -sp.r_G[1], -sp.r_G[2]), abs=1e-6)
+    assert -t.z == pytest.approx(1.0, abs=0.05) and t.vz == pytest.approx(-1.0, abs=1e-6)
+    assert t.yaw == pytest.approx(-sp.psi_rad, abs=1e-6)  # MAVLink yaw = -psi
+    assert t.type_mask & 0b111000000  # acceleration ignored
