@@ -1,5 +1,12 @@
 """The `mavctl` command line.
 
+    mavctl run       the controller process (MAVLink: vehicle link + ground-station link)
+    mavctl sim       the simulated vehicle process (sim.service; the Quanser rig emulation
+                     for an airframe with [rig])
+    mavctl demo      both processes on loopback flying a square (mavctl.demo)
+    mavctl hil       the paper's HIL experiment over MAVLink, both laws (mavctl.hil_flight)
+    mavctl simulate  in-process scenarios, below
+
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
@@ -204,29 +211,6 @@ def _run_hil(args: argparse.Namespace) -> list:
     return [hil.fly_hil_in_process(airframe, gains, law, args.seed, args.duration) for law in laws]
 
 
-def _fmt_opt(x: float | None, fmt: str, none: str = "n/a") -> str:
-    return none if x is None else format(x, fmt)
-
-
-def _hil_summary_line(m: dict) -> str:
-    """One line: peaks per waypoint [deg], settling times [s], RMS torque, final error."""
-    wps = m["waypoints"].items()
-    peaks = ", ".join(
-        f"{n} {_fmt_opt(w['peak_roll_deg'], '.2f')}/{_fmt_opt(w['peak_pitch_deg'], '.2f')}"
-        for n, w in wps
-    )
-    settle = ", ".join(
-        f"{n} {_fmt_opt(w['settling_time_s'], '.2f', 'not settled' if w['reached'] else 'n/a')}"
-        for n, w in wps
-    )
-    return (
-        f"{HIL_SCENARIO} {m['law']}: peak roll/pitch [deg] {peaks}; "
-        f"settling (band {m['settling_band_m']:g} m) [s] {settle}; "
-        f"rms Tbar_xy {m['rms_Tbar_xy_Nm']:.4g} N m, rms |Fbar| {m['rms_Fbar_N']:.4g} N; "
-        f"final |r - w3| {m['final_distance_to_w3_m']:.4g} m"
-    )
-
-
 def _write_hil_csv(records, path: str) -> None:
     """law, t_s, r_G, rbar_G [m], rig roll/pitch/yaw [rad], Tbar_B [N m], |Fbar| [N]."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -271,7 +255,10 @@ def _simulate_hil(args: argparse.Namespace) -> int:
         return 2
     metrics = {rec.law: hil.hil_metrics(rec) for rec in records}
     for m in metrics.values():
-        print(_hil_summary_line(m), file=sys.stderr if args.json == "-" else sys.stdout)
+        print(
+            f"{HIL_SCENARIO} {hil.hil_summary_line(m)}",
+            file=sys.stderr if args.json == "-" else sys.stdout,
+        )
     if args.json:
         claims = hil.paper_claims(metrics) if len(metrics) == 2 else None
         _write_json({**metrics, "claims": claims}, args.json)
@@ -391,6 +378,10 @@ def main(argv: list[str] | None = None) -> int:
         from mavctl.demo import main as demo_main
 
         return demo_main(argv[1:])
+    if argv[:1] == ["hil"]:
+        from mavctl.hil_flight import main as hil_main
+
+        return hil_main(argv[1:])
     args = _build_parser().parse_args(argv)
     if args.command == "run":
         try:

@@ -289,6 +289,29 @@ def paper_claims(metrics_by_law: Mapping[str, dict]) -> dict:
     return claims
 
 
+def _fmt_opt(x: float | None, fmt: str, none: str = "n/a") -> str:
+    return none if x is None else format(x, fmt)
+
+
+def hil_summary_line(m: dict) -> str:
+    """One line: peaks per waypoint [deg], settling times [s], RMS torque, final error."""
+    wps = m["waypoints"].items()
+    peaks = ", ".join(
+        f"{n} {_fmt_opt(w['peak_roll_deg'], '.2f')}/{_fmt_opt(w['peak_pitch_deg'], '.2f')}"
+        for n, w in wps
+    )
+    settle = ", ".join(
+        f"{n} {_fmt_opt(w['settling_time_s'], '.2f', 'not settled' if w['reached'] else 'n/a')}"
+        for n, w in wps
+    )
+    return (
+        f"{m['law']}: peak roll/pitch [deg] {peaks}; "
+        f"settling (band {m['settling_band_m']:g} m) [s] {settle}; "
+        f"rms Tbar_xy {m['rms_Tbar_xy_Nm']:.4g} N m, rms |Fbar| {m['rms_Fbar_N']:.4g} N; "
+        f"final |r - w3| {m['final_distance_to_w3_m']:.4g} m"
+    )
+
+
 # ----------------------------------------------------------------------------- the run
 
 

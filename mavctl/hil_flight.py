@@ -66,6 +66,7 @@ from mavctl.hil import (
     LAWS,
     HilRecord,
     hil_metrics,
+    hil_summary_line,
     hil_trajectory,
     paper_claims,
 )
@@ -322,7 +323,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mavctl hil: error: {exc}", file=sys.stderr)
         return 1
     for law in laws:
-        m = doc[law]
-        print(f"hil {law}: {json.dumps({k: m[k] for k in list(m)[:6]})}")
+        print(f"hil over MAVLink, {hil_summary_line(doc[law])}")
     print(f"mavctl hil: wrote {args.out}/hil.json and the figures")
     return 0
