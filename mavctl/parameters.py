@@ -698,6 +698,7 @@ class ParameterServer:
             raise ParamsError(f"{origin}: LOOP_POS_HZ: {reason}")
         self._values: list[Value] = [values[spec.name] for spec in PARAMS]
         self._running = list(self._values)  # restart-flagged values the loop runs with
+        self._service: ServiceSettings | None = None  # built from _values on demand
         self._list_period = None if list_rate_hz is None else 1.0 / list_rate_hz
         self._list_next: int | None = None  # next index of a PARAM_REQUEST_LIST stream
         self._list_t = 0.0  # when it is due [s, now_s clock]
@@ -722,8 +723,10 @@ class ParameterServer:
 
     @property
     def service(self) -> ServiceSettings:
-        """The current service settings."""
-        return _service_from(self.values())
+        """The current service settings (built once per change: read on every control step)."""
+        if self._service is None:
+            self._service = _service_from(self.values())
+        return self._service
 
     @property
     def restart_pending(self) -> tuple[str, ...]:
@@ -765,14 +768,17 @@ class ParameterServer:
         if new == old:
             return None
         self._values[index] = new
+        self._service = None
         if self.on_change is not None:
             try:
                 self.on_change(spec.name, new)
             except ParamRejected as exc:
                 self._values[index] = old
+                self._service = None
                 return str(exc) or "rejected"
             except BaseException:
                 self._values[index] = old
+                self._service = None
                 raise
         return None
 
