@@ -152,6 +152,21 @@ def _build_parser() -> argparse.ArgumentParser:
         help="where MAV_CMD_PREFLIGHT_STORAGE saves/loads the parameters "
         "(DIR/gains.toml, DIR/service.toml; default %(default)s)",
     )
+    run.add_argument(
+        "--signing-key-file",
+        metavar="FILE",
+        help="sign the GCS link (MAVLink 2 signing) with this key: 32 raw bytes, 64 hex "
+        "digits, or a passphrase (hashed as MAVProxy's `signing setup` does); unsigned or "
+        "wrongly signed packets are then dropped, RADIO_STATUS excepted (default: the key in "
+        "$MAVCTL_SIGNING_KEY if set, else signing off)",
+    )
+    run.add_argument(
+        "--gcs-sysid",
+        type=_sysids,
+        metavar="N[,N...]",
+        help="accept commands, setpoints, missions and parameter sets only from these GCS "
+        "system ids (default: any); reads and telemetry are served to all",
+    )
     run.add_argument("--tlog", metavar="FILE", help="write a .tlog of the GCS link")
     run.add_argument("--stats-json", metavar="FILE", help="write loop statistics as JSON")
     run.add_argument("--duration", type=float, metavar="S", help="stop after S s wall time")
@@ -161,6 +176,16 @@ def _build_parser() -> argparse.ArgumentParser:
         "sim", help="the simulated vehicle process (MAVLink); see mavctl sim -h", add_help=False
     )
     return parser
+
+
+def _sysids(text: str) -> frozenset[int]:
+    """argparse type of --gcs-sysid."""
+    from mavctl.security import parse_sysids
+
+    try:
+        return parse_sysids(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _run(args: argparse.Namespace) -> list:
@@ -337,8 +362,13 @@ def _run_controller(args: argparse.Namespace) -> int:
         gains = replace(gains, attitude_rate_hz=att, position_rate_hz=pos)
     from mavctl.autopilot import PARAM_ENCODING
     from mavctl.parameters import SERVICE_FILE, ParameterServer, load_service_settings
+    from mavctl.security import load_signing_key
     from mavctl.service import COMP_ID, SYS_ID
 
+    try:
+        signing_key = load_signing_key(args.signing_key_file)
+    except ValueError as exc:
+        raise ParamsError(str(exc)) from None
     service_path = Path(args.service) if args.service else SERVICE_FILE
     params = ParameterServer(
         gains, load_service_settings(service_path), SYS_ID, COMP_ID, encoding=PARAM_ENCODING
@@ -355,6 +385,8 @@ def _run_controller(args: argparse.Namespace) -> int:
         link_timeout_s=args.link_timeout,
         tlog_path=args.tlog,
         params=params,
+        signing_key=signing_key,
+        gcs_sysids=args.gcs_sysid,
     )
     store = Path(args.param_store)
     service.autopilot.storage = (store / "gains.toml", store / "service.toml")

@@ -35,6 +35,7 @@ from mavctl.config import Airframe, Gains, RateSource
 from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
 from mavctl.rate_estimator import rate_estimator_for
+from mavctl.security import GcsGuard
 from mavctl.state import VehicleState
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
@@ -68,6 +69,8 @@ class ControllerService:
         link_timeout_s: float = 0.5,
         tlog_path: str | None = None,
         params=None,
+        signing_key: bytes | None = None,
+        gcs_sysids: frozenset[int] | None = None,
     ) -> None:
         self.airframe = airframe
         self.act = airframe.actuator
@@ -112,6 +115,8 @@ class ControllerService:
         self._last_t = math.nan
         self._t_moved_wall = 0.0
         self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
+        # signing (key None: off) and the --gcs-sysid filter; counts rejections in counters
+        self.guard = GcsGuard(self.gcs, signing_key, gcs_sysids, self.autopilot.enc, self.counters)
 
     # ------------------------------------------------------------------ control
     def _control(self, state: VehicleState) -> None:
@@ -197,6 +202,10 @@ class ControllerService:
                 continue
             if msg is None:
                 return
+            rejected = self.guard.screen(msg)  # bad signature, or not from a --gcs-sysid
+            if rejected is not None:
+                self._send_gcs(rejected)
+                continue
             if msg.get_type() == "BAD_DATA":
                 self.counters["bad_msgs"] += 1
                 continue
