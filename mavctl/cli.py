@@ -8,6 +8,7 @@
     mavctl simulate  in-process scenarios, below
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
+    mavctl simulate --scenario aggressive-steps|rotor-failure [options]  (mavctl.fault_scenarios)
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
 stdout) writes the metrics, --plot FILE.png the time histories and phase planes, --csv FILE
@@ -41,9 +42,12 @@ DEFAULT_GAINS = {
     "position-step": "numerical",
     "flight": "flight",
     "hil-waypoints": "hil",
+    "aggressive-steps": "flight",
+    "rotor-failure": "flight",
 }
 DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
 HIL_SCENARIO = "hil-waypoints"
+FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.fault_scenarios
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -53,7 +57,13 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--scenario",
         required=True,
-        choices=["attitude-step", "position-step", "flight", HIL_SCENARIO],
+        choices=["attitude-step", "position-step", "flight", HIL_SCENARIO, *FAULT_SCENARIOS],
+    )
+    sim.add_argument(
+        "--governor",
+        default="both",
+        choices=["on", "off", "both"],
+        help="aggressive-steps: fly with the reference governor, without, or both (default)",
     )
     sim.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc", "both"])
     sim.add_argument(
@@ -423,6 +433,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     if args.scenario == HIL_SCENARIO:
         return _simulate_hil(args)
+    if args.scenario in FAULT_SCENARIOS:
+        from mavctl.fault_scenarios import main_simulate
+
+        try:
+            airframe, gains, laws = _load_simulate_inputs(args)
+        except ParamsError as exc:
+            print(f"mavctl: error: {exc}", file=sys.stderr)
+            return 2
+        payload = main_simulate(args.scenario, airframe, gains, laws, args, sys.stdout)
+        if args.json:
+            _write_json(payload, args.json)
+        return 0
     try:
         results = _run(args)
     except ParamsError as exc:

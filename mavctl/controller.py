@@ -17,10 +17,11 @@ from enum import StrEnum
 from typing import NamedTuple
 
 from mavctl.allocator1 import AttitudeCommand, allocate_attitude
-from mavctl.allocator2 import AllocationResult, ThrustAllocator
+from mavctl.allocator2 import AllocationResult, AllocationStatus, ThrustAllocator
 from mavctl.attitude_controller import AttitudeOutput, attitude_law
 from mavctl.config import Airframe, Gains
 from mavctl.position_controller import PositionOutput, position_law
+from mavctl.reference_governor import GovernorSettings, ReferenceGovernor
 from mavctl.so3 import attitude_matrix
 from mavctl.state import Setpoint, VehicleState
 
@@ -42,6 +43,10 @@ class ControlOutput(NamedTuple):
     allocation: AllocationResult
     position_updated: bool
     setpoint_rejected: bool
+    governed: Setpoint | None = None  # the governed setpoint PC flew (None: governor off)
+
+
+_EXACT = (AllocationStatus.OPTIMAL_UNBOUNDED, AllocationStatus.OPTIMAL_QP)
 
 
 def _finite_setpoint(sp: Setpoint) -> bool:
@@ -54,9 +59,17 @@ class FlightController:
     """The whole hierarchy for one airframe and one tuning.
 
     Call `step(state, setpoint)` once per attitude period (1 / gains.attitude_rate_hz).
+    governor: the reference governor of Remark 4 (mavctl.reference_governor) between the
+    setpoint and PC; None or GovernorSettings(enabled=False) (default): not in the loop.
     """
 
-    def __init__(self, airframe: Airframe, gains: Gains, law: Law | str = Law.FNTSMC) -> None:
+    def __init__(
+        self,
+        airframe: Airframe,
+        gains: Gains,
+        law: Law | str = Law.FNTSMC,
+        governor: GovernorSettings | None = None,
+    ) -> None:
         self.law = Law(law)
         self.airframe = airframe
         self.gains = gains.as_ntsmc() if self.law is Law.NTSMC else gains
@@ -66,6 +79,15 @@ class FlightController:
         self.attitude_period_s = 1.0 / gains.attitude_rate_hz
         self.ratio = max(1, round(gains.attitude_rate_hz / gains.position_rate_hz))
         self.allocator = ThrustAllocator(airframe, self.attitude_period_s)
+        self.governor: ReferenceGovernor | None = None
+        if governor is not None and governor.enabled:
+            self.governor = ReferenceGovernor(
+                governor,
+                airframe,
+                self.gains.position,
+                self.ratio * self.attitude_period_s,
+                self.attitude_period_s,
+            )
         self.reset()
 
     def reset(self, f_prev: tuple[float, ...] | None = None) -> None:
@@ -74,7 +96,10 @@ class FlightController:
         self._pos: PositionOutput | None = None
         self._cmd: AttitudeCommand | None = None
         self._setpoint: Setpoint | None = None
+        self._governed: Setpoint | None = None
         self.allocator.reset(f_prev)
+        if self.governor is not None:
+            self.governor.reset()
 
     def step(self, state: VehicleState, setpoint: Setpoint) -> ControlOutput:
         rejected = False
@@ -88,6 +113,8 @@ class FlightController:
         run_position = self._count % self.ratio == 0 or self._pos is None
         self._count += 1
         if run_position:
+            if self.governor is not None:  # Remark 4: RG between the command and PC
+                sp = self._governed = self.governor.update(state, sp)
             self._pos = position_law(
                 self.gains.position, self.m, self.g, state.r_G, state.v_G, sp.r_G, sp.v_G, sp.a_G
             )
@@ -97,6 +124,8 @@ class FlightController:
             self.gains.attitude, self.J, attitude_matrix(state.q_GB), cmd.Dbar, state.Omega_B
         )
         alloc = self.allocator.allocate(cmd.Fbar, att.Tbar_B)
+        if self.governor is not None:
+            self.governor.observe(alloc.status in _EXACT)
         return ControlOutput(
             f=alloc.f,
             position=self._pos,
@@ -105,4 +134,5 @@ class FlightController:
             allocation=alloc,
             position_updated=run_position,
             setpoint_rejected=rejected,
+            governed=self._governed,
         )
