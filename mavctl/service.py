@@ -31,6 +31,7 @@ import signal
 import time
 from dataclasses import replace
 
+from mavctl import fastlink
 from mavctl.config import Airframe, Gains, RateSource
 from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
@@ -98,6 +99,7 @@ class ControllerService:
         self.rate_estimator = rate_estimator_for(airframe, self.period_s)
         self.rates_from_attitude = airframe.sensors.rate_source is RateSource.ATTITUDE
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
+        self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
         self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
@@ -164,15 +166,29 @@ class ControllerService:
         self._send_command(state.t_s)
 
     # ------------------------------------------------------------------ links
-    def _drain_vehicle(self) -> None:
+    def _vehicle_messages(self):
+        """The vehicle link's waiting messages: a UDP link datagram by datagram (each parsed
+        on its own, mavctl.fastlink), a stream link (serial, TCP) message by message."""
+        udp = self._vehicle_udp
         while True:
             try:
-                msg = self.vehicle.recv_msg()
+                if udp:
+                    msgs = fastlink.recv_datagram(self.vehicle)
+                    if msgs is None:
+                        return
+                    yield from msgs
+                else:
+                    msg = self.vehicle.recv_msg()
+                    if msg is None:
+                        return
+                    yield msg
             except Exception:  # noqa: BLE001 - a broken packet must not stop the loop
                 self.counters["bad_msgs"] += 1
-                continue
-            if msg is None:
-                return
+                if udp:
+                    return  # a socket error: try again on the next loop turn
+
+    def _drain_vehicle(self) -> None:
+        for msg in self._vehicle_messages():
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 self.counters["bad_msgs"] += 1

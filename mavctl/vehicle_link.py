@@ -33,6 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 on every link
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from mavctl import fastlink  # noqa: E402
 from mavctl.frames import (  # noqa: E402
     quat_gb_from_ned_frd,
     quat_ned_frd_from_gb,
@@ -104,9 +105,11 @@ def send_rotor_commands(
 ) -> None:
     """Send HIL_ACTUATOR_CONTROLS for the state at t_us; controls in [0, 1]."""
     padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
-    mav.hil_actuator_controls_send(
-        int(t_us), padded, ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
-    )
+    mode, flags = ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
+    if isinstance(mav, mavlink.MAVLink):  # a real link: the fast pack (mavctl.fastlink)
+        fastlink.send(mav, mav.hil_actuator_controls_encode(int(t_us), padded, mode, flags))
+    else:  # anything with the pymavlink x_send interface (test doubles, outboxes)
+        mav.hil_actuator_controls_send(int(t_us), padded, mode, flags)
 
 
 def decode_rotor_commands(msg, nr: int) -> RotorCommand | None:

@@ -97,6 +97,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from mavctl import fastlink
 from mavctl.config import Airframe
 from mavctl.frames import (
     euler_ned_from_quat,
@@ -813,12 +814,8 @@ class _Link:
         except OSError:
             self.stats.malformed_in += 1
             return []
-        mav = conn.mav
-        mav.buf = bytearray()  # a datagram is complete: drop any partial leftover
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        try:
-            msgs = mav.parse_buffer(data) or []
+        try:  # a datagram is complete: parsed on its own (fast path for the hot messages)
+            msgs = fastlink.parse_datagram(conn.mav, data)
         except Exception:
             self.stats.malformed_in += 1
             return []
@@ -850,7 +847,7 @@ class _Link:
             if self.on_text is not None and m.get_type() == "STATUSTEXT":
                 self.on_text(m)
             try:
-                buf = m.pack(mav)
+                buf = fastlink.pack(m, mav)
             except Exception:
                 self.stats.handler_errors += 1
                 continue
