@@ -124,8 +124,23 @@ def test_bench_quick_prints_its_rows(bench):
         "PIQP path",
         "real-time factor, sim_dt 1 ms",
         "real-time factor, sim_dt 0.5 ms",
-        "<= 40 us",
+        "<= 40 / 100 us",
         ">= 10x",
+        # the peer (RotorPy figures, or "rotorpy not installed" in the same rows)
+        "ours: full step on the circle",
+        "ours: closed loop on the circle, RTF",
+        "RotorPy: SE3Control.update",
+        "speed-up: SE3Control / ours full step",
+        "RotorPy: Environment.run on the circle, RTF",
+        "closed loop: ours / RotorPy Environment",
+        "RotorPy",
+        # the two processes over UDP
+        "lockstep SITL quad_x 1000 Hz, RTF",
+        "lockstep SITL quanser_hover 500 Hz, RTF",
+        "real time 1 kHz, 10 s: achieved rate",
+        "real time 1 kHz, 10 s: period jitter",
+        "real time 1 kHz, 10 s: overruns",
+        "real time 1 kHz, 10 s: controller RSS",
     ):
         assert text in out, f"{text!r} missing from bench output:\n{out}"
     rows = [line for line in out.splitlines() if line.startswith("quad_x")]
@@ -134,6 +149,36 @@ def test_bench_quick_prints_its_rows(bench):
     marked = [line for line in rows if "full step" in line or "real-time factor" in line]
     assert len(marked) == 3
     assert all(("PASS" in line) or ("MISS" in line) for line in marked)
+    sitl = [line for line in out.splitlines() if line.startswith("sitl")]
+    assert len(sitl) == 7, out
+    assert not any("error" in line for line in sitl), out  # both processes ran each time
+
+
+def _load_script(name: str, monkeypatch):
+    spec = importlib.util.spec_from_file_location(f"_script_{name}", SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bench_peer_rows_without_rotorpy(monkeypatch):
+    """Without RotorPy the peer rows are still there and say so; ours are measured."""
+    bench = _load_script("bench", monkeypatch)
+    monkeypatch.setitem(sys.modules, "rotorpy", None)  # import rotorpy... -> ImportError
+    assert bench.rotorpy_version() is None
+    rows, line = bench.peer_rows(bench.QUICK)
+    by_metric = {r.metric: r for r in rows}
+    assert float(by_metric["ours: full step on the circle [us]"].median) > 0
+    assert by_metric["ours: closed loop on the circle, RTF"].median.endswith("x")
+    for metric in (
+        "RotorPy: SE3Control.update [us]",
+        "speed-up: SE3Control / ours full step",
+        "RotorPy: Environment.run on the circle, RTF",
+        "closed loop: ours / RotorPy Environment",
+    ):
+        assert "rotorpy not installed" in by_metric[metric].note
+    assert "not installed" in line
 
 
 def test_bench_rejects_unknown_airframe():
@@ -142,7 +187,7 @@ def test_bench_rejects_unknown_airframe():
     assert "no_such_frame" in proc.stderr
 
 
-@pytest.mark.parametrize("script", ["bench.py", "paper_figures.py"])
+@pytest.mark.parametrize("script", ["bench.py", "bench_service.py", "paper_figures.py"])
 def test_scripts_import_without_side_effects(script, capsys, monkeypatch):
     name = f"_script_{script[:-3]}"
     spec = importlib.util.spec_from_file_location(name, SCRIPTS / script)
