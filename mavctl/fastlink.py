@@ -19,10 +19,11 @@ This module does the same work for exactly those three messages with one precomp
   (MAVLink 2, trailing zeros of the payload truncated, this link's seq / system /
   component), for the three hot types on an unsigned link; any other message, or a signing
   link, goes to ``msg.pack(mav)``. Like ``msg.pack`` it does not advance ``mav.seq``.
-* parse_datagram(mav, data): the messages of one datagram. If every frame in it is an
-  unsigned MAVLink 2 hot message with a valid CRC, they are decoded here into the same
-  pymavlink message objects pymavlink would return (same fields, header, ``_msgbuf``);
-  otherwise the whole datagram goes to pymavlink's robust parser (after dropping any
+* parse_datagram(mav, data): the messages of one datagram. If every frame in it is a
+  well-formed unsigned MAVLink 2 frame with a valid CRC, the hot ones are decoded here
+  into the same pymavlink message objects pymavlink would return (same fields, header,
+  ``_msgbuf``) and the others by pymavlink's ``decode``, frame by frame; otherwise the
+  whole datagram goes to pymavlink's robust parser (after dropping any
   partial leftover, since a datagram is complete), so bad CRCs, MAVLink 1, signed or other
   messages behave exactly as before (BAD_DATA and all).
 
@@ -128,8 +129,9 @@ def pack(msg: Any, mav: mavlink.MAVLink) -> bytes:
     return body + _CRC.pack(crc)
 
 
-def _fast(data: bytes) -> list | None:
-    """Decode a datagram made only of unsigned MAVLink 2 hot frames; None otherwise."""
+def _fast(mav: mavlink.MAVLink, data: bytes) -> list | None:
+    """Decode a datagram of unsigned MAVLink 2 frames: hot frames here, any other frame by
+    pymavlink's decode (its CRC and signing rules); None if any frame is not clean."""
     out = []
     i, end = 0, len(data)
     while i < end:
@@ -139,7 +141,18 @@ def _fast(data: bytes) -> list | None:
         msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
         lay = _LAYOUTS.get(msgid)
         j = i + _HEADER_LEN + mlen + 2
-        if lay is None or j > end or mlen > lay.size:
+        if j > end:
+            return None
+        if lay is None:  # another message: pymavlink decodes this one frame
+            if mav.signing.secret_key is not None:
+                return None  # signing rules, replay state: leave it all to pymavlink
+            try:
+                out.append(mav.decode(bytearray(data[i:j])))
+            except mavlink.MAVError:
+                return None
+            i = j
+            continue
+        if mlen > lay.size:
             return None
         frame = data[i:j]
         if _CRC.unpack_from(frame, _HEADER_LEN + mlen)[0] != x25_crc(
@@ -164,7 +177,7 @@ def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:
     A partial frame left in mav's buffer by an earlier datagram is dropped first: a UDP
     datagram is complete, so a truncated one cannot swallow the next.
     """
-    msgs = _fast(data)
+    msgs = _fast(mav, data)
     if msgs is not None:
         mav.total_packets_received += len(msgs)
         return msgs
