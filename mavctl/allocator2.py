@@ -27,7 +27,14 @@ How a step is solved:
    numerically, the previous stage's answer is kept (the clipped f* if stage 1 fails).
 4. A non-finite demand (NaN/inf) never reaches the rotors: the previous thrusts, clipped to
    the box, are held and the status is INVALID_DEMAND.
-In every case the returned thrusts are finite and inside the range and rate bounds.
+5. Declared rotor failures (set_rotor_failed(i, f)): rotor i's box is [f, f], the
+   min-norm step 1 uses the healthy columns of Gamma (f_free = Gamma_free^+ (taubar -
+   Gamma_i f)), steps 2-3 are the same PIQP problems with the new bounds; the healthy
+   rotors' lower bound becomes failure_f_min_N (0 N: motors may stop). With fewer than
+   4 independent healthy columns (nr = 4 minus one) the QP cannot hold all 4 DOF and the
+   fallback's priorities become roll/pitch > thrust > yaw (see set_rotor_failed).
+In every case the returned thrusts are finite and inside the range and rate bounds (a
+failed rotor's box being its declared thrust).
 """
 
 from __future__ import annotations
@@ -59,6 +66,8 @@ class AllocationResult(NamedTuple):
 
 
 _PRIORITY_ROWS = ((1, 2), (3,), (0,))  # roll/pitch, then yaw, then collective thrust
+# with too few healthy rotors for 4 DOF (set_rotor_failed): roll/pitch, thrust, then yaw
+_DEGRADED_PRIORITY_ROWS = ((1, 2), (0,), (3,))
 _STAGE_TOL = 1e-6
 _STAGE_REG = 1e-6
 
@@ -136,6 +145,15 @@ class ThrustAllocator:
                     np.full(n, self.f_max),
                 )
             self._stages.append((rows, kept, A_k, solver))
+        self._failed: dict[int, float] = {}  # declared rotor failures (set_rotor_failed)
+        # Lower thrust bound of the healthy rotors while a failure is declared [N]: the idle
+        # thrust fmin is a nominal-flight convention; after a failure stopping a motor is
+        # allowed (0 N), so e.g. a quad's rotor opposite the failed one can follow it to 0
+        # and a hexa can balance its yaw torque (with fmin > 0 neither can).
+        self.failure_f_min_N = 0.0
+        self._nominal_stages: list | None = None
+        self._degraded_stages: list | None = None
+        self._degraded = False
         self.reset()
 
     def reset(self, f_prev: tuple[float, ...] | None = None) -> None:
@@ -145,6 +163,8 @@ class ThrustAllocator:
         if len(f_prev) != self.nr:
             raise ValueError(f"f_prev has {len(f_prev)} rotors, airframe has {self.nr}")
         self.f_prev = tuple(min(max(float(x), self.f_min), self.f_max) for x in f_prev)
+        if self._failed:
+            self._update_failures()
 
     def allocate(self, Fbar: float, Tbar_B: tuple[float, float, float]) -> AllocationResult:
         """Thrusts [N] for the demand taubar = [Fbar [N]; Tbar_B [N m]] (63), bounds (64)-(65)."""
@@ -156,6 +176,8 @@ class ThrustAllocator:
         if not math.isfinite(t0 + t1 + t2 + t3):  # any NaN or inf
             f = tuple(min(max(fp, lo), hi) for fp, lo, hi in zip(f_prev, lb, ub, strict=True))
             return self._finish(f, AllocationStatus.INVALID_DEMAND)
+        if self._failed:  # declared rotor failures: the box of each is [f, f]
+            return self._allocate_with_failures(tau, lb, ub)
         f_star = [r[0] * t0 + r[1] * t1 + r[2] * t2 + r[3] * t3 for r in self._Gamma_pinv]
         inside = True
         for x, lo, hi in zip(f_star, lb, ub, strict=True):
@@ -172,6 +194,103 @@ class ThrustAllocator:
             if self._qp.solve() == piqp.PIQP_SOLVED:
                 return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
         return self._finish(self._fallback(np.asarray(tau), f_star), AllocationStatus.FALLBACK)
+
+    # ------------------------------------------------------------------ rotor failures
+
+    def set_rotor_failed(self, i: int, thrust_N: float) -> None:
+        """Declare rotor i (0-based) failed, giving thrust_N [N] whatever its command.
+
+        Its box (64)-(65) becomes [thrust_N, thrust_N] (range and rate), so CA2 re-allocates
+        the demand to the other rotors; the PIQP problems keep their setup, only the
+        bounds change. thrust_N is taken as it is (a stuck rotor may be outside [fmin, fmax],
+        e.g. 0 N below fmin). If the remaining columns of Gamma cannot span the 4 DOF
+        (nr = 4: three rotors), `degraded` is True and the fallback's priorities become
+        roll/pitch > collective thrust > yaw: the vehicle stays upright and holds its
+        thrust while the yaw torque is whatever is left (the vehicle spins about z_B).
+        """
+        if not 0 <= i < self.nr:
+            raise ValueError(f"rotor index {i} out of range 0..{self.nr - 1}")
+        if not math.isfinite(thrust_N):
+            raise ValueError(f"failed rotor thrust must be finite (got {thrust_N})")
+        self._failed[i] = float(thrust_N)
+        self._update_failures()
+
+    def clear_failures(self) -> None:
+        """Forget every declared failure (back to the nominal problem)."""
+        self._failed.clear()
+        self._update_failures()
+
+    @property
+    def failed(self) -> dict[int, float]:
+        """{rotor index: declared thrust [N]} of the rotors declared failed."""
+        return dict(self._failed)
+
+    @property
+    def degraded(self) -> bool:
+        """True if the healthy rotors cannot produce all 4 DOF (rank of their Gamma < 4)."""
+        return self._degraded
+
+    def _update_failures(self) -> None:
+        free = [j for j in range(self.nr) if j not in self._failed]
+        G_free = self.Gamma[:, free]
+        self._free = free
+        self._free_pinv = np.linalg.pinv(G_free) if free else np.zeros((0, 4))
+        self._degraded = np.linalg.matrix_rank(G_free) < 4
+        if self._nominal_stages is None:
+            self._nominal_stages = self._stages
+        if self._degraded:
+            if self._degraded_stages is None:
+                self._degraded_stages = self._build_stages(_DEGRADED_PRIORITY_ROWS)
+            self._stages = self._degraded_stages
+        else:
+            self._stages = self._nominal_stages
+        f_prev = list(self.f_prev)
+        for j, fj in self._failed.items():
+            f_prev[j] = fj
+        self.f_prev = tuple(f_prev)
+
+    def _allocate_with_failures(self, tau, lb: list[float], ub: list[float]) -> AllocationResult:
+        """allocate() with declared failures: the same steps 1-3 on the reduced problem."""
+        failed = self._failed
+        lo, df = self.failure_f_min_N, self.df_max
+        for j in self._free:  # (64) relaxed to failure_f_min_N, (65) kept
+            lb[j] = max(lo, self.f_prev[j] - df)
+        for j, fj in failed.items():
+            lb[j] = ub[j] = fj
+        self._lb[:] = lb
+        self._ub[:] = ub
+        t = np.asarray(tau, dtype=float)
+        rest = t - self.Gamma[:, list(failed)] @ np.array(list(failed.values()))
+        f = np.array(lb)
+        f[self._free] = self._free_pinv @ rest
+        exact = np.max(np.abs(self.Gamma @ f - t)) <= 1e-9 * (1.0 + np.max(np.abs(t)))
+        if exact and np.all(f >= self._lb) and np.all(f <= self._ub):
+            return self._finish(tuple(map(float, f)), AllocationStatus.OPTIMAL_UNBOUNDED)
+        if not self._degraded:
+            self._qp_b[:] = t
+            self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
+            if self._qp.solve() == piqp.PIQP_SOLVED:
+                return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
+        return self._finish(self._fallback(t, list(f)), AllocationStatus.FALLBACK)
+
+    def _build_stages(self, priority: tuple[tuple[int, ...], ...]) -> list:
+        """Fallback stages (module docstring, step 3) for another priority order."""
+        n = self.nr
+        box = (np.full(n, self.f_min), np.full(n, self.f_max))
+        stages = []
+        for k, rows in enumerate(priority):
+            A_k = self.Gamma[list(rows), :]
+            P = np.asfortranarray(2.0 * A_k.T @ A_k + 2.0 * _STAGE_REG * np.eye(n))
+            kept = [r for prev in priority[:k] for r in prev]
+            solver = _dense_solver()
+            if kept:
+                z = np.zeros(len(kept))
+                G = np.asfortranarray(self.Gamma[kept, :])
+                solver.setup(P, np.zeros(n), None, None, G, z, z, *box)
+            else:
+                solver.setup(P, np.zeros(n), None, None, None, None, None, *box)
+            stages.append((rows, kept, A_k, solver))
+        return stages
 
     def _fallback(self, tau: np.ndarray, f_star: list[float]) -> tuple[float, ...]:
         """Prioritised fallback (module docstring, step 3)."""

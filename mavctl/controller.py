@@ -21,7 +21,7 @@ from mavctl.allocator2 import AllocationResult, AllocationStatus, ThrustAllocato
 from mavctl.attitude_controller import AttitudeOutput, attitude_law
 from mavctl.config import Airframe, Gains
 from mavctl.position_controller import PositionOutput, position_law
-from mavctl.reference_governor import GovernorSettings, ReferenceGovernor
+from mavctl.reference_governor import GovernorSettings, ReferenceGovernor, heading
 from mavctl.so3 import attitude_matrix
 from mavctl.state import Setpoint, VehicleState
 
@@ -101,6 +101,29 @@ class FlightController:
         if self.governor is not None:
             self.governor.reset()
 
+    def declare_rotor_failure(self, i: int, thrust_N: float) -> None:
+        """Rotor i (0-based) gives thrust_N [N] whatever its command: CA2 re-allocates.
+
+        See ThrustAllocator.set_rotor_failed. If the healthy rotors cannot give 4 DOF
+        (a quad), CA2 keeps roll/pitch and thrust and drops yaw, and the heading command
+        of CA1 (58) follows the vehicle's own heading so the attitude error is pure tilt;
+        such a vehicle can only make a best-effort descent (`flight_can_continue`).
+        """
+        self.allocator.set_rotor_failed(i, thrust_N)
+
+    def clear_rotor_failures(self) -> None:
+        self.allocator.clear_failures()
+
+    @property
+    def failed_rotors(self) -> dict[int, float]:
+        """{rotor index: declared thrust [N]} (declare_rotor_failure)."""
+        return self.allocator.failed
+
+    @property
+    def flight_can_continue(self) -> bool:
+        """False when the declared failures leave fewer than 4 controllable DOF."""
+        return not self.allocator.degraded
+
     def step(self, state: VehicleState, setpoint: Setpoint) -> ControlOutput:
         rejected = False
         if _finite_setpoint(setpoint):
@@ -120,6 +143,8 @@ class FlightController:
             )
             self._cmd = allocate_attitude(self._pos.Fbar_G, sp.psi_rad)
         cmd = self._cmd
+        if self.allocator.degraded:  # yaw lost (declare_rotor_failure): heading follows
+            cmd = allocate_attitude(self._pos.Fbar_G, heading(state.q_GB))
         att = attitude_law(
             self.gains.attitude, self.J, attitude_matrix(state.q_GB), cmd.Dbar, state.Omega_B
         )

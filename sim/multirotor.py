@@ -217,6 +217,8 @@ class Multirotor:
         if np.max(np.abs(W @ f_equal - target)) <= 1e-12 * target[0]:
             f_hover = f_equal  # symmetric layouts: exactly equal thrusts
         self._f_hover: tuple[float, ...] = tuple(float(f) for f in f_hover)
+        # failed rotor -> its stuck command (fail_rotor); kept by reset (a hardware fault)
+        self._stuck: dict[int, float] = {}
 
         self.reset(
             r_G=r_G,
@@ -495,7 +497,49 @@ class Multirotor:
         out = [0.0 if c < 0.0 else (u_max if c > u_max else c) for c in map(float, ubar)]
         if len(out) != self._nr:
             raise ValueError(f"ubar must have {self._nr} commands (got {len(out)})")
+        if self._stuck:  # failed rotors ignore their command (fail_rotor)
+            for i, u in self._stuck.items():
+                out[i] = u
         return out
+
+    # ------------------------------------------------------------------ rotor failures
+
+    def fail_rotor(self, i: int, mode: str = "stuck", thrust_N: float = 0.0) -> None:
+        """Fail rotor i (0-based): from now on it ignores its command (mode "stuck").
+
+        The rotor's command ubar_i is replaced by the one whose steady state gives thrust_N
+        [N] (0 = motor off / propeller stopped), clipped to [0, u_max]. The rotor state
+        u_i then follows the motor lag (13) from its current value towards it (a rotor
+        that stops spins down with Tw, it does not vanish instantly), and every term of
+        the model keeps using u_i: thrust f_i = kf u_i^2 (9), reaction torque
+        -spin_i ktau u_i^2 (10), (16), rotor momentum Jr spin_i u_i (4) and the
+        spin-down reaction -Jr spin_i du_i/dt (5). It takes effect at the next call of
+        step/advance; `thrusts_N` reports the actual thrusts.
+        """
+        if mode != "stuck":
+            raise ValueError(f"unknown rotor failure mode {mode!r} (only 'stuck')")
+        if not 0 <= i < self._nr:
+            raise ValueError(f"rotor index {i} out of range 0..{self._nr - 1}")
+        if not thrust_N >= 0.0:
+            raise ValueError(f"stuck thrust must be >= 0 N (got {thrust_N})")
+        u = self.airframe.actuator.command_for_thrust(float(thrust_N))
+        self._stuck[i] = min(u, self._u_max)
+
+    def restore_rotor(self, i: int) -> None:
+        """Rotor i follows its command again (from its current state, with the lag (13))."""
+        self._stuck.pop(i, None)
+
+    @property
+    def failed_rotors(self) -> dict[int, float]:
+        """{rotor index: stuck steady-state thrust [N]} of the failed rotors."""
+        return {i: self._thrust(self._kw * u) for i, u in self._stuck.items()}
+
+    @property
+    def rotor_outputs(self) -> tuple[float, ...]:
+        """Actual normalised rotor outputs u_i / (kw u_max) in [0, 1] (what an ESC reports,
+        e.g. in ACTUATOR_OUTPUT_STATUS); the thrust is actuator.thrust_from_command(c u_max)."""
+        s = 1.0 / (self._kw * self._u_max)
+        return tuple(min(max(u * s, 0.0), 1.0) for u in self._u)
 
     def _hold_disturbance(self) -> None:
         """Evaluate Fd_G, Td_B at t_s; they are held over the coming sub-step."""
