@@ -36,7 +36,7 @@ from mavctl.config import Airframe, Gains, RateSource
 from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
 from mavctl.rate_estimator import rate_estimator_for
-from mavctl.security import GcsGuard
+from mavctl.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.state import VehicleState
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
@@ -100,6 +100,7 @@ class ControllerService:
         self.rates_from_attitude = airframe.sensors.rate_source is RateSource.ATTITUDE
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
+        restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
         self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")

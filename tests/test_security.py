@@ -502,3 +502,20 @@ def test_mavctl_run_with_signing_and_sysids_and_without(tmp_path):
     on_log, off_log = (tmp_path / "on.log").read_text(), (tmp_path / "off.log").read_text()
     assert "MAVLink signing on" in on_log and "signing is off" not in on_log
     assert off_log.count(SIGNING_OFF_WARNING) == 1
+
+
+def test_the_controller_binds_both_default_links_to_loopback():
+    from mavctl.params import load_airframe, load_gains, resolve_params_path
+    from mavctl.service import ControllerService
+
+    airframe = load_airframe(resolve_params_path("quad_x", "airframes"))
+    gains = load_gains(resolve_params_path("flight", "gains"))
+    home = cli.parse_home(cli.DEFAULT_HOME)
+    svc = ControllerService(
+        airframe, gains, "fntsmc", cli.DEFAULT_VEHICLE_URL, cli.DEFAULT_GCS_URL, False, home
+    )
+    try:
+        for conn in (svc.vehicle, svc.gcs):
+            assert conn.port.getsockname()[0] == "127.0.0.1"  # no host on the LAN reaches it
+    finally:
+        svc.close()
