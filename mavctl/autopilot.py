@@ -72,9 +72,30 @@ DEFAULT_INTERVALS = {
     "MISSION_CURRENT": 1.0,
     "POSITION_TARGET_LOCAL_NED": 0.05,
 }
+# messages acted on only when addressed to this system/component (or broadcast); missions
+# and parameters check their own addressing (mavctl.mission, mavctl.parameters)
+_TARGETED = (
+    "COMMAND_LONG",
+    "COMMAND_INT",
+    "SET_MODE",
+    "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT",
+)
 _WALL_CLOCK_STREAMS = ("HEARTBEAT", "SYS_STATUS")  # also sent while vehicle time stalls
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111000, 0b111000000
 _IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
+_I32 = (-(2**31), 2**31 - 1)
+_U16 = (0, 2**16 - 1)
+_U64 = (0, 2**64 - 1)
+
+
+def _wire_int(x: float, limits: tuple[int, int] = _I32) -> int:
+    """round(x) saturated to an integer field's range (NaN: 0): a runaway or garbage state
+    is reported at the field's limit instead of making the message impossible to pack."""
+    lo, hi = limits
+    if x != x:
+        return 0
+    return lo if x <= lo else hi if x >= hi else int(round(x))
 PARAM_ENCODING = ParamEncoding.BYTEWISE  # as PX4, so QGC/MAVSDK decode int parameters
 _CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -234,6 +255,8 @@ class Autopilot:
     def handle(self, msg, state: VehicleState | None, link_ok: bool, now_wall: float) -> list:
         kind = msg.get_type()
         out: list = []
+        if kind in _TARGETED and not self._addressed_to_us(msg):
+            return out  # for another system or component: not ours to act on
         if kind == "HEARTBEAT":
             if msg.type == mavlink.MAV_TYPE_GCS:
                 self._gcs_hb_wall = now_wall
@@ -256,6 +279,13 @@ class Autopilot:
         if kind.startswith("PARAM_"):
             return self.params.handle(msg, now_wall)
         return out
+
+    def _addressed_to_us(self, msg) -> bool:
+        """target_system / target_component (where the message has them) are ours or 0
+        (broadcast), as PX4's receiver checks them."""
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.enc.srcSystem) and tc in (0, self.enc.srcComponent)
 
     def _command(self, msg, state, link_ok, now_wall) -> list:
         cmd = msg.command
@@ -328,6 +358,12 @@ class Autopilot:
             self.armed = False
             return A.MAV_RESULT_ACCEPTED, [self.text(A.MAV_SEVERITY_INFO, "Disarmed")]
         return A.MAV_RESULT_DENIED, []
+
+    def terminate(self) -> None:
+        """Flight termination (the controller cannot fly on): disarm now, in the air or
+        not; the rotor commands go to zero. The mode is kept (PX4 keeps it too)."""
+        self.armed = False
+        self.setpoint = None
 
     def _cmd_mode(self, mode: Mode):
         def run(p, xyz, state, link_ok, now_wall):
@@ -452,6 +488,8 @@ class Autopilot:
             lat, lon, alt = xyz
             if not all(math.isfinite(v) for v in (lat, lon, alt)):
                 return mavlink.MAV_RESULT_DENIED, []
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                return mavlink.MAV_RESULT_DENIED, []  # not a place on Earth
             self._move_home(Home(lat, lon, alt))
         return mavlink.MAV_RESULT_ACCEPTED, self._stream("HOME_POSITION", state, ()) if (
             state is not None
@@ -797,10 +835,10 @@ class Autopilot:
             return [
                 e.global_position_int_encode(
                     t_ms,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    int(round(alt * 1000)),
-                    int(round(rel_alt * 1000)),
+                    _wire_int(lat * 1e7),
+                    _wire_int(lon * 1e7),
+                    _wire_int(alt * 1000),
+                    _wire_int(rel_alt * 1000),
                     *(max(-32768, min(32767, int(round(c * 100)))) for c in v),
                     heading_cdeg,
                 )
@@ -810,14 +848,14 @@ class Autopilot:
             cog = int(round(math.degrees(math.atan2(v[1], v[0])) % 360 * 100)) % 36000
             return [
                 e.gps_raw_int_encode(
-                    int(round(state.t_s * 1e6)),
+                    _wire_int(state.t_s * 1e6, _U64),
                     A.GPS_FIX_TYPE_3D_FIX,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    int(round(alt * 1000)),
+                    _wire_int(lat * 1e7),
+                    _wire_int(lon * 1e7),
+                    _wire_int(alt * 1000),
                     80,
                     120,
-                    int(round(speed * 100)),
+                    _wire_int(speed * 100, _U16),
                     cog if speed > 0.2 else 65535,
                     16,
                 )
@@ -837,7 +875,7 @@ class Autopilot:
                     0.0,
                     0.0,
                     0.0,
-                    int(round(state.t_s * 1e6)),
+                    _wire_int(state.t_s * 1e6, _U64),
                 )
             ]
         if name == "EXTENDED_SYS_STATE":
@@ -850,7 +888,7 @@ class Autopilot:
             outs = list(controls) + [0.0] * (32 - len(controls))
             return [
                 e.actuator_output_status_encode(
-                    int(round(state.t_s * 1e6)), (1 << self.nr) - 1, outs
+                    _wire_int(state.t_s * 1e6, _U64), (1 << self.nr) - 1, outs
                 )
             ]
         if name == "POSITION_TARGET_LOCAL_NED":

@@ -100,7 +100,7 @@ class Actuator:
     def control_for_thrust(self, f: float) -> float:
         """Normalised rotor command in [0, 1] (u / u_max) for thrust f [N], as sent on MAVLink."""
         c = self.command_for_thrust(f) / self.u_max
-        return 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
+        return 0.0 if not c > 0.0 else 1.0 if c > 1.0 else c  # NaN -> 0
 
     def command_for_control(self, c: float) -> float:
         """Rotor command u (rad/s or V) for a normalised command c (clipped to [0, 1])."""

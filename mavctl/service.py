@@ -38,6 +38,7 @@ from mavctl.loop_stats import LoopStats
 from mavctl.rate_estimator import rate_estimator_for
 from mavctl.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.state import VehicleState
+from mavctl.state_check import StateChecker
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
     Home,
@@ -52,6 +53,8 @@ log = logging.getLogger("mavctl.run")
 SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
+RESTART_GUARD_S = 1.0  # a rejected sample this far before the held one is not answered [s]
 
 
 class ControllerService:
@@ -103,6 +106,8 @@ class ControllerService:
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
+        self.checker = StateChecker()
+        self._bad_text_wall = 0.0  # wall time before which no new "state rejected" text
         self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
         self.stop = False
         self.state: VehicleState | None = None
@@ -117,7 +122,13 @@ class ControllerService:
         self._t_next_ctl = -math.inf
         self._last_t = math.nan
         self._t_moved_wall = 0.0
-        self.counters = {"vehicle_msgs": 0, "gcs_msgs": 0, "bad_msgs": 0, "link_losses": 0}
+        self.counters = {
+            "vehicle_msgs": 0,
+            "gcs_msgs": 0,
+            "bad_msgs": 0,
+            "bad_states": 0,
+            "link_losses": 0,
+        }
         # signing (key None: off) and the --gcs-sysid filter; counts rejections in counters
         self.guard = GcsGuard(self.gcs, signing_key, gcs_sysids, self.autopilot.enc, self.counters)
 
@@ -134,6 +145,9 @@ class ControllerService:
         if not was_armed:
             self.ctl.reset()
         out = self.ctl.step(state, setpoint)
+        if not all(math.isfinite(f) for f in out.f):  # never NaN to the rotors: hold
+            self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
+            return
         self._f_last = out.f
         self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
 
@@ -200,6 +214,13 @@ class ControllerService:
                 continue
             state = self.assembler.feed(msg)
             if state is None:
+                if self.assembler.rejected is not None:  # a complete sample, not finite
+                    self._bad_sample(*self.assembler.rejected)
+                    self.assembler.rejected = None
+                continue
+            reason = self.checker.check(state)
+            if reason is not None:
+                self._bad_sample(state.t_s, reason)
                 continue
             if self.rates_from_attitude or not self.assembler.rates_measured:
                 state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
@@ -209,6 +230,31 @@ class ControllerService:
                 self._link_restored()
             if self.lockstep:
                 self._on_state_lockstep(state)
+
+    def _bad_sample(self, t_s: float, reason: str) -> None:
+        """A state sample the controller will not fly on (not finite, or implausible:
+        mavctl.state_check). The last valid state stays in use; in lockstep the sample's
+        time is still answered, with the hierarchy run on that held state, so vehicle time
+        goes on. If no valid sample came for STATE_HOLD_S of vehicle time while armed, the
+        flight is terminated: disarm, rotors to zero, STATUSTEXT EMERGENCY. In real time a
+        rejected sample is one not received: after --link-timeout the link-loss reaction
+        applies (no rotor commands from stale data; the vehicle's watchdog cuts them)."""
+        self.counters["bad_states"] += 1
+        now = time.monotonic()
+        if now >= self._bad_text_wall:
+            self._bad_text_wall = now + 1.0
+            self._text(mavlink.MAV_SEVERITY_WARNING, f"Vehicle state rejected: {reason}")
+        held = self.state
+        if not self.lockstep or held is None or not math.isfinite(t_s):
+            return
+        if self.autopilot.armed and t_s - held.t_s > STATE_HOLD_S:
+            self.autopilot.terminate()
+            self._text(
+                mavlink.MAV_SEVERITY_EMERGENCY,
+                f"No valid state for {t_s - held.t_s:.1f} s: flight terminated",
+            )
+        if t_s >= held.t_s - RESTART_GUARD_S:
+            self._on_state_lockstep(replace(held, t_s=t_s))
 
     def _drain_gcs(self) -> None:
         while True:

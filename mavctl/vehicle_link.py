@@ -141,8 +141,9 @@ class StateAssembler:
 
     ATTITUDE_QUATERNION and LOCAL_POSITION_NED are paired by their time_boot_ms; a
     HIL_STATE_QUATERNION is a complete sample by itself. `feed` returns the new state when
-    a sample completes, else None. Rates sent as NaN (not measured) are reported in
-    `rates_measured` and passed on as 0 (a rate estimator is a later addition).
+    a sample completes, else None; a complete sample that is not finite (attitude, position
+    or velocity) is dropped and noted in `rejected`. Rates sent as NaN (not measured) are
+    reported in `rates_measured` and passed on as 0 (the controller then estimates them).
     """
 
     def __init__(self, home: Home | None = None) -> None:
@@ -151,6 +152,9 @@ class StateAssembler:
         self._pos = None
         self.rates_measured = True
         self.last: VehicleState | None = None
+        # (t_s, reason) of the last complete sample dropped as not finite; the caller
+        # clears it once handled
+        self.rejected: tuple[float, str] | None = None
 
     def feed(self, msg) -> VehicleState | None:
         kind = msg.get_type()
@@ -171,6 +175,7 @@ class StateAssembler:
         q = (a.q1, a.q2, a.q3, a.q4)
         n = math.sqrt(sum(c * c for c in q))
         if not (math.isfinite(n) and n > 0.5):
+            self.rejected = (a.time_boot_ms * 1e-3, "attitude not a quaternion")
             return None  # not an attitude: drop the sample
         state = VehicleState(
             t_s=a.time_boot_ms * 1e-3,
@@ -180,6 +185,7 @@ class StateAssembler:
             Omega_B=vec_flu_from_frd(tuple(_finite_or_zero(x) for x in rates)),
         )
         if not all(math.isfinite(x) for x in state.r_G + state.v_G):
+            self.rejected = (state.t_s, "position or velocity not finite")
             return None
         self.last = state
         return state
@@ -189,6 +195,7 @@ class StateAssembler:
         q = tuple(m.attitude_quaternion)
         n = math.sqrt(sum(c * c for c in q))
         if not (math.isfinite(n) and n > 0.5):
+            self.rejected = (m.time_usec * 1e-6, "attitude not a quaternion")
             return None
         state = VehicleState(
             t_s=m.time_usec * 1e-6,
@@ -199,6 +206,9 @@ class StateAssembler:
                 tuple(_finite_or_zero(x) for x in (m.rollspeed, m.pitchspeed, m.yawspeed))
             ),
         )
+        if not all(math.isfinite(x) for x in state.r_G + state.v_G):
+            self.rejected = (state.t_s, "position or velocity not finite")
+            return None
         self.last = state
         return state
 

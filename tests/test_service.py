@@ -497,3 +497,81 @@ def test_vehicle_without_rate_sensor_gets_rates_estimated(procs):
     finally:
         gcs.conn.close()
         vehicle.close()
+
+
+def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
+    """The test plays the vehicle in lockstep, hovering at 1 m. NaN and jumping samples are
+    answered (vehicle time never stalls) with finite, in-range commands flown on the last
+    valid state; a single wild sample (10 m off in 1 ms) is dropped; NaN for longer than
+    STATE_HOLD_S (0.5 s) terminates the flight: disarmed, zero commands, STATUSTEXT
+    EMERGENCY."""
+    import math as m
+
+    from mavctl.service import STATE_HOLD_S
+
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)
+    procs.start(
+        "ctl",
+        ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+    )
+    gcs = Gcs(gcs_port)
+
+    def sample(k: int, down: float = -1.0, nan: bool = False):
+        """Send the state of step k (1 ms) and return the controller's answer to it."""
+        x = m.nan if nan else 0.0
+        vehicle.mav.attitude_quaternion_send(k, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        vehicle.mav.local_position_ned_send(k, x, 0.0, down, 0.0, 0.0, 0.0)
+        end = time.monotonic() + 5
+        while time.monotonic() < end:
+            c = vehicle.recv_match(type="HIL_ACTUATOR_CONTROLS", blocking=True, timeout=0.5)
+            if c is not None and c.time_usec == k * 1000:
+                return c
+        raise AssertionError(f"no answer to the sample of step {k}")
+
+    try:
+        assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        assert gcs.recv(["HEARTBEAT"], 20) is not None
+        sample(0)
+        gcs.target(0.0, 0.0, -1.0)
+        ack = gcs.arm()
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, gcs.texts
+        k = 1
+        for _ in range(200):
+            good = sample(k)
+            k += 1
+        assert good.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        hover = good.controls[:4]
+        assert all(0.2 < c < 0.8 for c in hover)
+        # 0.2 s of NaN position: answered, on the held state, armed
+        for _ in range(200):
+            c = sample(k, nan=True)
+            k += 1
+            assert c.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            assert all(m.isfinite(x) and 0.0 <= x <= 1.0 for x in c.controls)
+            assert c.controls[:4] == pytest.approx(hover, abs=0.02)
+        # valid samples again, then one sample 10 m off: dropped; the next one is flown on
+        for _ in range(20):
+            sample(k)
+            k += 1
+        c = sample(k, down=-11.0)
+        k += 1
+        assert c.controls[:4] == pytest.approx(hover, abs=0.02)
+        assert sample(k).mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        k += 1
+        texts = gcs.recv(["STATUSTEXT"], 5, cond=lambda t: "state rejected" in t.text)
+        assert texts is not None
+        # NaN for longer than the hold: terminated
+        for _ in range(int(STATE_HOLD_S * 1000) + 50):
+            c = sample(k, nan=True)
+            k += 1
+        assert not c.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert all(x == 0.0 for x in c.controls)
+        emergency = gcs.recv(["STATUSTEXT"], 5, cond=lambda t: "terminated" in t.text)
+        assert emergency is not None and emergency.severity == mavlink.MAV_SEVERITY_EMERGENCY
+        hb = gcs.recv(["HEARTBEAT"], 5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        gcs.conn.close()
+        vehicle.close()
