@@ -87,6 +87,7 @@ _IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
 _I32 = (-(2**31), 2**31 - 1)
 _U16 = (0, 2**16 - 1)
 _U64 = (0, 2**64 - 1)
+_F32_MAX = 3.4028234663852886e38
 
 
 def _wire_int(x: float, limits: tuple[int, int] = _I32) -> int:
@@ -96,6 +97,8 @@ def _wire_int(x: float, limits: tuple[int, int] = _I32) -> int:
     if x != x:
         return 0
     return lo if x <= lo else hi if x >= hi else int(round(x))
+
+
 PARAM_ENCODING = ParamEncoding.BYTEWISE  # as PX4, so QGC/MAVSDK decode int parameters
 _CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -456,6 +459,8 @@ class Autopilot:
         if name not in DEFAULT_INTERVALS:
             return mavlink.MAV_RESULT_UNSUPPORTED, []
         us = p[1]
+        if us != us:  # NaN: not an interval
+            return mavlink.MAV_RESULT_DENIED, []
         if us == 0:
             self.intervals[name] = DEFAULT_INTERVALS[name]
         elif us < 0:
@@ -865,9 +870,9 @@ class Autopilot:
             hn = ned_from_global(self.home, home.lat_deg, home.lon_deg, home.alt_m)
             return [
                 e.home_position_encode(
-                    int(round(home.lat_deg * 1e7)),
-                    int(round(home.lon_deg * 1e7)),
-                    int(round(home.alt_m * 1000)),
+                    _wire_int(home.lat_deg * 1e7),
+                    _wire_int(home.lon_deg * 1e7),
+                    _wire_int(home.alt_m * 1000),
                     hn[0],
                     hn[1],
                     hn[2],
@@ -881,7 +886,7 @@ class Autopilot:
         if name == "EXTENDED_SYS_STATE":
             return [e.extended_sys_state_encode(A.MAV_VTOL_STATE_UNDEFINED, self.landed_state)]
         if name == "VFR_HUD":
-            ground = math.hypot(v[0], v[1])
+            ground = min(math.hypot(v[0], v[1]), _F32_MAX)  # a float32 field
             thr = int(round(100 * sum(controls) / max(1, len(controls))))
             return [e.vfr_hud_encode(ground, ground, heading_cdeg // 100, thr, alt, -v[2])]
         if name == "ACTUATOR_OUTPUT_STATUS":

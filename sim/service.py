@@ -592,6 +592,8 @@ class SimVehicle:
             return mavlink.MAV_RESULT_UNSUPPORTED
         if not math.isfinite(param2) or param2 != round(param2) or param2 < -1:
             return mavlink.MAV_RESULT_DENIED
+        if param2 > 2**31 - 1:  # MESSAGE_INTERVAL.interval_us is an int32: could not be told
+            return mavlink.MAV_RESULT_DENIED
         iv = int(param2)
         if name == "STATE" and self.lockstep:
             return mavlink.MAV_RESULT_ACCEPTED if iv == 0 else mavlink.MAV_RESULT_DENIED
