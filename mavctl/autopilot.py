@@ -362,6 +362,20 @@ class Autopilot:
             return A.MAV_RESULT_ACCEPTED, [self.text(A.MAV_SEVERITY_INFO, "Disarmed")]
         return A.MAV_RESULT_DENIED, []
 
+    def adopt_flight(self, state: VehicleState) -> list:
+        """The vehicle reports itself armed when this controller starts (a controller
+        restarted mid-flight): take over armed, in Hold (AUTO_LOITER) at the current position
+        and heading. Home stays the local origin, so RTL still returns there."""
+        self.armed = True
+        self.mode = Mode.AUTO_LOITER
+        self._airborne = not self.on_ground(state)
+        self._armed_t = state.t_s
+        self._landed_since = None
+        if not self.home_set:
+            self._move_home(self.home)
+        self.nav.hold(state)
+        return [self.text(mavlink.MAV_SEVERITY_WARNING, "Vehicle armed at start: holding")]
+
     def terminate(self) -> None:
         """Flight termination (the controller cannot fly on): disarm now, in the air or
         not; the rotor commands go to zero. The mode is kept (PX4 keeps it too)."""

@@ -54,6 +54,7 @@ SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
+HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
 RESTART_GUARD_S = 1.0  # a rejected sample this far before the held one is not answered [s]
 
 
@@ -107,6 +108,9 @@ class ControllerService:
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
         self.checker = StateChecker()
+        self._vehicle_armed: bool | None = None  # from the vehicle's HEARTBEAT
+        self._adopted = False  # the armed state at start was looked at
+        self._first_state_wall = 0.0
         self._bad_text_wall = 0.0  # wall time before which no new "state rejected" text
         self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
         self.stop = False
@@ -212,6 +216,10 @@ class ControllerService:
             if kind == "STATUSTEXT":
                 self._text(msg.severity, f"vehicle: {msg.text}")
                 continue
+            if kind == "HEARTBEAT":
+                if msg.type != mavlink.MAV_TYPE_GCS:
+                    self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                continue
             state = self.assembler.feed(msg)
             if state is None:
                 if self.assembler.rejected is not None:  # a complete sample, not finite
@@ -224,10 +232,26 @@ class ControllerService:
                 continue
             if self.rates_from_attitude or not self.assembler.rates_measured:
                 state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
+            first = self.state is None
             self.state = state
             self._state_wall = time.monotonic()
+            if first:
+                self._first_state_wall = self._state_wall
             if not self.link_ok:
                 self._link_restored()
+            if not self._adopted:
+                # take over a vehicle that is already armed (a controller restarted
+                # mid-flight); in lockstep answer only once its HEARTBEAT said whether it
+                # is, so a restarted controller never sends a disarmed command first
+                waiting = self._state_wall - self._first_state_wall < HEARTBEAT_WAIT_S
+                if self._vehicle_armed is None and waiting:
+                    if self.lockstep:
+                        continue
+                else:
+                    self._adopted = True
+                    if self._vehicle_armed and not self.autopilot.armed:
+                        self._send_gcs(self.autopilot.adopt_flight(state))
+                        self.ctl.reset()
             if self.lockstep:
                 self._on_state_lockstep(state)
 

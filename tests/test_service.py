@@ -41,6 +41,14 @@ QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
+def vehicle_heartbeat(vehicle, armed: bool = False) -> None:
+    """The HEARTBEAT a (test) vehicle sends: the controller waits for it in lockstep."""
+    base = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    vehicle.mav.heartbeat_send(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, 0, 3
+    )
+
+
 class Procs:
     """Subprocesses that are always stopped, with their output kept for messages."""
 
@@ -272,6 +280,7 @@ def test_actuator_output_status_equals_the_allocator_output(procs):
     )
     try:
         assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        vehicle_heartbeat(vehicle)  # as every vehicle does: its armed state (disarmed)
         send_state(vehicle.mav, 0.0, seen)
         assert gcs.recv(["HEARTBEAT"], 20) is not None
         gcs.target(0.0, 0.0, -1.0)
@@ -477,6 +486,7 @@ def test_vehicle_without_rate_sensor_gets_rates_estimated(procs):
     yaw_rate = 0.5  # about z_B (FLU), rad/s: MAVLink yawspeed (FRD) -0.5
     try:
         assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        vehicle_heartbeat(vehicle)  # as every vehicle does: its armed state (disarmed)
         assert gcs.recv(["HEARTBEAT"], 20) is not None
         for k in range(600):
             t = k * 1e-3
@@ -532,6 +542,7 @@ def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
 
     try:
         assert vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=20) is not None
+        vehicle_heartbeat(vehicle)  # as every vehicle does: its armed state (disarmed)
         assert gcs.recv(["HEARTBEAT"], 20) is not None
         sample(0)
         gcs.target(0.0, 0.0, -1.0)
@@ -575,3 +586,43 @@ def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
     finally:
         gcs.conn.close()
         vehicle.close()
+
+
+def test_controller_restarted_mid_flight_in_lockstep_takes_over_and_holds(procs, tmp_path):
+    """Lockstep: take off to 2 m and hover; kill the controller (SIGKILL) and start a new
+    one on the same ports. The vehicle waits (lockstep: no time passes without commands);
+    the new controller hears it is armed, takes over in Hold at its position and keeps it
+    there: the simulator's trace never drops more than 0.2 m below the hover."""
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    trace = tmp_path / "trace.csv"
+    procs.start(
+        "sim",
+        ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh_port}"]
+        + ["--trace-csv", str(trace)],
+    )
+    ctl_args = ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
+    ctl_args += ["--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+    procs.start("ctl", ctl_args)
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
+        gcs.target(0.0, 0.0, -2.0)
+        assert gcs.arm().result == mavlink.MAV_RESULT_ACCEPTED
+        hover = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms > 6000)
+        assert hover is not None and abs(hover.z + 2.0) < 0.1
+        procs.kill("ctl")  # SIGKILL: no goodbye
+        t_kill = hover.time_boot_ms
+        gcs.conn.close()
+        procs.start("ctl", ctl_args)
+        gcs = Gcs(gcs_port)  # no target stream, no arming: the new controller decides
+        later = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms > t_kill + 4000)
+        assert later is not None and abs(later.z + 2.0) < 0.2 and abs(later.x) < 0.2
+        hb = gcs.recv(["HEARTBEAT"], 5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3  # Hold
+        assert "Vehicle armed at start: holding" in procs.output("ctl")
+    finally:
+        gcs.conn.close()
+    procs.stop_all()
+    z = [float(r[3]) for r in _rows(trace, 1e9)[1:] if float(r[0]) > 4.0]
+    assert min(z) > 2.0 - 0.2, f"dropped to {min(z):.2f} m"
