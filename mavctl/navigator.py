@@ -157,7 +157,9 @@ class NavParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not (math.isfinite(value) and value > 0.0):
+            # RTL_RETURN_ALT 0 (PX4's minimum, as the parameter allows): RTL does not climb
+            lo_ok = value >= 0.0 if f.name == "rtl_return_alt_m" else value > 0.0
+            if not (math.isfinite(value) and lo_ok):
                 raise ValueError(f"NavParams.{f.name} must be finite and > 0, got {value}")
 
 

@@ -605,7 +605,22 @@ def _value_reason(spec: ParamSpec, x: Any) -> str | None:
             return f"must be an integer (got {x!r})"
     elif abs(x) > FLOAT32_MAX:
         return f"must fit a float32 (got {x!r})"
-    return spec.rule.check(int(x) if spec.type is int else x)
+    reason = spec.rule.check(int(x) if spec.type is int else x)
+    if reason is None and spec.store == "gains" and abs(x) > _gain_cap(spec.name):
+        return f"must be <= {_gain_cap(spec.name):g} (got {x!r})"
+    return reason
+
+
+def _gain_cap(name: str) -> float:
+    """The largest magnitude a gain may take. The paper bounds the gains only from below; a
+    finite but absurd value (1e30) would make the laws overflow (|e| ** Gamma raises
+    OverflowError once it passes 1.8e308), so the exponents Gamma_1, Gamma_3 are capped at
+    5, the loop rates at 10 kHz and every other gain at 1e6."""
+    if name.startswith("LOOP_"):
+        return 1e4
+    if name[4:6] in ("G1", "G3"):
+        return 5.0
+    return 1e6
 
 
 def _rates_reason(name: str, att_hz: float, pos_hz: float) -> str | None:

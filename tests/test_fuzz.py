@@ -275,7 +275,7 @@ class Bench:
     every message the autopilot produces and every rotor command kept for the checks."""
 
     def __init__(self, airborne: bool) -> None:
-        self.params = ParameterServer(GAINS)
+        self.params = ParameterServer(GAINS, on_change=self._param_changed)
         self.ap = Autopilot(QUAD.nr, HOME, self.params)
         self.ctl = FlightController(QUAD, GAINS)
         self.sim = Multirotor(QUAD, dt_s=0.001)
@@ -289,6 +289,15 @@ class Bench:
             self.send(cmd_long(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, *takeoff))
             assert self.ap.armed
             self.run(0.3)
+
+    def _param_changed(self, name: str, value) -> None:
+        """As the service does: new gains rebuild the controller, service settings reach
+        the autopilot."""
+        if name.startswith(("ATT_", "POS_", "LOOP_")):
+            self.ctl = FlightController(QUAD, self.params.gains)
+            self._armed = False
+        else:
+            self.ap.service_changed()
 
     def send(self, msg) -> None:
         wire = on_wire(msg)
