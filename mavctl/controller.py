@@ -124,6 +124,12 @@ class FlightController:
         """False when the declared failures leave fewer than 4 controllable DOF."""
         return not self.allocator.degraded
 
+    @property
+    def position_due(self) -> bool:
+        """True if the next step runs the position loop (the only one that reads the
+        setpoint): a caller may build the setpoint at the position rate only."""
+        return self._count % self.ratio == 0 or self._pos is None
+
     def step(self, state: VehicleState, setpoint: Setpoint) -> ControlOutput:
         rejected = False
         if _finite_setpoint(setpoint):

@@ -24,6 +24,7 @@ failsafes, telemetry); vehicle STATUSTEXTs are forwarded. Optional .tlog of the 
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import select
@@ -37,7 +38,7 @@ from mavctl.controller import FlightController, Law
 from mavctl.loop_stats import LoopStats
 from mavctl.rate_estimator import rate_estimator_for
 from mavctl.security import GcsGuard, restrict_udpout_to_loopback
-from mavctl.state import VehicleState
+from mavctl.state import Setpoint, VehicleState
 from mavctl.state_check import StateChecker
 from mavctl.tlog import TlogWriter
 from mavctl.vehicle_link import (
@@ -53,6 +54,7 @@ log = logging.getLogger("mavctl.run")
 SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
 HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
 RESTART_GUARD_S = 1.0  # a rejected sample this far before the held one is not answered [s]
@@ -107,6 +109,7 @@ class ControllerService:
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
+        self._setpoint: Setpoint | None = None  # the autopilot's, at the position rate
         self.checker = StateChecker()
         self._vehicle_armed: bool | None = None  # from the vehicle's HEARTBEAT
         self._adopted = False  # the armed state at start was looked at
@@ -139,15 +142,16 @@ class ControllerService:
     # ------------------------------------------------------------------ control
     def _control(self, state: VehicleState) -> None:
         """Run the hierarchy on `state` (if armed) and store the normalised rotor commands."""
-        was_armed = self.autopilot.armed
-        setpoint, msgs = self.autopilot.update(state, time.monotonic())
-        self._send_gcs(msgs)
-        if setpoint is None:
+        # the autopilot (modes, navigator, failsafes) runs at the position rate: the
+        # position loop is the only reader of its setpoint
+        if self.ctl.position_due or self._setpoint is None or not self.autopilot.armed:
+            self._setpoint, msgs = self.autopilot.update(state, time.monotonic())
+            self._send_gcs(msgs)
+        setpoint = self._setpoint
+        if setpoint is None or not self.autopilot.armed:
             self._controls = (0.0,) * self.airframe.nr
             self._f_last = None
             return
-        if not was_armed:
-            self.ctl.reset()
         out = self.ctl.step(state, setpoint)
         if not all(math.isfinite(f) for f in out.f):  # never NaN to the rotors: hold
             self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
@@ -398,8 +402,13 @@ class ControllerService:
         """Serve until stopped (SIGINT/SIGTERM) or for duration_s of wall time."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: setattr(self, "stop", True))
+        # the objects built so far (links, dialect tables, parameters) never die: keep them
+        # out of the collector's generations, so a full collection stays short in flight
+        gc.collect()
+        gc.freeze()
         end = time.monotonic() + duration_s if duration_s else math.inf
         t_next = time.monotonic()
+        spin_s = min(SPIN_S, 0.2 * self.period_s)
         while not self.stop and time.monotonic() < end:
             now = time.monotonic()
             self._heartbeat_to_vehicle(now)
@@ -408,10 +417,14 @@ class ControllerService:
                 self._drain_vehicle()
             else:
                 if now < t_next:
-                    self._wait(min(t_next - now, 0.01))
-                    self._drain_vehicle()
-                    self._drain_gcs()
-                    continue
+                    if t_next - now > spin_s:  # sleep until just before the tick ...
+                        self._wait(min(t_next - now - spin_s, 0.01))
+                        self._drain_vehicle()
+                        self._drain_gcs()
+                        continue
+                    while time.monotonic() < t_next:  # ... then spin onto it
+                        pass
+                    now = time.monotonic()
                 late = now - t_next
                 t_next += self.period_s
                 if late > 10 * self.period_s:
