@@ -57,7 +57,7 @@ VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
 HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
-RESTART_GUARD_S = 1.0  # a rejected sample this far before the held one is not answered [s]
+LOCKSTEP_STEP_MAX_S = 0.1  # lockstep: the largest step of the vehicle between two samples [s]
 
 
 class ControllerService:
@@ -152,7 +152,12 @@ class ControllerService:
             self._controls = (0.0,) * self.airframe.nr
             self._f_last = None
             return
-        out = self.ctl.step(state, setpoint)
+        try:
+            out = self.ctl.step(state, setpoint)
+        except Exception:  # noqa: BLE001 - a numerical failure holds the last command
+            log.exception("controller step failed: the last rotor commands are held")
+            self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
+            return
         if not all(math.isfinite(f) for f in out.f):  # never NaN to the rotors: hold
             self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
             return
@@ -275,14 +280,19 @@ class ControllerService:
         held = self.state
         if not self.lockstep or held is None or not math.isfinite(t_s):
             return
+        # only the vehicle's next step can be answered: a sample that is not the one the
+        # vehicle waits for (a re-send, or the step after the last answer) is garbage
+        # time (a corrupted or spoofed frame) and is neither answered nor counted
+        last = self._answered_t_us * 1e-6
+        if not last - 1e-9 <= t_s <= last + LOCKSTEP_STEP_MAX_S:
+            return
         if self.autopilot.armed and t_s - held.t_s > STATE_HOLD_S:
             self.autopilot.terminate()
             self._text(
                 mavlink.MAV_SEVERITY_EMERGENCY,
                 f"No valid state for {t_s - held.t_s:.1f} s: flight terminated",
             )
-        if t_s >= held.t_s - RESTART_GUARD_S:
-            self._on_state_lockstep(replace(held, t_s=t_s))
+        self._on_state_lockstep(replace(held, t_s=t_s))
 
     def _drain_gcs(self) -> None:
         while True:
@@ -321,7 +331,11 @@ class ControllerService:
                 text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
                 severity = m.severity
                 log.warning(text) if severity <= mavlink.MAV_SEVERITY_WARNING else log.info(text)
-            self.gcs.mav.send(m)
+            try:
+                self.gcs.mav.send(m)
+            except Exception:  # noqa: BLE001 - a message that cannot be packed is dropped
+                log.exception("cannot send %s to the GCS", m.get_type())
+                self.counters["bad_msgs"] += 1
 
     def _param_changed(self, name: str, value) -> None:
         """A parameter was set live: rebuild the controller with the new gains/rates."""

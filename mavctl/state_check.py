@@ -4,20 +4,21 @@ A sample that is not finite never becomes a VehicleState (mavctl.vehicle_link dr
 The finite ones are checked here against the last accepted sample before the controller
 uses them. A sample is rejected (with its reason) when
 
-* its time goes back by less than RESTART_S (a stale or reordered sample; a jump back
-  by RESTART_S or more is a restarted vehicle and starts a new history), or it repeats
-  the last time with different values (the same time with the same values is a lockstep
-  re-send, accepted);
+* its time goes back (a stale or reordered sample), jumps forward by more than
+  FORWARD_MAX_S, or repeats the last time with different values (the same time with the
+  same values is a lockstep re-send, accepted);
 * the speed |v| exceeds SPEED_MAX_M_S;
 * the position moves away from r_prev + v_prev dt by more than
   POSITION_JUMP_M + SPEED_MAX_M_S dt;
 * the attitude rotates away from the last one by more than
   ATTITUDE_JUMP_RAD + RATE_MAX_RAD_S dt.
 
-A genuine step of the vehicle's own estimate (a position reset, a re-aligned heading) would
-be rejected forever by the jump rules, so a jump is accepted once it persists: when two
-consecutive rejected samples are consistent with each other (the second passes the jump
-rules against the first), the second is accepted and becomes the new reference.
+A genuine step of the vehicle's own estimate (a position reset, a re-aligned heading, a
+restarted vehicle whose time starts again from 0) would be rejected forever by these rules,
+so a jump is accepted once it persists: when two consecutive rejected samples are
+consistent with each other (the second passes the rules against the first, its speed is
+plausible), the second is accepted and becomes the new reference. A single spoofed or
+corrupted sample is therefore never flown on.
 
 Units: SI, the paper's frames (G = North-West-Up, B = FLU). Pure: no clock, no I/O.
 """
@@ -30,7 +31,7 @@ from mavctl.state import VehicleState
 
 __all__ = ["StateChecker"]
 
-RESTART_S = 1.0  # time going back by this much or more: the vehicle restarted [s]
+FORWARD_MAX_S = 1.0  # the largest forward step of the vehicle's time [s]
 SPEED_MAX_M_S = 50.0  # no multirotor here flies faster [m/s]
 POSITION_JUMP_M = 1.0  # allowed position innovation on top of SPEED_MAX dt [m]
 RATE_MAX_RAD_S = 35.0  # 2000 deg/s, a gyro's range [rad/s]
@@ -48,6 +49,8 @@ def jump_reason(prev: VehicleState, new: VehicleState) -> str | None:
     dt = new.t_s - prev.t_s
     if dt < 0.0:
         return f"time went back {-dt:.3f} s"
+    if dt > FORWARD_MAX_S:
+        return f"time jumped {dt:.3g} s ahead"
     if dt == 0.0 and new != prev:
         return "repeated time with other values"
     speed = math.sqrt(sum(c * c for c in new.v_G))
@@ -73,17 +76,19 @@ class StateChecker:
     def check(self, new: VehicleState) -> str | None:
         """None if `new` is accepted (it becomes the reference), else the reason."""
         prev = self.last
-        if prev is None or new.t_s <= prev.t_s - RESTART_S:
-            self.last, self._candidate = new, None  # first sample, or a restarted vehicle
+        if prev is None:
+            speed = math.sqrt(sum(c * c for c in new.v_G))
+            if speed > SPEED_MAX_M_S:
+                return f"speed {speed:.0f} m/s"
+            self.last = new  # the first sample
             return None
         reason = jump_reason(prev, new)
         if reason is None:
             self.last, self._candidate = new, None
             return None
         cand = self._candidate
-        if cand is not None and new.t_s > cand.t_s and jump_reason(cand, new) is None:
+        if cand is not None and jump_reason(cand, new) is None:
             self.last, self._candidate = new, None  # the jump persisted: a real step
             return None
-        if new.t_s >= prev.t_s:
-            self._candidate = new
+        self._candidate = new
         return reason

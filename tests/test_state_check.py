@@ -49,8 +49,18 @@ def test_a_single_glitch_is_dropped_but_a_persisting_step_is_taken():
     assert c.last.r_G == (5.0, 0.0, 1.0)
 
 
-def test_a_restarted_vehicle_starts_a_new_history():
+def test_a_restarted_vehicle_starts_a_new_history_once_it_persists():
     c = StateChecker()
     assert c.check(s(30.0, r=(5.0, 5.0, 10.0))) is None
-    assert c.check(s(0.0)) is None  # time back by 30 s: a restart, not a stale sample
-    assert c.last.t_s == 0.0
+    assert c.check(s(0.0)) == "time went back 30.000 s"  # one sample: maybe stale
+    assert c.check(s(0.0)) is None  # re-sent (a lockstep vehicle waiting): a restart
+    assert c.last.t_s == 0.0 and c.check(s(0.001)) is None
+
+
+def test_a_single_spoofed_sample_is_never_flown_on():
+    c = StateChecker()
+    assert c.check(s(1.0)) is None
+    assert c.check(s(2.7e6)) == "time jumped 2.7e+06 s ahead"
+    assert c.check(s(0.1, r=(1e30, 0.0, 0.0))) is not None
+    assert c.check(s(1.001)) is None and c.last.r_G == (0.0, 0.0, 1.0)
+    assert StateChecker().check(s(0.0, v=(1e3, 0.0, 0.0))) == "speed 1000 m/s"
