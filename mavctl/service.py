@@ -35,7 +35,9 @@ from dataclasses import replace
 from mavctl import fastlink
 from mavctl.config import Airframe, Gains, RateSource
 from mavctl.controller import FlightController, Law
+from mavctl.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
 from mavctl.loop_stats import LoopStats
+from mavctl.px4_modes import Mode
 from mavctl.rate_estimator import rate_estimator_for
 from mavctl.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.state import Setpoint, VehicleState
@@ -55,6 +57,7 @@ SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
+OUTPUT_PERIOD_S = 0.02  # the vehicle's ACTUATOR_OUTPUT_STATUS period assumed [s]
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
 HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
 LOCKSTEP_STEP_MAX_S = 0.1  # lockstep: the largest step of the vehicle between two samples [s]
@@ -111,6 +114,10 @@ class ControllerService:
         self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
         self._setpoint: Setpoint | None = None  # the autopilot's, at the position rate
         self.checker = StateChecker()
+        # ACTUATOR_OUTPUT_STATUS comes at the simulator's 50 Hz (OUTPUT_PERIOD_S)
+        self.detector = RotorFailureDetector(
+            airframe.nr, DetectorSettings.for_airframe(airframe), OUTPUT_PERIOD_S
+        )
         self._vehicle_armed: bool | None = None  # from the vehicle's HEARTBEAT
         self._adopted = False  # the armed state at start was looked at
         self._first_state_wall = 0.0
@@ -225,6 +232,9 @@ class ControllerService:
             if kind == "STATUSTEXT":
                 self._text(msg.severity, f"vehicle: {msg.text}")
                 continue
+            if kind == "ACTUATOR_OUTPUT_STATUS":
+                self._rotor_outputs(msg)
+                continue
             if kind == "HEARTBEAT":
                 if msg.type != mavlink.MAV_TYPE_GCS:
                     self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -263,6 +273,23 @@ class ControllerService:
                         self.ctl.reset()
             if self.lockstep:
                 self._on_state_lockstep(state)
+
+    def _rotor_outputs(self, msg) -> None:
+        """The vehicle's actual rotor outputs (ACTUATOR_OUTPUT_STATUS, normalised u / u_max):
+        compared with the commanded thrusts by mavctl.faults.RotorFailureDetector. A rotor
+        declared failed is re-allocated around (its CA2 bounds become its actual thrust);
+        if the rest cannot control 4 DOF (a quad) the flight cannot continue: AUTO.LAND."""
+        if not self.autopilot.armed or self._f_last is None or self.state is None:
+            self.detector.reset()
+            return
+        actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
+        for i, f in self.detector.update(self._f_last, actual).items():
+            self.ctl.declare_rotor_failure(i, f)
+            self.counters["rotor_failures"] = self.counters.get("rotor_failures", 0) + 1
+            self._text(mavlink.MAV_SEVERITY_CRITICAL, f"Rotor {i + 1} failed: re-allocating")
+            if not self.ctl.flight_can_continue:
+                self._text(mavlink.MAV_SEVERITY_EMERGENCY, "Flight cannot continue: landing")
+                self.autopilot.set_mode(Mode.AUTO_LAND, self.state, time.monotonic())
 
     def _bad_sample(self, t_s: float, reason: str) -> None:
         """A state sample the controller will not fly on (not finite, or implausible:
@@ -350,6 +377,8 @@ class ControllerService:
                     self.rate_estimator = rate_estimator_for(self.airframe, ctl.attitude_period_s)
                 except ValueError as exc:
                     raise ParamRejected(str(exc)) from None
+            for i, f in self.ctl.failed_rotors.items():  # a failed rotor stays failed
+                ctl.declare_rotor_failure(i, f)
             self.ctl = ctl
             self.ctl.reset(self._f_last)
             self.period_s = self.ctl.attitude_period_s

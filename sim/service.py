@@ -23,8 +23,9 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
     HIGHRES_IMU             250 Hz specific force R^T (vdot + g e3) in FRD [m/s^2] (at rest
                                    on the ground: (0, 0, -g)), gyro = body rates FRD, a
                                    constant local magnetic field, ISA pressure and altitude.
-    ACTUATOR_OUTPUT_STATUS  50 Hz  the normalised commands being applied (0 when disarmed or
-                                   cut), `active` = bitmask of the nr rotors.
+    ACTUATOR_OUTPUT_STATUS  50 Hz  the rotors' actual normalised outputs u_i / u_max (after the
+                                   motor lag and any injected failure: what ESC telemetry
+                                   reports), `active` = bitmask of the nr rotors.
     HIL_STATE_QUATERNION    off    ground truth on request: lat/lon/alt about --home
                                    (vehicle_link.global_from_ned), velocity NED [cm/s],
                                    acceleration = the HIGHRES_IMU specific force [mG].
@@ -36,6 +37,12 @@ Commands (COMMAND_LONG or COMMAND_INT addressed to this system/component or broa
                                   of the state pair in lockstep (the pair is the clock).
     MAV_CMD_GET_MESSAGE_INTERVAL  -> MESSAGE_INTERVAL + ACCEPTED (UNSUPPORTED if unknown).
     MAV_CMD_REQUEST_MESSAGE       -> ACCEPTED + that message once (UNSUPPORTED if unknown).
+    MAV_CMD_INJECT_FAILURE        param1 FAILURE_UNIT_SYSTEM_MOTOR, param2 FAILURE_TYPE_OK
+                                  (restore) / OFF (thrust 0) / STUCK (frozen at its current
+                                  thrust), param3 motor 1..nr (0: all) -> ACCEPTED; DENIED
+                                  for a motor that does not exist; UNSUPPORTED otherwise
+                                  (other units or types, the emulated rig). --fail-rotor
+                                  schedules the same on sim time.
     anything else                 -> COMMAND_ACK UNSUPPORTED, never silence.
     TIMESYNC with tc1 == 0 is answered with tc1 = vehicle (sim) time [ns] (at least 1, so the
     answer is never mistaken for a request), ts1 echoed.
@@ -90,7 +97,7 @@ import select
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -300,6 +307,7 @@ class SimVehicle:
         trace: TextIO | None = None,
         initial_altitude_m: float = 0.0,
         seed: int = 0,
+        rotor_failures: Sequence[tuple[float, int, float | None]] = (),
     ) -> None:
         """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
         (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
@@ -308,7 +316,8 @@ class SimVehicle:
         this vehicle's MAVLink address (used for command targeting and ACKs); trace: text
         file receiving one CSV row per physics step; initial_altitude_m: start this high
         [m] with the rotors at hover speed (0: resting on the ground, rotors stopped);
-        seed: the encoder-glitch generator of an emulated rig.
+        seed: the encoder-glitch generator of an emulated rig; rotor_failures: (sim time
+        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject.
 
         An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
         bench, :class:`sim.quanser_rig.QuanserRig`: the state pair carries its encoder
@@ -369,6 +378,12 @@ class SimVehicle:
         self._enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._g = airframe.gravity_m_s2
 
+        self._failures = sorted(
+            (round(t * 1e6), int(i), f) for t, i, f in rotor_failures
+        )  # (t_us, rotor, thrust) still to inject
+        for _, i, _ in self._failures:
+            if self.rig is not None or not 1 <= i <= self.nr:
+                raise ValueError(f"cannot fail rotor {i} of this vehicle")
         self._k = 0  # physics steps taken
         self._zero = (0.0,) * self.nr
         self._controls: tuple[float, ...] = self._zero  # normalised, of the last command
@@ -429,6 +444,15 @@ class SimVehicle:
     def applied_controls(self) -> tuple[float, ...]:
         """The normalised rotor commands being applied, in [0, 1] (0 if disarmed or cut)."""
         return self._controls if self.armed else self._zero
+
+    @property
+    def rotor_outputs(self) -> tuple[float, ...]:
+        """The rotors' actual normalised outputs in [0, 1] (u_i / u_max, after the motor lag
+        and any failure), what ACTUATOR_OUTPUT_STATUS reports."""
+        if self.rig is not None:
+            u_max = self.airframe.actuator.u_max
+            return tuple(min(max(v / u_max, 0.0), 1.0) for v in self.rig.voltages)
+        return self.plant.rotor_outputs
 
     @property
     def rotor_commands(self) -> list[float]:
@@ -577,6 +601,8 @@ class SimVehicle:
                 self._enc.message_interval_encode(mid, iv),
                 self._ack(msg, mavlink.MAV_RESULT_ACCEPTED),
             ]
+        if command == mavlink.MAV_CMD_INJECT_FAILURE:
+            return [self._ack(msg, self._inject_failure(msg.param1, msg.param2, msg.param3))]
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = _message_id(msg.param1)
             name = STREAM_OF_MESSAGE_ID.get(mid) if mid is not None else None
@@ -584,6 +610,37 @@ class SimVehicle:
                 return [self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
             return [self._ack(msg, mavlink.MAV_RESULT_ACCEPTED), *self._emit(name, wall_s)]
         return [self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
+
+    def fail_rotor(self, index: int, thrust_N: float | None = 0.0) -> None:
+        """Rotor `index` (1-based, as MAVLink numbers motors) stuck at thrust_N [N] (None:
+        at its current thrust), whatever it is commanded; ValueError if not possible."""
+        if self.rig is not None:
+            raise ValueError("the emulated rig has no rotor-failure model")
+        if not 1 <= index <= self.nr:
+            raise ValueError(f"rotor {index} does not exist (1..{self.nr})")
+        f = self.plant.thrusts_N[index - 1] if thrust_N is None else float(thrust_N)
+        self.plant.fail_rotor(index - 1, "stuck", thrust_N=f)
+
+    def _inject_failure(self, unit: float, kind: float, instance: float) -> int:
+        """MAV_CMD_INJECT_FAILURE (PX4's failure injection): unit FAILURE_UNIT_SYSTEM_MOTOR,
+        type OK (restore), OFF (thrust 0) or STUCK (thrust frozen at its current value),
+        instance = motor number 1..nr (0 = all)."""
+        A = mavlink
+        if unit != A.FAILURE_UNIT_SYSTEM_MOTOR or self.rig is not None:
+            return A.MAV_RESULT_UNSUPPORTED
+        if kind not in (A.FAILURE_TYPE_OK, A.FAILURE_TYPE_OFF, A.FAILURE_TYPE_STUCK):
+            return A.MAV_RESULT_UNSUPPORTED
+        if not (math.isfinite(instance) and instance == round(instance)):
+            return A.MAV_RESULT_DENIED
+        n = int(instance)
+        if not 0 <= n <= self.nr:
+            return A.MAV_RESULT_DENIED
+        for i in range(1, self.nr + 1) if n == 0 else (n,):
+            if kind == A.FAILURE_TYPE_OK:
+                self.plant.restore_rotor(i - 1)
+            else:
+                self.fail_rotor(i, 0.0 if kind == A.FAILURE_TYPE_OFF else None)
+        return A.MAV_RESULT_ACCEPTED
 
     def _set_interval(self, param1: float, param2: float) -> int:
         mid = _message_id(param1)
@@ -605,12 +662,18 @@ class SimVehicle:
     # ------------------------------------------------------------------ physics + streams
 
     def _advance(self, wall_s: float) -> list[Message]:
+        out: list[Message] = []
+        while self._failures and self._failures[0][0] <= self.t_us:
+            _, i, f = self._failures.pop(0)
+            self.fail_rotor(i, f)
+            text = f"rotor {i} failed: stuck at {self.plant.failed_rotors[i - 1]:.2f} N"
+            out.append(self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text))
         self.plant.advance(self.rotor_commands, self.dt_s)
         self._k += 1
         self.stats.steps = self._k
         if self.trace is not None:
             self._trace_row()
-        return self._publish(wall_s)
+        return out + self._publish(wall_s)
 
     def _trace_row(self) -> None:
         x = self.plant.state()
@@ -646,7 +709,7 @@ class SimVehicle:
         if name == "HIGHRES_IMU":
             return [self._highres_imu()]
         if name == "ACTUATOR_OUTPUT_STATUS":
-            c = list(self.applied_controls) + [0.0] * (32 - self.nr)
+            c = list(self.rotor_outputs) + [0.0] * (32 - self.nr)
             return [self._enc.actuator_output_status_encode(self.t_us, (1 << self.nr) - 1, c)]
         raise KeyError(name)
 
@@ -1036,6 +1099,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="origin of the local frame [deg, deg, m AMSL] (default %(default)s)",
     )
     add(
+        "--fail-rotor",
+        action="append",
+        default=[],
+        metavar="N@T[:F]",
+        help="fail rotor N (1..nr) at sim time T [s], stuck at F [N] (default 0); repeatable",
+    )
+    add(
         "--trace-csv",
         metavar="FILE",
         help="write the true state, rotor thrusts and rotor commands every step",
@@ -1096,6 +1166,22 @@ def _check(args: argparse.Namespace) -> None:
         raise _UsageError(f"--dt: in lockstep must be a whole number of ms (got {args.dt})")
 
 
+def _rotor_failures(specs: Sequence[str]) -> list[tuple[float, int, float | None]]:
+    """--fail-rotor N@T[:F] -> (T [s], N, F [N]); _UsageError for a malformed one."""
+    out = []
+    for spec in specs:
+        try:
+            rotor, rest = spec.split("@", 1)
+            t_text, _, f_text = rest.partition(":")
+            t, f = float(t_text), float(f_text) if f_text else 0.0
+            if not (math.isfinite(t) and t >= 0.0 and math.isfinite(f) and f >= 0.0):
+                raise ValueError
+            out.append((t, int(rotor), f))
+        except ValueError:
+            raise _UsageError(f"--fail-rotor: expected N@T[:F] (got {spec!r})") from None
+    return out
+
+
 def _disturbance(args: argparse.Namespace, airframe: Airframe) -> Disturbance:
     if args.disturbance == "auto":
         args.disturbance = "sine" if airframe.rig is not None else "none"
@@ -1154,8 +1240,9 @@ def main(argv: list[str] | None = None) -> int:
             compid=args.compid,
             trace=trace,
             seed=args.seed,
+            rotor_failures=_rotor_failures(args.fail_rotor),
         )
-    except ValueError as exc:
+    except (ValueError, _UsageError) as exc:
         print(f"mavctl sim: error: {exc}", file=sys.stderr)
         conn.close()
         if trace is not None:

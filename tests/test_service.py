@@ -9,6 +9,7 @@ within 0.05 m in 8 s of vehicle time; a real-time hover holds its target within 
 from __future__ import annotations
 
 import csv
+import math
 import os
 import pty
 import select
@@ -626,3 +627,55 @@ def test_controller_restarted_mid_flight_in_lockstep_takes_over_and_holds(procs,
     procs.stop_all()
     z = [float(r[3]) for r in _rows(trace, 1e9)[1:] if float(r[0]) > 4.0]
     assert min(z) > 2.0 - 0.2, f"dropped to {min(z):.2f} m"
+
+
+def _hover_with_failure(procs, tmp_path, airframe: str, fail: str):
+    """Lockstep hover at 2 m (OFFBOARD) with `mavctl sim --fail-rotor fail`; the trace."""
+    veh_port, gcs_port = free_udp_port(), free_udp_port()
+    trace = tmp_path / f"{airframe}.csv"
+    procs.start(
+        "sim",
+        ["sim", "--lockstep", "--airframe", airframe, "--endpoint", f"udpin:127.0.0.1:{veh_port}"]
+        + ["--trace-csv", str(trace), "--fail-rotor", fail],
+    )
+    procs.start(
+        "ctl",
+        ["run", "--lockstep", "--airframe", airframe, "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+    )
+    gcs = Gcs(gcs_port)
+    assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
+    gcs.target(0.0, 0.0, -2.0)
+    assert gcs.arm().result == mavlink.MAV_RESULT_ACCEPTED
+    return gcs, trace
+
+
+def test_hexa_rotor_failure_is_detected_and_flown_around(procs, tmp_path):
+    """Rotor 2 of the hexa stops at t = 6 s (hovering at 2 m): the controller sees it in the
+    vehicle's ACTUATOR_OUTPUT_STATUS, re-allocates, and holds the hover within 1 m."""
+    gcs, trace = _hover_with_failure(procs, tmp_path, "hexa_x", "2@6")
+    try:
+        seen = gcs.recv(["STATUSTEXT"], 60, cond=lambda m: "Rotor 2 failed" in m.text)
+        assert seen is not None, procs.output("ctl")
+        late = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms > 12_000)
+        assert late is not None
+        hb = gcs.recv(["HEARTBEAT"], 5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        gcs.conn.close()
+    procs.stop_all()
+    rows = [r for r in _rows(trace, 12.0) if float(r[0]) >= 6.0]
+    err = max(math.dist((float(r[1]), float(r[2]), float(r[3])), (0.0, 0.0, 2.0)) for r in rows)
+    assert err < 1.0, f"hover error {err:.2f} m after the failure"
+    assert max(float(r[14 + 1]) for r in rows[-100:]) < 1e-3  # f_2: the rotor is really off
+
+
+def test_quad_rotor_failure_cannot_continue_and_lands(procs, tmp_path):
+    gcs, _ = _hover_with_failure(procs, tmp_path, "quad_x", "1@6")
+    try:
+        seen = gcs.recv(["STATUSTEXT"], 60, cond=lambda m: "cannot continue" in m.text)
+        assert seen is not None and seen.severity == mavlink.MAV_SEVERITY_EMERGENCY
+        hb = gcs.recv(["HEARTBEAT"], 10, cond=lambda h: (h.custom_mode >> 24) & 0xFF == 6)
+        assert hb is not None  # PX4 AUTO.LAND (main 4, sub 6)
+    finally:
+        gcs.conn.close()

@@ -167,10 +167,10 @@ def test_rotor_command_mapping_and_nan():
     assert v.multirotor.commands == pytest.approx(tuple(ci * ACT.u_max for ci in c))
     v.handle(rotor_msg(v.t_us, (math.nan, 0.5, math.nan, 0.5)), 0.0)
     assert v.applied_controls == pytest.approx((0.0, 0.5, 0.0, 0.5))
-    out = fly_lockstep(v, 20, c)
-    status = of_type(out, "ACTUATOR_OUTPUT_STATUS")[0]
+    out = fly_lockstep(v, 200, c)  # 20 motor time constants: the outputs have settled
+    status = of_type(out, "ACTUATOR_OUTPUT_STATUS")[-1]  # actual outputs, after the lag
     assert status.active == 0b1111
-    assert status.actuator[:5] == pytest.approx((*c, 0.0), rel=1e-6)
+    assert status.actuator[:5] == pytest.approx((*c, 0.0), abs=1e-6)
 
 
 def test_disarmed_command_stops_the_rotors():
@@ -185,7 +185,9 @@ def test_disarmed_command_stops_the_rotors():
     hb = v.announce(0.0)[0]
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
-    assert of_type(out, "ACTUATOR_OUTPUT_STATUS")[-1].actuator[:4] == [0.0] * 4
+    assert of_type(out, "ACTUATOR_OUTPUT_STATUS")[-1].actuator[:4] == pytest.approx(
+        [0.0] * 4, abs=1e-6
+    )
 
 
 def test_heartbeat_and_sensors():
@@ -596,3 +598,45 @@ def test_rig_commands_are_volts_saturated_and_the_step_is_the_sample_period():
         SimVehicle(HOVER, lockstep=True, dt_s=0.001)
     rt = SimVehicle(HOVER, dt_s=0.001, state_rate_hz=1000.0)  # real time: state at 500 Hz
     assert rt.interval_us(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION) == 2000
+
+
+def test_inject_failure_sticks_a_rotor_and_ok_restores_it():
+    hexa = load_airframe(resolve_params_path("hexa_x", "airframes"))
+    v = SimVehicle(hexa, lockstep=True, initial_altitude_m=2.0)
+    v.start(0.0)
+    A = mavlink
+    inject = A.MAV_CMD_INJECT_FAILURE
+    c = (0.6,) * 6
+    for _ in range(50):
+        v.handle(rotor_msg(v.t_us, c), 0.0)
+    ack = v.handle(command_msg(inject, A.FAILURE_UNIT_SYSTEM_MOTOR, A.FAILURE_TYPE_OFF, 3), 0.0)
+    assert ack[0].result == A.MAV_RESULT_ACCEPTED
+    out = []
+    for _ in range(200):  # 0.2 s = 20 Tw: the stuck rotor has spun down
+        out += v.handle(rotor_msg(v.t_us, c), 0.0)
+    f = v.plant.thrusts_N
+    assert f[2] < 1e-6 and min(f[i] for i in (0, 1, 3, 4, 5)) > 1.0  # only rotor 3 is off
+    status = of_type(out, "ACTUATOR_OUTPUT_STATUS")[-1]  # the ACTUAL outputs
+    assert status.actuator[2] < 1e-3 and status.actuator[0] == pytest.approx(0.6, abs=1e-3)
+    bad = v.handle(command_msg(inject, A.FAILURE_UNIT_SYSTEM_MOTOR, A.FAILURE_TYPE_OFF, 7), 0.0)
+    assert bad[0].result == A.MAV_RESULT_DENIED  # no motor 7 on a hexa
+    gps = v.handle(command_msg(inject, A.FAILURE_UNIT_SENSOR_GPS, A.FAILURE_TYPE_OFF, 0), 0.0)
+    assert gps[0].result == A.MAV_RESULT_UNSUPPORTED
+    ok = v.handle(command_msg(inject, A.FAILURE_UNIT_SYSTEM_MOTOR, A.FAILURE_TYPE_OK, 3), 0.0)
+    assert ok[0].result == A.MAV_RESULT_ACCEPTED
+    for _ in range(200):
+        v.handle(rotor_msg(v.t_us, c), 0.0)
+    assert v.plant.thrusts_N[2] == pytest.approx(v.plant.thrusts_N[0], rel=1e-6)
+
+
+def test_fail_rotor_option_schedules_the_failure_on_sim_time():
+    v = SimVehicle(AIRFRAME, lockstep=True, initial_altitude_m=2.0, rotor_failures=[(0.01, 2, 0.0)])
+    v.start(0.0)
+    out = fly_lockstep(v, 9, hover_controls())
+    assert not v.plant.failed_rotors
+    out = fly_lockstep(v, 2, hover_controls())
+    assert v.plant.failed_rotors == {1: 0.0}
+    assert any("rotor 2 failed" in m.text for m in of_type(out, "STATUSTEXT"))
+    with pytest.raises(ValueError, match="cannot fail rotor 5"):
+        SimVehicle(AIRFRAME, rotor_failures=[(1.0, 5, 0.0)])
+    assert main(["--fail-rotor", "2@x"]) == 2
