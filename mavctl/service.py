@@ -27,7 +27,6 @@ from __future__ import annotations
 import gc
 import logging
 import math
-import select
 import signal
 import time
 from dataclasses import replace
@@ -49,6 +48,7 @@ from mavctl.vehicle_link import (
     mavlink,
     open_link,
     send_rotor_commands,
+    wait_readable,
 )
 
 log = logging.getLogger("mavctl.run")
@@ -56,7 +56,8 @@ log = logging.getLogger("mavctl.run")
 SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
+LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next sample before sleeping [s]
+SPIN_S = 1e-3  # real time: spin (not sleep) this long before each tick [s]
 OUTPUT_PERIOD_S = 0.02  # the vehicle's ACTUATOR_OUTPUT_STATUS period assumed [s]
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
 HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
@@ -423,15 +424,8 @@ class ControllerService:
     def _fds(self) -> list:
         return [c.fd for c in (self.vehicle, self.gcs) if getattr(c, "fd", None) is not None]
 
-    def _wait(self, timeout_s: float) -> None:
-        fds = self._fds()
-        if fds:
-            try:
-                select.select(fds, [], [], max(0.0, timeout_s))
-            except (OSError, ValueError):
-                time.sleep(min(timeout_s, 0.01))
-        else:
-            time.sleep(min(timeout_s, 0.001))
+    def _wait(self, timeout_s: float, poll_s: float = 0.0) -> None:
+        wait_readable(self._fds(), max(0.0, timeout_s), poll_s)
 
     def _heartbeat_to_vehicle(self, now_wall: float) -> None:
         # lets a udpin vehicle learn our address; also keeps serial/TCP peers informed
@@ -451,12 +445,12 @@ class ControllerService:
         gc.freeze()
         end = time.monotonic() + duration_s if duration_s else math.inf
         t_next = time.monotonic()
-        spin_s = min(SPIN_S, 0.2 * self.period_s)
+        spin_s = min(SPIN_S, 0.9 * self.period_s)
         while not self.stop and time.monotonic() < end:
             now = time.monotonic()
             self._heartbeat_to_vehicle(now)
             if self.lockstep:
-                self._wait(0.01)
+                self._wait(0.01, LOCKSTEP_POLL_S)
                 self._drain_vehicle()
             else:
                 if now < t_next:

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 import os
+import select
+import time
 from typing import NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 on every link
@@ -236,3 +238,29 @@ def mav_type_for(nr: int) -> int:
         6: mavlink.MAV_TYPE_HEXAROTOR,
         8: mavlink.MAV_TYPE_OCTOROTOR,
     }.get(nr, mavlink.MAV_TYPE_GENERIC)
+
+
+def wait_readable(fds: list, timeout_s: float, poll_s: float = 0.0) -> bool:
+    """Wait up to timeout_s [s] for one of the file descriptors to be readable.
+
+    poll_s [s]: first poll without sleeping for up to this long (lockstep: the answer to a
+    datagram comes back within a fraction of a millisecond, and waking a sleeping process
+    costs far more than that on a virtual machine's idle CPU), then sleep in select().
+    Returns True if something is readable (False on timeout or a select error).
+    """
+    if not fds:
+        time.sleep(max(0.0, timeout_s))
+        return False
+    try:
+        if poll_s > 0.0:
+            end = time.monotonic() + min(poll_s, timeout_s)
+            while True:
+                if select.select(fds, [], [], 0.0)[0]:
+                    return True
+                if time.monotonic() >= end:
+                    break
+            timeout_s -= poll_s
+        return bool(timeout_s > 0.0 and select.select(fds, [], [], timeout_s)[0])
+    except (OSError, ValueError):
+        time.sleep(min(max(0.0, timeout_s), 0.01))
+        return False

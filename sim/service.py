@@ -93,7 +93,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import select
 import signal
 import sys
 import time
@@ -125,6 +124,7 @@ from mavctl.vehicle_link import (
     mavlink,
     open_link,
     send_state,
+    wait_readable,
 )
 from sim.disturbances import (
     Disturbance,
@@ -155,6 +155,7 @@ RESEND_WALL_S = 0.1  # lockstep: re-send the state while waiting [s of wall time
 HEARTBEAT_WALL_S = 1.0  # lockstep: heartbeat at least this often [s of wall time]
 PEER_TIMEOUT_S = 5.0  # udpin: drop a silent peer after this when another is active
 DATAGRAM_BYTES = 1200  # UDP: messages sent together share datagrams up to this size
+LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next command before sleeping [s]
 MAX_LAG_S = 0.1  # real time: skip ahead when the physics is this far behind the clock
 
 # Local magnetic field [gauss] in NED (about 23 uT, inclination -37 deg, declination -21 deg:
@@ -841,17 +842,12 @@ class _Link:
         self._seen: set[Any] = set()
         self.new_peer = False  # set when a message came from a peer not seen before
 
-    def wait(self, timeout_s: float) -> None:
-        """Sleep up to timeout_s [s], waking early when data arrives."""
+    def wait(self, timeout_s: float, poll_s: float = 0.0) -> None:
+        """Sleep up to timeout_s [s], waking early when data arrives; poll (no sleep) for
+        the first poll_s [s] (vehicle_link.wait_readable)."""
         if timeout_s <= 0.0:
             return
-        if self.fd is None:
-            time.sleep(timeout_s)
-            return
-        try:
-            select.select([self.fd], [], [], timeout_s)
-        except (OSError, ValueError):
-            time.sleep(timeout_s)
+        wait_readable([] if self.fd is None else [self.fd], timeout_s, poll_s)
 
     def receive(self) -> list[Message] | None:
         """The valid messages of the next datagram / chunk; None when nothing is waiting."""
@@ -1012,7 +1008,7 @@ def run(
             link.send(vehicle.idle(now))
             if done():
                 break
-            link.wait(min(0.1, max(0.0, vehicle.next_wall_event() - now)))
+            link.wait(min(0.1, max(0.0, vehicle.next_wall_event() - now)), LOCKSTEP_POLL_S)
     else:
         dt = vehicle.dt_s
         spin_s = min(2e-4, 0.2 * dt)
