@@ -97,7 +97,7 @@ def mission_items() -> list[tuple[int, int, tuple[float, ...], tuple[float, floa
     ]
 
 
-class _Gcs:
+class Gcs:
     """The ground-station side: a pymavlink link plus the few exchanges the run needs."""
 
     def __init__(self, url: str, procs: list[subprocess.Popen], logs: Path) -> None:
@@ -176,6 +176,24 @@ class _Gcs:
         raise HilFlightError("mission upload did not finish within 15 s")
 
 
+def start_mission(gcs: Gcs, intervals_us: dict[int, int] | None = None) -> None:
+    """As a ground station: MPC_TKO_SPEED = 0.5 m/s, upload mission_items(), set the
+    stream intervals asked for ({message id: interval [us]}), AUTO.MISSION, arm (the
+    mission starts at arming). HilFlightError if any step is refused."""
+    if gcs.recv("HEARTBEAT", 30.0) is None:
+        raise HilFlightError("no HEARTBEAT from the controller within 30 s")
+    if gcs.recv("LOCAL_POSITION_NED", 30.0) is None:
+        raise HilFlightError("no vehicle state (LOCAL_POSITION_NED) within 30 s")
+    gcs.set_param("MPC_TKO_SPEED", HIL_SPEED_M_S)
+    gcs.upload(mission_items())
+    for msg_id, interval_us in (intervals_us or {}).items():
+        gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+    gcs.command(
+        mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4
+    )  # PX4 AUTO.MISSION
+    gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+
 def _read_trace(path: Path) -> dict[str, np.ndarray]:
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -251,21 +269,11 @@ def fly(law: str, out: Path, seed: int = 0, timeout_s: float = 600.0) -> tuple[H
             out / f"controller_{law}.log",
         ),
     ]  # fmt: skip
-    gcs = _Gcs(f"udpout:127.0.0.1:{p_gcs}", procs, out)
+    gcs = Gcs(f"udpout:127.0.0.1:{p_gcs}", procs, out)
     wall0 = time.monotonic()
     try:
-        if gcs.recv("HEARTBEAT", 20.0) is None:
-            raise HilFlightError("no HEARTBEAT from the controller within 20 s")
-        if gcs.recv("LOCAL_POSITION_NED", 20.0) is None:
-            raise HilFlightError("no vehicle state (LOCAL_POSITION_NED) within 20 s")
-        gcs.set_param("MPC_TKO_SPEED", HIL_SPEED_M_S)
-        gcs.upload(mission_items())
         target_id = mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
-        gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, target_id, TARGET_INTERVAL_US)
-        gcs.command(
-            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4
-        )  # PX4 AUTO.MISSION
-        gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        start_mission(gcs, {target_id: TARGET_INTERVAL_US})
         duration = hil_trajectory().end_time_s
         targets: list[tuple[float, tuple[float, float, float]]] = []
         t_arm = None  # the first target's time: the stream starts at arming

@@ -57,7 +57,7 @@ SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next sample before sleeping [s]
-SPIN_S = 1e-3  # real time: spin (not sleep) this long before each tick [s]
+SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 OUTPUT_PERIOD_S = 0.02  # the vehicle's ACTUATOR_OUTPUT_STATUS period assumed [s]
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
 HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
@@ -445,7 +445,7 @@ class ControllerService:
         gc.freeze()
         end = time.monotonic() + duration_s if duration_s else math.inf
         t_next = time.monotonic()
-        spin_s = min(SPIN_S, 0.9 * self.period_s)
+        spin_s = min(SPIN_S, 0.2 * self.period_s)
         while not self.stop and time.monotonic() < end:
             now = time.monotonic()
             self._heartbeat_to_vehicle(now)

@@ -13,7 +13,7 @@ mavctl.hil_flight do, and this process is the ground station:
 * lockstep SITL (``mavctl sim --lockstep`` + ``mavctl run --lockstep``): the paper's HIL
   waypoint mission of mavctl.hil (w0 -> w1 -> w2 -> w3 at 0.5 m/s, then the hold at w3;
   75 s of vehicle time, the first 20 s, the climb to w1, with --quick), uploaded and flown
-  in AUTO.MISSION with the GCS exchanges of mavctl.hil_flight (its _Gcs: MPC_TKO_SPEED, the
+  in AUTO.MISSION with the GCS exchanges of mavctl.hil_flight (its Gcs: MPC_TKO_SPEED, the
   mission upload, the mode, arming). Flown twice:
 
   - quad_x with the flight gains, attitude loop and simulator step at 1 kHz (the issue's
@@ -53,7 +53,7 @@ from pathlib import Path
 from mavctl.demo import DemoError, _spawn, _stop, free_udp_port
 from mavctl.frames import vec_g_from_ned
 from mavctl.hil import HIL_WAYPOINTS_G, hil_trajectory
-from mavctl.hil_flight import _Gcs, mission_items
+from mavctl.hil_flight import Gcs, start_mission
 from mavctl.vehicle_link import mavlink, open_link
 
 LOCKSTEP_RTF_TARGET = 4.0  # lockstep SITL at 1 kHz, vehicle s / wall s
@@ -156,19 +156,10 @@ def fly_lockstep(
             out / f"{tag}_controller.log",
         ),
     ]  # fmt: skip
-    gcs = _Gcs(f"udpout:127.0.0.1:{p_gcs}", procs, out)
+    gcs = Gcs(f"udpout:127.0.0.1:{p_gcs}", procs, out)
     reached: list[int] = []
     try:
-        if gcs.recv("HEARTBEAT", 30.0) is None:
-            raise DemoError(f"{tag}: no HEARTBEAT from the controller within 30 s")
-        if gcs.recv("LOCAL_POSITION_NED", 30.0) is None:
-            raise DemoError(f"{tag}: no vehicle state within 30 s")
-        gcs.set_param("MPC_TKO_SPEED", 0.5)
-        gcs.upload(mission_items())
-        gcs.command(
-            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4
-        )  # PX4 AUTO.MISSION
-        gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        start_mission(gcs)
         wall0 = time.perf_counter()
         t0 = None
         t = 0.0
