@@ -17,8 +17,9 @@ How a step is solved:
 2. Otherwise (nr > 4) the QP goes to a PIQP dense solver that was set up once in __init__;
    each step only updates b = taubar and the box (status OPTIMAL_QP).
 3. If the QP is infeasible (Remark 4: the demand cannot be met inside the bounds), the
-   fallback solves the priorities in order, each as a box-constrained least-squares QP in
-   PIQP that keeps what the earlier stages achieved (within 1e-6):
+   fallback solves the priorities in order (for nr = 4, when the roll/pitch demand itself
+   is reachable, in closed form: _fallback_quad; otherwise), each as a box-constrained
+   least-squares QP in PIQP that keeps what the earlier stages achieved (within 1e-6):
        stage 1: roll/pitch torque (rows 2-3 of Gamma)  -- keeps the vehicle upright,
        stage 2: yaw torque (row 4),
        stage 3: collective thrust (row 1),
@@ -145,6 +146,11 @@ class ThrustAllocator:
                     np.full(n, self.f_max),
                 )
             self._stages.append((rows, kept, A_k, solver))
+        # nr = 4 with every rotor's thrust rising with F: the closed-form fallback
+        # (_fallback_quad); rows of Gamma^-1 and their (F, Tz) coefficients (b_i, c_i)
+        self._quad = None
+        if n == 4 and all(row[0] > 1e-9 for row in self._Gamma_pinv):
+            self._quad = (self._Gamma_pinv, [(row[0], row[3]) for row in self._Gamma_pinv])
         self._failed: dict[int, float] = {}  # declared rotor failures (set_rotor_failed)
         # Lower thrust bound of the healthy rotors while a failure is declared [N]: the idle
         # thrust fmin is a nominal-flight convention; after a failure stopping a motor is
@@ -193,7 +199,56 @@ class ThrustAllocator:
             self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
             if self._qp.solve() == piqp.PIQP_SOLVED:
                 return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
+        if self._quad is not None:
+            f = self._fallback_quad(tau, lb, ub)
+            if f is not None:
+                return self._finish(f, AllocationStatus.FALLBACK)
         return self._finish(self._fallback(np.asarray(tau), f_star), AllocationStatus.FALLBACK)
+
+    def _fallback_quad(
+        self, tau: tuple[float, float, float, float], lb: list[float], ub: list[float]
+    ) -> tuple[float, ...] | None:
+        """The prioritised fallback in closed form for nr = 4 (Gamma invertible), when the
+        roll/pitch demand itself can be met; None otherwise (then the PIQP stages run).
+
+        With f = Gamma^-1 [F; Tx; Ty; Tz] and (Tx, Ty) fixed at the demand, rotor i reads
+        f_i = a_i + b_i F + c_i Tz, and its box lb_i <= f_i <= ub_i is a slab in the (F, Tz)
+        plane. For b_i > 0 a Tz is feasible iff the F-intervals of all slabs overlap:
+        (L_i - c_i Tz) / b_i <= (U_j - c_j Tz) / b_j for every pair (i, j), with
+        L = lb - a, U = ub - a: each pair bounds Tz linearly, so the feasible Tz form an
+        interval. Stage 2 (yaw) takes the demanded Tz clipped to it, stage 3 (thrust) the
+        demanded F clipped to the F-interval at that Tz. This is the lexicographic optimum
+        the PIQP stages compute (they differ by their 1e-6 regularisation only; tested).
+        """
+        inv, bc = self._quad
+        t1, t2 = tau[1], tau[2]
+        L, U = [], []
+        for (_, g1, g2, _), lo, hi in zip(inv, lb, ub, strict=True):
+            a = g1 * t1 + g2 * t2
+            L.append(lo - a)
+            U.append(hi - a)
+        tz_lo, tz_hi = -math.inf, math.inf
+        eps = 1e-12
+        for i, (bi, ci) in enumerate(bc):
+            for j, (bj, cj) in enumerate(bc):
+                # Tz (cj/bj - ci/bi) <= Uj/bj - Li/bi
+                k = cj / bj - ci / bi
+                r = U[j] / bj - L[i] / bi
+                if abs(k) < 1e-12:
+                    if r < -eps:
+                        return None  # roll/pitch not reachable: the PIQP stages decide
+                elif k > 0.0:
+                    tz_hi = min(tz_hi, r / k)
+                else:
+                    tz_lo = max(tz_lo, r / k)
+        if tz_lo > tz_hi + eps:
+            return None
+        tz = min(max(tau[3], tz_lo), tz_hi)
+        F_lo = max((Li - ci * tz) / bi for Li, (bi, ci) in zip(L, bc, strict=True))
+        F_hi = min((Ui - ci * tz) / bi for Ui, (bi, ci) in zip(U, bc, strict=True))
+        F = min(max(tau[0], F_lo), max(F_lo, F_hi))
+        f = [g0 * F + g1 * t1 + g2 * t2 + g3 * tz for g0, g1, g2, g3 in inv]
+        return tuple(min(max(x, lo), hi) for x, lo, hi in zip(f, lb, ub, strict=True))
 
     # ------------------------------------------------------------------ rotor failures
 

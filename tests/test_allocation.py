@@ -176,3 +176,41 @@ def test_ca2_nan_demand_holds_previous_thrusts():
     res = alloc.allocate(float("nan"), (0.0, 0.0, 0.0))
     assert res.status is AllocationStatus.INVALID_DEMAND
     assert res.f == (1.7,) * 4
+
+
+@pytest.mark.parametrize("name", ["quad_x", "quad_plus", "quanser_hover"])
+def test_quad_closed_form_fallback_is_the_lexicographic_optimum_of_the_piqp_stages(name):
+    """nr = 4: when the roll/pitch demand is reachable, the closed-form fallback gives it
+    exactly, then a yaw and a thrust at least as close to the demand as the PIQP stages
+    (which carry a 1e-6 regularisation), inside the box."""
+    af = load_airframe(Path(__file__).parent.parent / "params" / "airframes" / f"{name}.toml")
+    act = af.actuator
+    fast, piqp_only = ThrustAllocator(af, 0.001), ThrustAllocator(af, 0.001)
+    piqp_only._quad = None
+    rng = np.random.default_rng(3)
+    hover = af.mass_kg * af.gravity_m_s2
+    used = 0
+    for _ in range(4000):
+        f_prev = tuple(rng.uniform(act.f_min_N, act.f_max_N, 4))
+        tau = (rng.uniform(0.3, 1.5) * hover, *rng.normal(0.0, 0.05, 2), rng.normal(0.0, 0.3))
+        lb = [max(act.f_min_N, x - fast.df_max) for x in f_prev]
+        ub = [min(act.f_max_N, x + fast.df_max) for x in f_prev]
+        if fast._fallback_quad(tau, lb, ub) is None:
+            continue
+        fast.reset(f_prev)
+        piqp_only.reset(f_prev)
+        a, b = fast.allocate(tau[0], tau[1:]), piqp_only.allocate(tau[0], tau[1:])
+        if a.status is not AllocationStatus.FALLBACK:
+            continue
+        used += 1
+        assert all(lo - 1e-12 <= x <= hi + 1e-12 for x, lo, hi in zip(a.f, lb, ub, strict=True))
+        assert a.achieved[1:3] == pytest.approx(tau[1:3], abs=1e-9)  # roll/pitch kept
+        # the PIQP stages keep earlier rows within 1e-6 (not exactly) and regularise by
+        # 1e-6 |f|^2, so they can trade a little roll/pitch for yaw and a little yaw for
+        # thrust (dF/dTz = 1/k, about 40 N per N m): equal up to that
+        yaw_a, yaw_b = abs(a.achieved[3] - tau[3]), abs(b.achieved[3] - tau[3])
+        assert yaw_a <= yaw_b + 1e-4  # [N m]
+        if abs(yaw_a - yaw_b) < 1e-4:
+            assert abs(a.achieved[0] - tau[0]) <= abs(b.achieved[0] - tau[0]) + 5e-3  # [N]
+        assert max(abs(x - y) for x, y in zip(a.f, b.f, strict=True)) < 0.01  # [N]
+    assert used >= 5  # the case was exercised (hundreds on the Table I quads)
