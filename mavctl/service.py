@@ -142,6 +142,8 @@ class ControllerService:
             "gcs_msgs": 0,
             "bad_msgs": 0,
             "bad_states": 0,
+            "bad_outputs": 0,  # controller steps that failed or gave non-finite thrusts
+            "rotor_failures": 0,
             "link_losses": 0,
         }
         # signing (key None: off) and the --gcs-sysid filter; counts rejections in counters
@@ -164,10 +166,10 @@ class ControllerService:
             out = self.ctl.step(state, setpoint)
         except Exception:  # noqa: BLE001 - a numerical failure holds the last command
             log.exception("controller step failed: the last rotor commands are held")
-            self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
+            self.counters["bad_outputs"] += 1
             return
         if not all(math.isfinite(f) for f in out.f):  # never NaN to the rotors: hold
-            self.counters["bad_outputs"] = self.counters.get("bad_outputs", 0) + 1
+            self.counters["bad_outputs"] += 1
             return
         self._f_last = out.f
         self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
@@ -286,7 +288,7 @@ class ControllerService:
         actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
         for i, f in self.detector.update(self._f_last, actual).items():
             self.ctl.declare_rotor_failure(i, f)
-            self.counters["rotor_failures"] = self.counters.get("rotor_failures", 0) + 1
+            self.counters["rotor_failures"] += 1
             self._text(mavlink.MAV_SEVERITY_CRITICAL, f"Rotor {i + 1} failed: re-allocating")
             if not self.ctl.flight_can_continue:
                 self._text(mavlink.MAV_SEVERITY_EMERGENCY, "Flight cannot continue: landing")
