@@ -180,6 +180,14 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--tlog", metavar="FILE", help="write a .tlog of the GCS link")
     run.add_argument("--stats-json", metavar="FILE", help="write loop statistics as JSON")
     run.add_argument("--duration", type=float, metavar="S", help="stop after S s wall time")
+    run.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="P",
+        help="run the loop under SCHED_FIFO at priority P (1..99, needs CAP_SYS_NICE), as "
+        "PX4 does on Linux; 0 (default): the normal scheduler",
+    )
     run.add_argument("-v", "--verbose", action="store_true", help="log more")
 
     sub.add_parser(
@@ -357,6 +365,18 @@ def _run_controller(args: argparse.Namespace) -> int:
     )
     airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
     gains = load_gains(resolve_params_path(args.gains, "gains"))
+    if not 0 <= args.rt_priority <= 99:
+        raise ParamsError(f"--rt-priority: must be in 0..99 (got {args.rt_priority})")
+    if args.rt_priority:
+        import os
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+            logging.getLogger("mavctl.run").info("SCHED_FIFO priority %d", args.rt_priority)
+        except (AttributeError, OSError) as exc:  # not Linux, or not permitted
+            logging.getLogger("mavctl.run").warning(
+                "--rt-priority %d not applied (%s): normal scheduler", args.rt_priority, exc
+            )
     for opt, value in (("--gcs-rate", args.gcs_rate), ("--link-timeout", args.link_timeout)):
         if not value > 0:
             raise ParamsError(f"{opt}: must be > 0 (got {value})")

@@ -56,6 +56,7 @@ from mavctl.hil import HIL_WAYPOINTS_G, hil_trajectory
 from mavctl.hil_flight import Gcs, start_mission
 from mavctl.vehicle_link import mavlink, open_link
 
+RT_PRIORITY = 50  # real time: the controller under SCHED_FIFO (mavctl run --rt-priority)
 LOCKSTEP_RTF_TARGET = 4.0  # lockstep SITL at 1 kHz, vehicle s / wall s
 RATE_TOL = 0.005  # achieved rate within 0.5 % of nominal
 JITTER_P99_US = 200.0  # period jitter p99 [us]
@@ -201,7 +202,7 @@ def hover_realtime(duration_s: float, out: Path, airframe: str = "quad_x") -> Re
         _py() + ["run", "--airframe", airframe, "--gains", "flight"]
         + ["--vehicle", f"udpout:127.0.0.1:{p_vehicle}", "--gcs", f"udpin:127.0.0.1:{p_gcs}"]
         + ["--duration", f"{duration_s:g}", "--stats-json", str(stats_path)]
-        + ["--param-store", str(out / "params")],
+        + ["--param-store", str(out / "params"), "--rt-priority", str(RT_PRIORITY)],
         out / "realtime_controller.log",
     )  # fmt: skip
     res = RealtimeResult(stats={}, duration_s=duration_s)

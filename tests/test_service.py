@@ -679,3 +679,18 @@ def test_quad_rotor_failure_cannot_continue_and_lands(procs, tmp_path):
         assert hb is not None  # PX4 AUTO.LAND (main 4, sub 6)
     finally:
         gcs.conn.close()
+
+
+def test_rt_priority_is_checked_and_applied_or_reported(procs, tmp_path):
+    from mavctl import cli
+
+    assert cli.main(["run", "--rt-priority", "100"]) == 2  # out of 1..99
+    ctl = procs.start(
+        "ctl",
+        ["run", "--rt-priority", "10", "--duration", "1", "--vehicle"]
+        + [f"udpout:127.0.0.1:{free_udp_port()}", "--gcs", f"udpout:127.0.0.1:{free_udp_port()}"],
+    )
+    assert ctl.wait(timeout=30) == 0
+    out = procs.output("ctl")
+    # applied where permitted (Linux with CAP_SYS_NICE), otherwise said so; never fatal
+    assert "SCHED_FIFO priority 10" in out or "--rt-priority 10 not applied" in out
