@@ -9,9 +9,16 @@ Vehicle side (mavctl.vehicle_link): state from ATTITUDE_QUATERNION + LOCAL_POSIT
 - Real time: paced by the controller's own monotonic clock with a drift-free schedule
   (t_next += period; after a stall of more than 10 periods the schedule restarts from now
   and the stall counts as an overrun). Each tick uses the latest state sample.
-- A vehicle without a rate sensor (rates sent as NaN) gets its body rate estimated from
-  the attitude (mavctl.rate_estimator: differencing + a 20 Hz, 0.6 second-order low-pass,
-  about 10 ms of lag).
+- The body rate comes from the vehicle, or, when the airframe file says there is no rate
+  sensor ([sensors] rate_source = "attitude") or a sample's rates are NaN, it is estimated
+  from the attitude (mavctl.rate_estimator: differencing + a second-order low-pass,
+  20 Hz / 0.6 by default, about 10 ms of lag).
+- Every sample is checked (mavctl.state_check); a rejected one is not flown on
+  (`_bad_sample`: hold, then termination in lockstep; link-loss reaction in real time).
+- A controller started while the vehicle's HEARTBEAT says armed takes over in Hold.
+- ACTUATOR_OUTPUT_STATUS from the vehicle (actual rotor outputs) feeds the rotor-failure
+  detector (mavctl.faults); a failed rotor is re-allocated around, and a vehicle that
+  cannot continue (a quad) lands.
 - When no state arrives for --link-timeout seconds (wall clock) the controller says so
   (STATUSTEXT to the GCS and a log line), keeps serving the GCS, sends no rotor commands
   computed from stale data (the vehicle's own watchdog cuts the rotors), and resumes
