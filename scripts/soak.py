@@ -548,6 +548,7 @@ class Soak:
         self.start()
         if not self.pump(30.0, until=lambda: self.positions and self.last_hb is not None):
             raise Failure("no telemetry (HEARTBEAT, LOCAL_POSITION_NED) within 30 s")
+        self.pump(0.5)  # as PX4 clients do: stream setpoints a while before OFFBOARD
         offboard = self.command(A.MAV_CMD_DO_SET_MODE, A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
         if offboard != A.MAV_RESULT_ACCEPTED:
             raise Failure(f"OFFBOARD refused ({offboard})")
