@@ -95,6 +95,59 @@ def substeps(duration_s: float, dt_s: float) -> int:
     return n
 
 
+def rk4_combine(
+    x: Sequence[float],
+    k1: Sequence[float],
+    k2: Sequence[float],
+    k3: Sequence[float],
+    k4: Sequence[float],
+    dt: float,
+) -> list[float]:
+    """Classic RK4 update x + dt/6 (k1 + 2 k2 + 2 k3 + k4) of the state (r, v, q, Omega),
+    with the quaternion x[6:10] renormalised."""
+    c = dt / 6.0
+    xn = [
+        a + c * (b1 + 2.0 * (b2 + b3) + b4)
+        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+    ]
+    q0, q1, q2, q3 = xn[6:10]
+    inv_n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    xn[6:10] = q0 * inv_n, q1 * inv_n, q2 * inv_n, q3 * inv_n
+    return xn
+
+
+class RigidBodyState:
+    """The state vector both plants share: x = (r_G, v_G, q_GB, Omega_B) in 13 floats, the
+    time t0 + n dt_s, and the resting flag (the subclass integrates them)."""
+
+    _x: Sequence[float]
+    _t0: float
+    _n: int
+    dt_s: float
+    _landed: bool
+
+    @property
+    def t_s(self) -> float:
+        """Simulation time [s] (initial time + number of sub-steps * dt_s, no drift)."""
+        return self._t0 + self._n * self.dt_s
+
+    @property
+    def landed(self) -> bool:
+        """True while the vehicle (for the rig: its simulated translation) rests on z = 0."""
+        return self._landed
+
+    def state(self) -> VehicleState:
+        """The true state as a :class:`mavctl.state.VehicleState` (tuples of floats)."""
+        x = self._x
+        return VehicleState(
+            t_s=self.t_s,
+            r_G=(x[0], x[1], x[2]),
+            v_G=(x[3], x[4], x[5]),
+            q_GB=(x[6], x[7], x[8], x[9]),
+            Omega_B=(x[10], x[11], x[12]),
+        )
+
+
 def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     return (
         a[1] * b[2] - a[2] * b[1],
@@ -137,7 +190,7 @@ def _vec(x: Sequence[float], name: str) -> Vec3:
     return values  # type: ignore[return-value]
 
 
-class Multirotor:
+class Multirotor(RigidBodyState):
     """Simulated multirotor for any :class:`~mavctl.config.Airframe` (model: module docstring).
 
     Usage::
@@ -281,27 +334,6 @@ class Multirotor:
         x = self._x
         self._x = (x[0], x[1], 0.0, 0.0, 0.0, 0.0, *_levelled(x[6:10]), 0.0, 0.0, 0.0)
         self._landed = True
-
-    @property
-    def t_s(self) -> float:
-        """Simulation time [s] (initial time + number of sub-steps * dt_s, no drift)."""
-        return self._t0 + self._n * self.dt_s
-
-    @property
-    def landed(self) -> bool:
-        """True while the vehicle rests on the ground (see the ground model above)."""
-        return self._landed
-
-    def state(self) -> VehicleState:
-        """The rigid-body state as a :class:`mavctl.state.VehicleState` (tuples of floats)."""
-        x = self._x
-        return VehicleState(
-            t_s=self.t_s,
-            r_G=(x[0], x[1], x[2]),
-            v_G=(x[3], x[4], x[5]),
-            q_GB=(x[6], x[7], x[8], x[9]),
-            Omega_B=(x[10], x[11], x[12]),
-        )
 
     @property
     def rotor_states(self) -> tuple[float, ...]:
@@ -601,18 +633,8 @@ class Multirotor:
         k2 = rates(x, k1, hdt, Fh, Txh, Tyh, Tzh, hh)
         k3 = rates(x, k2, hdt, Fh, Txh, Tyh, Tzh, hh)
         k4 = rates(x, k3, dt, rf[0], rf[1] + tdx, rf[2] + tdy, rf[3] + tdz, rf[4])
-        c = dt / 6.0
-        xn = [
-            a + c * (b1 + 2.0 * (b2 + b3) + b4)
-            for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-        ]
+        xn = rk4_combine(x, k1, k2, k3, k4, dt)
         q0, q1, q2, q3 = xn[6:10]
-        inv_n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-        q0 *= inv_n
-        q1 *= inv_n
-        q2 *= inv_n
-        q3 *= inv_n
-        xn[6:10] = q0, q1, q2, q3
         self._n += 1
 
         # Ground contact at z = 0.

@@ -82,7 +82,7 @@ import numpy as np
 from mavctl.config import ActuatorModel, Airframe, RigParams
 from mavctl.state import VehicleState
 from sim.disturbances import Disturbance, SinusoidalDisturbance
-from sim.multirotor import substeps
+from sim.multirotor import RigidBodyState, rk4_combine, substeps
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -150,7 +150,7 @@ class RigMeasurement:
         return VehicleState(self.t_s, self.r_G, self.v_G, self.q_GB, (nan, nan, nan))
 
 
-class QuanserRig:
+class QuanserRig(RigidBodyState):
     """The Quanser 3-DOF Hover rig plus the HIL's simulated translation (module docstring).
 
     Usage::
@@ -256,16 +256,6 @@ class QuanserRig:
         self._sample: RigMeasurement | None = None
 
     @property
-    def t_s(self) -> float:
-        """Simulation time [s] (initial time + sub-steps * dt_s)."""
-        return self._t0 + self._n * self.dt_s
-
-    @property
-    def landed(self) -> bool:
-        """True while the simulated translation rests on the ground z = 0."""
-        return self._landed
-
-    @property
     def voltages(self) -> tuple[float, ...]:
         """Effective (lagged) motor voltages V_i [V]."""
         return tuple(self._u)
@@ -289,17 +279,6 @@ class QuanserRig:
     def Fd_G(self) -> Vec3:
         """Disturbance force [N] (G) held over the last sub-step."""
         return self._Fd
-
-    def state(self) -> VehicleState:
-        """The true state (rig attitude and rate, simulated r_G, v_G)."""
-        x = self._x
-        return VehicleState(
-            t_s=self.t_s,
-            r_G=(x[0], x[1], x[2]),
-            v_G=(x[3], x[4], x[5]),
-            q_GB=(x[6], x[7], x[8], x[9]),
-            Omega_B=(x[10], x[11], x[12]),
-        )
 
     def hover_voltages(self) -> list[float]:
         """Equal voltages with F = m g (the + layout gives zero torque): m g / (nr kf) [V]."""
@@ -494,14 +473,7 @@ class QuanserRig:
         k2 = self._rates([a + 0.5 * dt * b for a, b in zip(x, k1, strict=True)], Fh, Th)
         k3 = self._rates([a + 0.5 * dt * b for a, b in zip(x, k2, strict=True)], Fh, Th)
         k4 = self._rates([a + dt * b for a, b in zip(x, k3, strict=True)], Ff, Tf)
-        h = dt / 6.0
-        xn = [
-            a + h * (b1 + 2.0 * (b2 + b3) + b4)
-            for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-        ]
-        q0, q1, q2, q3 = xn[6:10]
-        inv = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-        xn[6:10] = q0 * inv, q1 * inv, q2 * inv, q3 * inv
+        xn = rk4_combine(x, k1, k2, k3, k4, dt)
         self._n += 1
         self._x = xn
         self._apply_stops()
