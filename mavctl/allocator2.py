@@ -14,18 +14,27 @@ How a step is solved:
    lies inside the box it satisfies the KKT conditions of (62)-(65) with zero bound
    multipliers, so it *is* the QP's unique optimum and the solver is not called
    (status OPTIMAL_UNBOUNDED: no bound active).
-2. Otherwise (nr > 4) the QP goes to a PIQP dense solver that was set up once in __init__;
-   each step only updates b = taubar and the box (status OPTIMAL_QP).
+2. Otherwise (nr > 4) the QP's feasibility is decided exactly on the attainable set
+   {Gamma f : f in the box}, a zonotope given by its facet slabs (AttainableSet; one
+   mat-vec per test). A feasible QP goes to a PIQP dense solver that was set up once in
+   __init__; each step only updates b = taubar and the box (status OPTIMAL_QP).
 3. If the QP is infeasible (Remark 4: the demand cannot be met inside the bounds), the
-   fallback solves the priorities in order (for nr = 4, when the roll/pitch demand itself
-   is reachable, in closed form: _fallback_quad; otherwise), each as a box-constrained
-   least-squares QP in PIQP that keeps what the earlier stages achieved (within 1e-6):
-       stage 1: roll/pitch torque (rows 2-3 of Gamma)  -- keeps the vehicle upright,
-       stage 2: yaw torque (row 4),
-       stage 3: collective thrust (row 1),
-   plus a tiny |f|^2 term (1e-6) so each stage has a unique answer. The result is clipped
-   to the box; status FALLBACK with the achieved wrench reported. If a stage's solver fails
-   numerically, the previous stage's answer is kept (the clipped f* if stage 1 fails).
+   fallback meets the priorities in order, lexicographically:
+       1st: roll/pitch torque (rows 2-3 of Gamma)  -- keeps the vehicle upright,
+       2nd: yaw torque (row 4),
+       3rd: collective thrust (row 1).
+   When the roll/pitch demand itself is reachable this is done in closed form: for
+   nr = 4 on the slabs of the rotors' boxes (_fallback_quad); for nr > 4 on the attainable
+   sets of rows (2, 3), (2, 3, 4) and (2, 3, 4, 1): the yaw torque is clipped to its
+   attainable interval at the demanded roll/pitch, then the thrust to its interval at
+   those torques, and the QP (62)-(65) for this nearest attainable wrench (PIQP) gives
+   the thrusts (_allocate_qp). Otherwise (roll/pitch out of reach, or with too few
+   healthy rotors, step 5) each priority is a box-constrained least-squares QP in PIQP
+   that keeps what the earlier ones achieved (within 1e-6), plus a tiny |f|^2 term (1e-6)
+   so that each has a unique answer (_fallback_stages); the closed forms give the same
+   answer up to that term (tested). The result is clipped to the box; status FALLBACK
+   with the achieved wrench reported. If a stage's solver fails numerically, the
+   previous stage's answer is kept (the clipped f* if stage 1 fails).
 4. A non-finite demand (NaN/inf) never reaches the rotors: the previous thrusts, clipped to
    the box, are held and the status is INVALID_DEMAND.
 5. Declared rotor failures (set_rotor_failed(i, f)): rotor i's box is [f, f], the
@@ -42,6 +51,7 @@ from __future__ import annotations
 
 import math
 from enum import StrEnum
+from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
@@ -70,6 +80,7 @@ _PRIORITY_ROWS = ((1, 2), (3,), (0,))  # roll/pitch, then yaw, then collective t
 # with too few healthy rotors for 4 DOF (set_rotor_failed): roll/pitch, thrust, then yaw
 _DEGRADED_PRIORITY_ROWS = ((1, 2), (0,), (3,))
 _STAGE_TOL = 1e-6
+_ATTAIN_TOL = 1e-9  # slack of the attainable-set tests [N, N m along unit normals]
 _STAGE_REG = 1e-6
 
 
@@ -77,7 +88,70 @@ def _dense_solver() -> piqp.DenseSolver:
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
     solver.settings.compute_timings = False
+    # P, A and G never change after setup (only b, c, h and the box do), so the Ruiz
+    # scaling computed at setup stays valid: reusing it saves about 8 us per solve and
+    # changes the solution by < 1e-9 N (measured on the bench's bound-active demands).
+    solver.settings.preconditioner_reuse_on_update = True
     return solver
+
+
+class AttainableSet:
+    """What rows R of Gamma can reach inside the box: {Gamma_R f : lb <= f <= ub}.
+
+    This is a zonotope (the attainable moment set of control allocation, Durham 1993):
+    with c = (lb + ub)/2, r = (ub - lb)/2 and g_i the columns of Gamma_R (d rows), it is
+    Gamma_R c + {sum_i g_i s_i : |s_i| <= r_i}. Each of its facets is spanned by d - 1 of
+    the g_i, so with n_k the unit normals of every such (d - 1)-subset of rank d - 1 it is
+    exactly the intersection of the slabs
+        |n_k^T (t_R - Gamma_R c)| <= sum_i |n_k^T g_i| r_i.
+    Both sides of each slab are linear in z = [taubar (4); lb (nr); ub (nr)], so the
+    tests are one mat-vec each on z: H z <= 0 for membership, and the interval of row j
+    (R's last row) with the other rows of R at taubar's values is [max(L z), min(U z)]
+    (z's entry j is not used). Gamma_R must have rank d (the rows of a rank-4 Gamma do).
+    """
+
+    def __init__(self, Gamma: np.ndarray, rows: list[int]) -> None:
+        G_R = Gamma[rows, :]
+        d, n = G_R.shape
+        normals: dict[tuple[float, ...], np.ndarray] = {}
+        for subset in combinations(range(n), d - 1):
+            _, sv, vt = np.linalg.svd(G_R[:, list(subset)].T)
+            if sv[-1] <= 1e-9 * sv[0]:
+                continue  # these generators span less than a hyperplane: no facet
+            nk = vt[-1]
+            nk = nk if nk[np.argmax(np.abs(nk) > 1e-9)] > 0 else -nk
+            normals.setdefault(tuple(np.round(nk, 9)), nk)
+        N = np.array(list(normals.values()))  # unit facet normals [m x d]
+        NG = N @ G_R  # n_k^T g_i
+        aNG = np.abs(NG)
+        N4 = np.zeros((len(N), 4))  # the normals acting on the whole taubar
+        N4[:, rows] = N
+        # n^T t - n^T G c - |n^T G| r <= 0 and -n^T t + n^T G c - |n^T G| r <= 0, in z
+        upper = np.hstack([N4, 0.5 * (aNG - NG), -0.5 * (NG + aNG)])
+        lower = np.hstack([-N4, 0.5 * (NG + aNG), 0.5 * (NG - aNG)])
+        self.H = np.vstack([upper, lower])
+        # interval of the last row j: a t_j + rest_k z <= 0 per slab side, a = +-n_k,j
+        j = rows[-1]
+        a = np.concatenate([N4[:, j], -N4[:, j]])
+        rest = self.H.copy()
+        rest[:, j] = 0.0
+        keep = np.abs(a) > 1e-9
+        bound = -rest[keep] / a[keep, None]  # t_j <= bound z (a > 0) or >= (a < 0)
+        self.U = bound[a[keep] > 0]
+        self.L = bound[a[keep] < 0]
+        self._LU = np.vstack([self.L, self.U])  # both in one mat-vec
+        self._nL = len(self.L)
+
+    def contains(self, z: np.ndarray, tol: float) -> bool:
+        """True if taubar's rows R are attainable in the box, to within tol (along the
+        unit normals) [N, N m]; z = [taubar; lb; ub]."""
+        return bool((self.H @ z).max() <= tol)
+
+    def interval(self, z: np.ndarray) -> tuple[float, float]:
+        """[lo, hi] of the last row of R attainable with the other rows of R at taubar's
+        values in z (empty, lo > hi, if those are not attainable themselves)."""
+        v = (self._LU @ z).tolist()
+        return max(v[: self._nL]), min(v[self._nL :])
 
 
 class ThrustAllocator:
@@ -113,39 +187,16 @@ class ThrustAllocator:
             np.full(n, self.f_max),
         )
         # Fallback stages, also set up once.
-        self._stages = []
-        for k, rows in enumerate(_PRIORITY_ROWS):
-            A_k = self.Gamma[list(rows), :]
-            P = 2.0 * A_k.T @ A_k + 2.0 * _STAGE_REG * np.eye(n)
-            kept = [r for prev in _PRIORITY_ROWS[:k] for r in prev]
-            solver = _dense_solver()
-            if kept:
-                G = np.asfortranarray(self.Gamma[kept, :])
-                z = np.zeros(len(kept))
-                solver.setup(
-                    np.asfortranarray(P),
-                    np.zeros(n),
-                    None,
-                    None,
-                    G,
-                    z,
-                    z,
-                    np.full(n, self.f_min),
-                    np.full(n, self.f_max),
-                )
-            else:
-                solver.setup(
-                    np.asfortranarray(P),
-                    np.zeros(n),
-                    None,
-                    None,
-                    None,
-                    None,
-                    None,
-                    np.full(n, self.f_min),
-                    np.full(n, self.f_max),
-                )
-            self._stages.append((rows, kept, A_k, solver))
+        self._stages = self._build_stages(_PRIORITY_ROWS)
+        # nr > 4: the attainable sets of the priority prefixes (roll/pitch; + yaw; + thrust),
+        # for the exact feasibility test of the QP and the fallback's closed-form priorities
+        self._attainable: list[tuple[list[int], AttainableSet]] = []
+        if n > 4:
+            prefix: list[int] = []
+            for rows in _PRIORITY_ROWS:
+                prefix = prefix + list(rows)
+                self._attainable.append((prefix, AttainableSet(self.Gamma, prefix)))
+        self._z = np.zeros(4 + 2 * n)  # [taubar; lb; ub] for the attainable-set tests
         # nr = 4 with every rotor's thrust rising with F: the closed-form fallback
         # (_fallback_quad); rows of Gamma^-1 and their (F, Tz) coefficients (b_i, c_i)
         self._quad = None
@@ -195,15 +246,13 @@ class ThrustAllocator:
         self._lb[:] = lb
         self._ub[:] = ub
         if self.nr > 4:
-            self._qp_b[:] = tau
-            self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
-            if self._qp.solve() == piqp.PIQP_SOLVED:
-                return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
+            return self._allocate_qp(np.asarray(tau), f_star)
         if self._quad is not None:
             f = self._fallback_quad(tau, lb, ub)
             if f is not None:
                 return self._finish(f, AllocationStatus.FALLBACK)
-        return self._finish(self._fallback(np.asarray(tau), f_star), AllocationStatus.FALLBACK)
+        f = self._fallback_stages(np.asarray(tau), f_star)
+        return self._finish(f, AllocationStatus.FALLBACK)
 
     def _fallback_quad(
         self, tau: tuple[float, float, float, float], lb: list[float], ub: list[float]
@@ -322,20 +371,63 @@ class ThrustAllocator:
         if exact and np.all(f >= self._lb) and np.all(f <= self._ub):
             return self._finish(tuple(map(float, f)), AllocationStatus.OPTIMAL_UNBOUNDED)
         if not self._degraded:
-            self._qp_b[:] = t
-            self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
-            if self._qp.solve() == piqp.PIQP_SOLVED:
-                return self._finish(self._clip(self._qp.result.x), AllocationStatus.OPTIMAL_QP)
-        return self._finish(self._fallback(t, list(f)), AllocationStatus.FALLBACK)
+            return self._allocate_qp(t, list(f))
+        return self._finish(self._fallback_stages(t, list(f)), AllocationStatus.FALLBACK)
+
+    def _allocate_qp(self, tau: np.ndarray, f_star: list[float]) -> AllocationResult:
+        """Steps 2-3 for nr > 4 (Gamma of rank 4), with the box in self._lb, self._ub.
+
+        The attainable set of all four rows decides exactly whether the QP is feasible, so
+        PIQP is called only on a feasible QP. If it is not, the fallback's priorities are
+        met in closed form on the attainable sets of the priority prefixes: roll/pitch at
+        the demand if attainable, then the yaw torque clipped to its attainable interval
+        (roll/pitch fixed), then the thrust clipped to its interval (roll/pitch/yaw
+        fixed); this nearest attainable demand taubar* is the lexicographic optimum's
+        wrench, and the QP (62)-(65) for taubar* (PIQP) gives its minimum-norm thrusts.
+        Only when roll/pitch are not attainable (or PIQP fails on the boundary of the set)
+        do the PIQP stages run.
+        """
+        lb, ub, z, n = self._lb, self._ub, self._z, self.nr
+        z[:4] = tau
+        z[4 : 4 + n] = lb
+        z[4 + n :] = ub
+        (_, rp_set), *later = self._attainable
+        qp, b = self._qp, self._qp_b
+        if later[-1][1].contains(z, _ATTAIN_TOL):
+            b[:] = tau
+            qp.update(b=b, x_l=lb, x_u=ub)
+            if qp.solve() == piqp.PIQP_SOLVED:
+                return self._finish(self._clip(qp.result.x), AllocationStatus.OPTIMAL_QP)
+        elif rp_set.contains(z, _ATTAIN_TOL):
+            for rows, aset in later:
+                lo, hi = aset.interval(z)
+                if lo > hi:  # the other rows just outside, within the tolerance: the middle
+                    lo = hi = 0.5 * (lo + hi)
+                j = rows[-1]
+                z[j] = min(max(z[j], lo), hi)
+            b[:] = z[:4]
+            qp.update(b=b, x_l=lb, x_u=ub)
+            if qp.solve() == piqp.PIQP_SOLVED:
+                f = self._clip(qp.result.x)
+                if math.isfinite(sum(f)):
+                    return self._finish(f, AllocationStatus.FALLBACK)
+        return self._finish(self._fallback_stages(tau, f_star), AllocationStatus.FALLBACK)
 
     def _build_stages(self, priority: tuple[tuple[int, ...], ...]) -> list:
-        """Fallback stages (module docstring, step 3) for another priority order."""
+        """Fallback stages (module docstring, step 3) for a priority order of Gamma's rows.
+
+        Stage k: min |A_k f - taubar_k|^2 + reg |f|^2, i.e. P = 2 (A_k^T A_k + reg I) and
+        c = C_k taubar with C_k = -2 A_k^T S_k (S_k selects rows_k of taubar), subject to
+        the box and |G_k f - h| <= tol, G_k = the rows kept from the earlier stages.
+        """
         n = self.nr
         box = (np.full(n, self.f_min), np.full(n, self.f_max))
         stages = []
         for k, rows in enumerate(priority):
             A_k = self.Gamma[list(rows), :]
             P = np.asfortranarray(2.0 * A_k.T @ A_k + 2.0 * _STAGE_REG * np.eye(n))
+            S_k = np.eye(4)[list(rows), :]
+            C_k = -2.0 * A_k.T @ S_k  # c = C_k taubar  [n x 4]
             kept = [r for prev in priority[:k] for r in prev]
             solver = _dense_solver()
             if kept:
@@ -343,36 +435,34 @@ class ThrustAllocator:
                 G = np.asfortranarray(self.Gamma[kept, :])
                 solver.setup(P, np.zeros(n), None, None, G, z, z, *box)
             else:
+                G = None
                 solver.setup(P, np.zeros(n), None, None, None, None, None, *box)
-            stages.append((rows, kept, A_k, solver))
+            stages.append((kept, C_k, G, solver))
         return stages
 
-    def _fallback(self, tau: np.ndarray, f_star: list[float]) -> tuple[float, ...]:
-        """Prioritised fallback (module docstring, step 3)."""
-        f = self._clip(np.asarray(f_star))
-        achieved = self.Gamma @ np.asarray(f)
-        for rows, kept, A_k, solver in self._stages:
-            c = -2.0 * A_k.T @ tau[list(rows)]
+    def _fallback_stages(self, tau: np.ndarray, f_star) -> tuple[float, ...]:
+        """The prioritised fallback stage by stage in PIQP (module docstring, step 3),
+        starting from the minimum-norm thrusts f_star [N] clipped to the box."""
+        lb, ub = self._lb, self._ub
+        f = np.minimum(np.maximum(np.asarray(f_star, dtype=float), lb), ub)
+        for kept, C_k, G, solver in self._stages:
+            c = C_k @ tau
             if kept:
-                h = achieved[kept]
-                solver.update(
-                    c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL, x_l=self._lb, x_u=self._ub
-                )
+                h = G @ f  # what the earlier stages achieved
+                solver.update(c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL, x_l=lb, x_u=ub)
             else:
-                solver.update(c=c, x_l=self._lb, x_u=self._ub)
+                solver.update(c=c, x_l=lb, x_u=ub)
             if solver.solve() != piqp.PIQP_SOLVED:
                 break
             x = solver.result.x
             if not np.all(np.isfinite(x)):
                 break
-            f = self._clip(x)
-            achieved = self.Gamma @ np.asarray(f)
-        return f
+            f = np.minimum(np.maximum(x, lb), ub)
+        return tuple(f.tolist())
 
-    def _clip(self, x) -> tuple[float, ...]:
-        return tuple(
-            min(max(float(v), lo), hi) for v, lo, hi in zip(x, self._lb, self._ub, strict=True)
-        )
+    def _clip(self, x: np.ndarray) -> tuple[float, ...]:
+        """x clipped to the box (64)-(65) of this step."""
+        return tuple(np.minimum(np.maximum(x, self._lb), self._ub).tolist())
 
     def _finish(self, f: tuple[float, ...], status: AllocationStatus) -> AllocationResult:
         self.f_prev = f

@@ -214,3 +214,84 @@ def test_quad_closed_form_fallback_is_the_lexicographic_optimum_of_the_piqp_stag
             assert abs(a.achieved[0] - tau[0]) <= abs(b.achieved[0] - tau[0]) + 5e-3  # [N]
         assert max(abs(x - y) for x, y in zip(a.f, b.f, strict=True)) < 0.01  # [N]
     assert used >= 5  # the case was exercised (hundreds on the Table I quads)
+
+
+def box_of(alloc: ThrustAllocator, f_prev) -> tuple[np.ndarray, np.ndarray]:
+    lb = np.maximum(alloc.f_min, np.asarray(f_prev) - alloc.df_max)
+    ub = np.minimum(alloc.f_max, np.asarray(f_prev) + alloc.df_max)
+    return lb, ub
+
+
+@pytest.mark.parametrize("name", ["hexa_x", "octo_x", "x8"])
+def test_attainable_set_decides_qp_feasibility_like_an_lp(name):
+    """The zonotope test {Gamma f : lb <= f <= ub} agrees with SciPy's HiGHS LP (find f
+    in the box with Gamma f = taubar) on demands inside, outside and near the boundary."""
+    from scipy.optimize import linprog
+
+    af = MULTI[name]
+    alloc = ThrustAllocator(af, 0.001)
+    full = alloc._attainable[-1][1]
+    G = gamma_matrix(af)
+    rng = np.random.default_rng(11)
+    seen = {True: 0, False: 0}
+    for _ in range(300):
+        f_prev = rng.uniform(af.actuator.f_min_N, af.actuator.f_max_N, af.nr)
+        lb, ub = box_of(alloc, f_prev)
+        centre = G @ (0.5 * (lb + ub))
+        corner = np.where(rng.random(af.nr) < 0.5, lb, ub)  # a vertex of the box
+        tau = centre + rng.uniform(0.4, 1.3) * (G @ corner - centre)
+        z = np.concatenate([tau, lb, ub])
+        margin = (full.H @ z).max()
+        if abs(margin) < 1e-7:
+            continue  # on the boundary: either answer is right
+        lp = linprog(np.zeros(af.nr), A_eq=G, b_eq=tau, bounds=list(zip(lb, ub, strict=True)))
+        assert lp.status in (0, 2)
+        assert full.contains(z, 1e-9) == (lp.status == 0)
+        seen[lp.status == 0] += 1
+    assert min(seen.values()) >= 30  # both answers were exercised
+
+
+@pytest.mark.parametrize("name", ["hexa_x", "octo_x", "x8"])
+def test_closed_form_fallback_is_the_lexicographic_optimum_of_the_piqp_stages(name):
+    """nr > 4: on an infeasible demand whose roll/pitch are attainable, the fallback through
+    the attainable sets meets roll/pitch exactly, then a yaw and a thrust at least as
+    close to the demand as the PIQP stages (which carry a 1e-6 regularisation), and its
+    thrusts are the stages' up to that; both inside the box."""
+    af = MULTI[name]
+    fast, stages = ThrustAllocator(af, 0.001), ThrustAllocator(af, 0.001)
+    rng = np.random.default_rng(5)
+    hover = af.mass_kg * af.gravity_m_s2
+    used = 0
+    for _ in range(1500):
+        f_prev = rng.uniform(af.actuator.f_min_N, af.actuator.f_max_N, af.nr)
+        tau = np.array(
+            [rng.uniform(0.3, 1.5) * hover, *rng.normal(0.0, 0.05, 2), rng.normal(0.0, 0.1)]
+        )
+        fast.reset(tuple(f_prev))
+        a = fast.allocate(tau[0], tuple(tau[1:]))
+        if a.status is not AllocationStatus.FALLBACK:
+            continue
+        lb, ub = box_of(fast, f_prev)
+        z = np.concatenate([tau, lb, ub])
+        if not fast._attainable[0][1].contains(z, 1e-9):
+            continue  # roll/pitch out of reach: the PIQP stages run in both
+        stages.reset(tuple(f_prev))
+        stages._lb[:], stages._ub[:] = lb, ub
+        f_star = np.clip(np.linalg.pinv(stages.Gamma) @ tau, lb, ub)
+        fb = np.array(stages._fallback_stages(tau, f_star))
+        achieved_b = stages.Gamma @ fb
+        used += 1
+        f = np.array(a.f)
+        assert np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12)
+        assert a.achieved[1:3] == pytest.approx(tuple(tau[1:3]), abs=1e-7)  # roll/pitch
+        yaw_a, yaw_b = abs(a.achieved[3] - tau[3]), abs(achieved_b[3] - tau[3])
+        assert yaw_a <= yaw_b + 1e-4  # [N m]
+        if abs(yaw_a - yaw_b) < 1e-5:
+            assert abs(a.achieved[0] - tau[0]) <= abs(achieved_b[0] - tau[0]) + 5e-3  # [N]
+        # up to that regularisation the stages pick other thrusts for nearly the same
+        # wrench (seen: 0.014 N); ours are the minimum-norm ones for their wrench (SLSQP)
+        assert np.max(np.abs(f - fb)) < 0.02  # [N]
+        if used % 10 == 1:
+            f_ref = independent_qp(stages.Gamma, np.array(a.achieved), lb, ub, fb)
+            assert f @ f <= f_ref @ f_ref + 1e-6
+    assert used >= 50
