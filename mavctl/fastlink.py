@@ -8,8 +8,11 @@ stream link, one `parse_char` call per message plus `post_message` bookkeeping. 
 three fixed layouts that is most of a step's cost (profiled: about 60 % of the simulator's
 time per step and the largest item of the controller's).
 
-This module does the same work for exactly those three messages with one precompiled
-``struct`` each and the CRC in C, and hands everything else to pymavlink:
+This module does the same work for exactly those three messages, and for the simulator's
+other per-step streams (HIGHRES_IMU, ATTITUDE, ACTUATOR_OUTPUT_STATUS), with one
+precompiled ``struct`` each and the CRC in C, and hands everything else to pymavlink. A
+decoded message is built without pymavlink's constructor: its attributes are a copy of
+those the constructor sets (taken once from a probe instance) plus the fields:
 
 * CRC: MAVLink's X.25 CRC (CRC-16/MCRF4XX: reflected polynomial 0x1021, init 0xFFFF, no
   final xor) is the bit-reversal of the non-reflected CRC-CCITT of the bit-reversed bytes,
@@ -17,7 +20,7 @@ This module does the same work for exactly those three messages with one precomp
   calls instead of a Python loop per byte. Tested equal to pymavlink's x25crc.
 * pack(msg, mav): the frame pymavlink's ``msg.pack(mav)`` would produce, byte for byte
   (MAVLink 2, trailing zeros of the payload truncated, this link's seq / system /
-  component), for the three hot types on an unsigned link; any other message, or a signing
+  component), for the hot types on an unsigned link; any other message, or a signing
   link, goes to ``msg.pack(mav)``. Like ``msg.pack`` it does not advance ``mav.seq``.
 * parse_datagram(mav, data): the messages of one datagram. If every frame in it is a
   well-formed unsigned MAVLink 2 frame with a valid CRC, the hot ones are decoded here
@@ -34,6 +37,7 @@ re-typed here. Tested: random messages round-trip identically through both paths
 from __future__ import annotations
 
 import binascii
+import operator
 import struct
 from typing import Any
 
@@ -60,7 +64,10 @@ def x25_crc(data: bytes | bytearray) -> int:
 class _Layout:
     """Everything needed to pack/unpack one message type, from its pymavlink class."""
 
-    __slots__ = ("cls", "msgid", "crc_extra", "unpacker", "size", "wire", "arrays", "fields")
+    __slots__ = (
+        "cls", "msgid", "crc_extra", "unpacker", "size", "wire", "names", "arrays", "fields",
+        "get", "template",
+    )  # fmt: skip
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -71,31 +78,45 @@ class _Layout:
         self.fields = cls.fieldnames
         # wire order: (field name, array length or 0 for a scalar)
         self.wire = tuple(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        self.names = tuple(cls.ordered_fieldnames)
         self.arrays = any(n for _, n in self.wire)
+        self.get = operator.attrgetter(*cls.ordered_fieldnames)  # wire-order values
+        # what pymavlink's constructor sets besides the fields (type name, field list,
+        # instance info, ...), copied into each decoded message instead of calling it
+        length = dict(self.wire)
+        probe = cls(*([0] * length[f] if length[f] else 0 for f in self.fields))
+        self.template = {k: v for k, v in vars(probe).items() if k not in length and k != "_header"}
 
     def payload(self, msg: Any) -> bytes:
-        values: list = []
-        for name, n in self.wire:
-            v = getattr(msg, name)
-            if n:
-                values.extend(v)
-            else:
-                values.append(v)
+        values = self.get(msg)
+        if self.arrays:
+            flat: list = []
+            for v, (_, n) in zip(values, self.wire, strict=True):
+                if n:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            values = flat
         return self.unpacker.pack(*values)
 
     def message(self, body: bytes) -> Any:
-        """The pymavlink message object of a (zero-padded) payload."""
+        """The pymavlink message object of a (zero-padded) payload (header not set)."""
         t = self.unpacker.unpack(body)
-        by_name: dict[str, Any] = {}
+        m = object.__new__(self.cls)
+        d = m.__dict__
+        d.update(self.template)
+        if not self.arrays:
+            d.update(zip(self.names, t, strict=True))
+            return m
         k = 0
         for name, n in self.wire:
             if n:
-                by_name[name] = list(t[k : k + n])
+                d[name] = list(t[k : k + n])
                 k += n
             else:
-                by_name[name] = t[k]
+                d[name] = t[k]
                 k += 1
-        return self.cls(*(by_name[f] for f in self.fields))
+        return m
 
 
 _LAYOUTS = {
@@ -104,6 +125,10 @@ _LAYOUTS = {
         mavlink.MAVLink_attitude_quaternion_message,
         mavlink.MAVLink_local_position_ned_message,
         mavlink.MAVLink_hil_actuator_controls_message,
+        # the simulator's other per-step streams (250 Hz and 50 Hz by default)
+        mavlink.MAVLink_highres_imu_message,
+        mavlink.MAVLink_attitude_message,
+        mavlink.MAVLink_actuator_output_status_message,
     )
 }
 _BY_CLASS = {lay.cls: lay for lay in _LAYOUTS.values()}
@@ -163,7 +188,7 @@ def _fast(mav: mavlink.MAVLink, data: bytes) -> list | None:
         m = lay.message(body + bytes(lay.size - mlen))
         m._signed = False
         m._msgbuf = bytearray(frame)
-        m._payload = bytearray(body)
+        m._payload = bytearray(frame[6 : _HEADER_LEN + mlen])  # as pymavlink (from byte 6)
         m._crc = _CRC.unpack_from(frame, _HEADER_LEN + mlen)[0]
         m._header = mavlink.MAVLink_header(msgid, 0, frame[3], mlen, frame[4], frame[5], frame[6])
         out.append(m)

@@ -43,6 +43,13 @@ def _random_hot(mav: mavlink.MAVLink, rng: random.Random):
         mav.hil_actuator_controls_encode(
             rng.randrange(2**64), controls, rng.randrange(256), rng.randrange(2**64)
         ),
+        mav.highres_imu_encode(
+            rng.randrange(2**64), *(f + f[:6]), rng.randrange(2**16), rng.randrange(256)
+        ),
+        mav.attitude_encode(rng.randrange(2**32), *f[:6]),
+        mav.actuator_output_status_encode(
+            rng.randrange(2**64), rng.randrange(2**32), controls + controls
+        ),
     ]
 
 
@@ -68,12 +75,15 @@ def test_pack_is_byte_identical_and_parse_gives_the_same_messages(seed):
         msgs = _random_hot(mav, rng)
         frames = [fastlink.pack(m, mav) for m in msgs]
         assert frames == [m.pack(mav) for m in msgs]
-        data = b"".join(frames[: rng.randrange(1, 4)])
+        data = b"".join(rng.sample(frames, rng.randrange(1, len(frames) + 1)))
         fast = fastlink.parse_datagram(mavlink.MAVLink(None), data)
         slow = mavlink.MAVLink(None).parse_buffer(data)
         assert len(fast) == len(slow) >= 1
         for a, b in zip(fast, slow, strict=True):
             assert type(a) is type(b) and _same(a, b)
+            assert vars(a).keys() == vars(b).keys()  # every attribute pymavlink sets
+            private = [k for k in vars(b) if k.startswith("_") and k != "_header"]
+            assert [getattr(a, k) for k in private] == [getattr(b, k) for k in private]
             assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (
                 b.get_srcSystem(),
                 b.get_srcComponent(),
