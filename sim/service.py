@@ -182,6 +182,7 @@ _STREAM_ORDER = (
     "HIGHRES_IMU",
     "ACTUATOR_OUTPUT_STATUS",
 )
+_STATE_STREAMS, _OTHER_STREAMS = _STREAM_ORDER[:2], _STREAM_ORDER[2:]
 STREAM_OF_MESSAGE_ID: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
@@ -395,6 +396,10 @@ class SimVehicle:
         self._last_hb_wall = -math.inf
         self._last_state_wall = -math.inf
         self._started = False
+        # lockstep, set by run(): a step returns only the state, the other streams come
+        # from publish_rest() once it is sent (off the controller's critical path)
+        self.defer_rest = False
+        self._rest_due = False  # publish_rest() has streams to send
 
         intervals = dict(_DEFAULT_INTERVALS_US)
         intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
@@ -683,10 +688,31 @@ class SimVehicle:
         self.trace.write(",".join(map(repr, values)) + "\n")  # repr: exact round trip
 
     def _publish(self, wall_s: float) -> list[Message]:
+        """The streams due now. With defer_rest (lockstep) only the state (_STATE_STREAMS)
+        is returned; the others wait for publish_rest(), so that the state, which the
+        controller waits for, goes out before they are even built."""
         t_us = self.t_us
         out: list[Message] = []
-        for name in _STREAM_ORDER:
+        defer = self.defer_rest and self.lockstep
+        names = _STATE_STREAMS if defer else _STREAM_ORDER
+        for name in names:
             sched = self._sched.get(name)  # the rig has no HIGHRES_IMU
+            if sched is not None and sched.due(t_us):
+                out += self._emit(name, wall_s)
+        self._rest_due = defer
+        return out
+
+    def publish_rest(self, wall_s: float) -> list[Message]:
+        """defer_rest: the other streams due at the step just published (after the state was
+        sent; nothing if no step was published since the last call). Messages from one
+        socket arrive in order, so the controller still reads them before the next state."""
+        if not self._rest_due:
+            return []
+        self._rest_due = False
+        t_us = self.t_us
+        out: list[Message] = []
+        for name in _OTHER_STREAMS:
+            sched = self._sched.get(name)
             if sched is not None and sched.due(t_us):
                 out += self._emit(name, wall_s)
         return out
@@ -996,11 +1022,14 @@ def run(
                     link.new_peer = False
                     out = vehicle.announce(now) + out
                 link.send(out)
+                link.send(vehicle.publish_rest(now))
 
     def done() -> bool:
         return duration_s is not None and vehicle.t_us >= round(duration_s * 1e6)
 
+    vehicle.defer_rest = vehicle.lockstep
     link.send(vehicle.start(wall0))
+    link.send(vehicle.publish_rest(wall0))
     if vehicle.lockstep:
         while not should_stop() and not done():
             pump(1000)

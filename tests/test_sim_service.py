@@ -640,3 +640,24 @@ def test_fail_rotor_option_schedules_the_failure_on_sim_time():
     with pytest.raises(ValueError, match="cannot fail rotor 5"):
         SimVehicle(AIRFRAME, rotor_failures=[(1.0, 5, 0.0)])
     assert main(["--fail-rotor", "2@x"]) == 2
+
+
+def test_deferred_streams_are_the_same_messages_after_the_state():
+    """defer_rest (the lockstep service loop): a step returns the state pair alone and
+    publish_rest() the other streams due at that step; together, in that order, they are
+    exactly what the vehicle publishes without deferring."""
+    plain, deferred = lockstep_vehicle(), SimVehicle(AIRFRAME, lockstep=True)
+    deferred.defer_rest = True
+    assert types(deferred.start(0.0)) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
+    assert "HIGHRES_IMU" in types(deferred.publish_rest(0.0))
+    assert deferred.publish_rest(0.0) == []  # once per published step
+    hover = hover_controls()
+    seen_rest = set()
+    for _ in range(60):
+        a = plain.handle(rotor_msg(plain.t_us, hover), 0.0)
+        state = deferred.handle(rotor_msg(deferred.t_us, hover), 0.0)
+        rest = deferred.publish_rest(0.0)
+        assert types(state) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
+        assert [m.to_dict() for m in state + rest] == [m.to_dict() for m in a]
+        seen_rest |= set(types(rest))
+    assert {"HIGHRES_IMU", "ATTITUDE", "ACTUATOR_OUTPUT_STATUS"} <= seen_rest
