@@ -51,7 +51,9 @@ flight gains (params/gains/flight.toml):
   skip those parts.
 
 Targets (issue 6): full step median <= 40 us and p99 <= 100 us for the Table I quad
-(quad_x, quad_plus); hexa_x, octo_x, x8 within 1.5x of quad_x (median and p99 ratios);
+(quad_x, quad_plus); hexa_x, octo_x, x8 "within 1.5x of that", shown both ways: against
+1.5x the quad's budget (<= 60 / 150 us, their full-step row) and against 1.5x quad_x's
+measured median and p99 (their "vs quad_x" row);
 closed loop (sim_dt 1 ms) >= 10x real time; ours >= 4x faster than SE3Control; lockstep
 SITL at 1 kHz >= 4x real time; real time: rate within 0.5 %, jitter p99 <= 200 us, overruns
 < 0.1 %, controller RSS <= 100 MB. They are marked PASS/MISS where they apply; the same
@@ -772,9 +774,13 @@ def bench_airframe(
     times, statuses = time_full_step(airframe, gains, samples, settings.passes)
     row = timing_row(name, "full step PC+CA1+AC+CA2 [us]", times, status_mix(statuses))
     med, p99 = us_stats(times)
-    row.target = f"<= {FULL_STEP_BUDGET_US:g} / {FULL_STEP_P99_US:g} us"
-    row.ratio = f"{med / FULL_STEP_BUDGET_US:.2f}x / {p99 / FULL_STEP_P99_US:.2f}x"
-    row.mark = mark(med <= FULL_STEP_BUDGET_US and p99 <= FULL_STEP_P99_US, formal)
+    # the quad's budget; for hexa, octo and X8 the issue's "within 1.5x of that" read as
+    # 1.5x the quad's budget (this row) and as 1.5x the quad's measured figures (next row)
+    scale = VS_QUAD_MAX if name in VS_QUAD_AIRFRAMES else 1.0
+    budget, budget_p99 = scale * FULL_STEP_BUDGET_US, scale * FULL_STEP_P99_US
+    row.target = f"<= {budget:g} / {budget_p99:g} us"
+    row.ratio = f"{med / budget:.2f}x / {p99 / budget_p99:.2f}x"
+    row.mark = mark(med <= budget and p99 <= budget_p99, formal or name in VS_QUAD_AIRFRAMES)
     rows.append(row)
     if name != REFERENCE_AIRFRAME:
         rows.append(vs_quad_row(name, med, p99, reference))
@@ -933,7 +939,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"targets (issue 6): quad {'/'.join(TARGET_AIRFRAMES)} full step median "
         f"<= {FULL_STEP_BUDGET_US:g} us and p99 <= {FULL_STEP_P99_US:g} us, "
-        f"{'/'.join(VS_QUAD_AIRFRAMES)} within {VS_QUAD_MAX:g}x of {REFERENCE_AIRFRAME}, "
+        f"{'/'.join(VS_QUAD_AIRFRAMES)} within {VS_QUAD_MAX:g}x of that (of the budget, and "
+        f"of {REFERENCE_AIRFRAME}'s measured figures), "
         f"closed loop sim_dt 1 ms >= {RTF_TARGET:g}x real time, ours >= "
         f"{PEER_SPEEDUP_TARGET:g}x faster than RotorPy's SE3Control, lockstep SITL at 1 kHz "
         f">= 4x, real time: rate within 0.5 %, jitter p99 <= 200 us, overruns < 0.1 %, "
