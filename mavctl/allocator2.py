@@ -137,10 +137,9 @@ class AttainableSet:
         rest[:, j] = 0.0
         keep = np.abs(a) > 1e-9
         bound = -rest[keep] / a[keep, None]  # t_j <= bound z (a > 0) or >= (a < 0)
-        self.U = bound[a[keep] > 0]
-        self.L = bound[a[keep] < 0]
-        self._LU = np.vstack([self.L, self.U])  # both in one mat-vec
-        self._nL = len(self.L)
+        lower_bounds, upper_bounds = bound[a[keep] < 0], bound[a[keep] > 0]
+        self._LU = np.vstack([lower_bounds, upper_bounds])  # both in one mat-vec
+        self._nL = len(lower_bounds)
 
     def contains(self, z: np.ndarray, tol: float) -> bool:
         """True if taubar's rows R are attainable in the box, to within tol (along the
@@ -392,12 +391,10 @@ class ThrustAllocator:
         z[4 : 4 + n] = lb
         z[4 + n :] = ub
         (_, rp_set), *later = self._attainable
-        qp, b = self._qp, self._qp_b
         if later[-1][1].contains(z, _ATTAIN_TOL):
-            b[:] = tau
-            qp.update(b=b, x_l=lb, x_u=ub)
-            if qp.solve() == piqp.PIQP_SOLVED:
-                return self._finish(self._clip(qp.result.x), AllocationStatus.OPTIMAL_QP)
+            f = self._solve_qp(tau)
+            if f is not None:
+                return self._finish(f, AllocationStatus.OPTIMAL_QP)
         elif rp_set.contains(z, _ATTAIN_TOL):
             for rows, aset in later:
                 lo, hi = aset.interval(z)
@@ -405,13 +402,20 @@ class ThrustAllocator:
                     lo = hi = 0.5 * (lo + hi)
                 j = rows[-1]
                 z[j] = min(max(z[j], lo), hi)
-            b[:] = z[:4]
-            qp.update(b=b, x_l=lb, x_u=ub)
-            if qp.solve() == piqp.PIQP_SOLVED:
-                f = self._clip(qp.result.x)
-                if math.isfinite(sum(f)):
-                    return self._finish(f, AllocationStatus.FALLBACK)
+            f = self._solve_qp(z[:4])
+            if f is not None:
+                return self._finish(f, AllocationStatus.FALLBACK)
         return self._finish(self._fallback_stages(tau, f_star), AllocationStatus.FALLBACK)
+
+    def _solve_qp(self, taubar: np.ndarray) -> tuple[float, ...] | None:
+        """The QP (62)-(65) for the wrench taubar in PIQP, box self._lb / self._ub: the
+        thrusts [N] clipped to the box, or None if PIQP does not solve it to finite ones."""
+        self._qp_b[:] = taubar
+        self._qp.update(b=self._qp_b, x_l=self._lb, x_u=self._ub)
+        if self._qp.solve() != piqp.PIQP_SOLVED:
+            return None
+        f = self._clip(self._qp.result.x)
+        return f if math.isfinite(sum(f)) else None
 
     def _build_stages(self, priority: tuple[tuple[int, ...], ...]) -> list:
         """Fallback stages (module docstring, step 3) for a priority order of Gamma's rows.

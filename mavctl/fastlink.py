@@ -77,10 +77,10 @@ class _Layout:
         self.size = self.unpacker.size
         self.fields = cls.fieldnames
         # wire order: (field name, array length or 0 for a scalar)
-        self.wire = tuple(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
         self.names = tuple(cls.ordered_fieldnames)
+        self.wire = tuple(zip(self.names, cls.array_lengths, strict=True))
         self.arrays = any(n for _, n in self.wire)
-        self.get = operator.attrgetter(*cls.ordered_fieldnames)  # wire-order values
+        self.get = operator.attrgetter(*self.names)  # wire-order values
         # what pymavlink's constructor sets besides the fields (type name, field list,
         # instance info, ...), copied into each decoded message instead of calling it
         length = dict(self.wire)

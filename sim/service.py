@@ -691,16 +691,9 @@ class SimVehicle:
         """The streams due now. With defer_rest (lockstep) only the state (_STATE_STREAMS)
         is returned; the others wait for publish_rest(), so that the state, which the
         controller waits for, goes out before they are even built."""
-        t_us = self.t_us
-        out: list[Message] = []
         defer = self.defer_rest and self.lockstep
-        names = _STATE_STREAMS if defer else _STREAM_ORDER
-        for name in names:
-            sched = self._sched.get(name)  # the rig has no HIGHRES_IMU
-            if sched is not None and sched.due(t_us):
-                out += self._emit(name, wall_s)
         self._rest_due = defer
-        return out
+        return self._emit_due(_STATE_STREAMS if defer else _STREAM_ORDER, wall_s)
 
     def publish_rest(self, wall_s: float) -> list[Message]:
         """defer_rest: the other streams due at the step just published (after the state was
@@ -709,10 +702,14 @@ class SimVehicle:
         if not self._rest_due:
             return []
         self._rest_due = False
+        return self._emit_due(_OTHER_STREAMS, wall_s)
+
+    def _emit_due(self, names: tuple[str, ...], wall_s: float) -> list[Message]:
+        """The messages of those of the streams `names` that are due at the current time."""
         t_us = self.t_us
         out: list[Message] = []
-        for name in _OTHER_STREAMS:
-            sched = self._sched.get(name)
+        for name in names:
+            sched = self._sched.get(name)  # the rig has no HIGHRES_IMU
             if sched is not None and sched.due(t_us):
                 out += self._emit(name, wall_s)
         return out
