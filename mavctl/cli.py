@@ -1,20 +1,22 @@
 """The `mavctl` command line.
 
     mavctl run       the controller process (MAVLink: vehicle link + ground-station link)
-    mavctl sim       the simulated vehicle process (sim.service; the Quanser rig emulation
+    mavctl sim       the simulated vehicle process (sim.service.simulator; the Quanser rig emulation
                      for an airframe with [rig])
-    mavctl demo      both processes on loopback flying a square (mavctl.demo)
-    mavctl hil       the paper's HIL experiment over MAVLink, both laws (mavctl.hil_flight)
+    mavctl demo      both processes on loopback flying a square (mavctl.experiments.demo)
+    mavctl hil       the paper's HIL experiment over MAVLink, both laws
+    (mavctl.experiments.hil_flight)
     mavctl simulate  in-process scenarios, below
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
-    mavctl simulate --scenario aggressive-steps|rotor-failure [options]  (mavctl.fault_scenarios)
+    mavctl simulate --scenario aggressive-steps|rotor-failure [options]
+    (mavctl.experiments.fault_scenarios)
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
 stdout) writes the metrics, --plot FILE.png the time histories and phase planes, --csv FILE
 the time histories. --law both runs FNTSMC and NTSMC on the same seed and overlays them.
 
-hil-waypoints is the paper's HIL experiment (Sec. IV-B, Figs. 6-8, mavctl.hil) on the
+hil-waypoints is the paper's HIL experiment (Sec. IV-B, Figs. 6-8, mavctl.experiments.hil) on the
 emulated Quanser 3-DOF Hover rig: airframe quanser_hover and gains hil by default (the
 airframe must have voltage actuators), --seed seeds the encoder glitches, --duration
 defaults to the whole mission (75 s). --json writes {"fntsmc": metrics, "ntsmc": metrics,
@@ -32,7 +34,7 @@ import math
 import sys
 from pathlib import Path
 
-from mavctl.params import ParamsError, load_airframe, load_gains, resolve_params_path
+from mavctl.model.loader import ParamsError, load_airframe, load_gains, resolve_params_path
 
 DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
@@ -47,7 +49,7 @@ DEFAULT_GAINS = {
 }
 DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
 HIL_SCENARIO = "hil-waypoints"
-FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.fault_scenarios
+FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.experiments.fault_scenarios
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -198,7 +200,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def _sysids(text: str) -> frozenset[int]:
     """argparse type of --gcs-sysid."""
-    from mavctl.security import parse_sysids
+    from mavctl.link.security import parse_sysids
 
     try:
         return parse_sysids(text)
@@ -207,7 +209,7 @@ def _sysids(text: str) -> frozenset[int]:
 
 
 def _run(args: argparse.Namespace) -> list:
-    from mavctl import scenarios
+    from mavctl.experiments import scenarios
 
     airframe, gains, laws = _load_simulate_inputs(args)
     results = []
@@ -243,8 +245,8 @@ def _load_simulate_inputs(args: argparse.Namespace) -> tuple:
 
 
 def _run_hil(args: argparse.Namespace) -> list:
-    """The hil-waypoints scenario: one mavctl.hil.HilRecord per law."""
-    from mavctl import hil
+    """The hil-waypoints scenario: one mavctl.experiments.hil.HilRecord per law."""
+    from mavctl.experiments import hil
 
     airframe, gains, laws = _load_simulate_inputs(args)
     try:
@@ -289,7 +291,7 @@ def _write_json(payload, dest: str) -> None:
 
 
 def _simulate_hil(args: argparse.Namespace) -> int:
-    from mavctl import hil
+    from mavctl.experiments import hil
 
     try:
         records = _run_hil(args)
@@ -306,7 +308,7 @@ def _simulate_hil(args: argparse.Namespace) -> int:
         claims = hil.paper_claims(metrics) if len(metrics) == 2 else None
         _write_json({**metrics, "claims": claims}, args.json)
     if args.plot:
-        from mavctl.plots import plot_hil_figures
+        from mavctl.experiments.plots import plot_hil_figures
 
         plot = Path(args.plot)
         plot_hil_figures(records, plot.parent, prefix=f"{plot.stem}_")
@@ -340,7 +342,7 @@ def _write_csv(results, path: str) -> None:
 
 
 def parse_home(text: str):
-    from mavctl.vehicle_link import Home
+    from mavctl.link.geodesy import Home
 
     try:
         lat, lon, alt = (float(x) for x in text.split(","))
@@ -357,7 +359,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     import logging
     from dataclasses import replace
 
-    from mavctl.service import ControllerService
+    from mavctl.service.runner import ControllerService
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -390,10 +392,10 @@ def _run_controller(args: argparse.Namespace) -> int:
                 f"with an integer ratio (got {att} Hz / {pos} Hz)"
             )
         gains = replace(gains, attitude_rate_hz=att, position_rate_hz=pos)
-    from mavctl.autopilot import PARAM_ENCODING
-    from mavctl.parameters import SERVICE_FILE, ParameterServer, load_service_settings
-    from mavctl.security import load_signing_key
-    from mavctl.service import COMP_ID, SYS_ID
+    from mavctl.autopilot.commander import PARAM_ENCODING
+    from mavctl.autopilot.parameters import SERVICE_FILE, ParameterServer, load_service_settings
+    from mavctl.link.security import load_signing_key
+    from mavctl.service.runner import COMP_ID, SYS_ID
 
     try:
         signing_key = load_signing_key(args.signing_key_file)
@@ -433,15 +435,15 @@ def _run_controller(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["sim"]:
-        from sim.service import main as sim_main
+        from sim.service.simulator import main as sim_main
 
         return sim_main(argv[1:])
     if argv[:1] == ["demo"]:
-        from mavctl.demo import main as demo_main
+        from mavctl.experiments.demo import main as demo_main
 
         return demo_main(argv[1:])
     if argv[:1] == ["hil"]:
-        from mavctl.hil_flight import main as hil_main
+        from mavctl.experiments.hil_flight import main as hil_main
 
         return hil_main(argv[1:])
     args = _build_parser().parse_args(argv)
@@ -454,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario == HIL_SCENARIO:
         return _simulate_hil(args)
     if args.scenario in FAULT_SCENARIOS:
-        from mavctl.fault_scenarios import main_simulate
+        from mavctl.experiments.fault_scenarios import main_simulate
 
         try:
             airframe, gains, laws = _load_simulate_inputs(args)
@@ -488,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         _write_json(summaries[0] if len(summaries) == 1 else summaries, args.json)
     if args.plot:
-        from mavctl.plots import plot_results
+        from mavctl.experiments.plots import plot_results
 
         plot_results(results, args.plot)
     if args.csv:

@@ -26,7 +26,8 @@ flight gains (params/gains/flight.toml):
   in [f_min, f_max], including near f_max, and a demand Gamma f_t with f_t inside the box).
   nr > 4 only: for nr = 4 Gamma is invertible, so there is no QP (a bound-violating
   demand is infeasible and goes to the prioritised fallback);
-* closed-loop real-time factor: mavctl.scenarios.flight for 10 s (take-off, hover and the
+* closed-loop real-time factor: mavctl.experiments.scenarios.flight for 10 s (take-off, hover and
+the
   position step at t = 8 s) with sim_dt_s = 1 ms, and 0.5 ms for comparison;
   RTF = simulated seconds / wall seconds, median of the runs. gc stays enabled here
   (as deployed); it is disabled while the per-call timings are taken.
@@ -82,19 +83,19 @@ from pathlib import Path
 
 import numpy as np
 
-from mavctl.allocator1 import allocate_attitude
-from mavctl.allocator2 import AllocationStatus, ThrustAllocator
-from mavctl.attitude_controller import attitude_law
-from mavctl.config import Airframe, Gains
-from mavctl.controller import FlightController
-from mavctl.params import available_params, load_airframe, load_gains, resolve_params_path
-from mavctl.position_controller import position_law
-from mavctl.scenarios import PAPER_RHO_F_N, PAPER_RHO_T_NM, flight
-from mavctl.so3 import attitude_matrix
-from mavctl.state import Setpoint, VehicleState
-from mavctl.trajectory import Trajectory
-from sim.disturbances import UniformDisturbance
-from sim.multirotor import Multirotor
+from mavctl.core.allocator1 import allocate_attitude
+from mavctl.core.allocator2 import AllocationStatus, ThrustAllocator
+from mavctl.core.attitude_controller import attitude_law
+from mavctl.core.config import Airframe, Gains
+from mavctl.core.controller import FlightController
+from mavctl.core.position_controller import position_law
+from mavctl.core.so3 import attitude_matrix
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.core.trajectory import Trajectory
+from mavctl.experiments.scenarios import PAPER_RHO_F_N, PAPER_RHO_T_NM, flight
+from mavctl.model.loader import available_params, load_airframe, load_gains, resolve_params_path
+from sim.plant.disturbances import UniformDisturbance
+from sim.plant.multirotor import Multirotor
 
 FULL_STEP_BUDGET_US = 40.0  # issue target for the quad: full step median
 FULL_STEP_P99_US = 100.0  # issue target for the quad: full step p99
@@ -424,7 +425,7 @@ def synthetic_qp_demands(allocator: ThrustAllocator, n: int, seed: int = 1):
 def closed_loop_rtf(
     airframe: Airframe, gains: Gains, duration_s: float, sim_dt_s: float, runs: int
 ) -> list[float]:
-    """Real-time factors of mavctl.scenarios.flight (gc enabled, as deployed)."""
+    """Real-time factors of mavctl.experiments.scenarios.flight (gc enabled, as deployed)."""
     rtfs = []
     for _ in range(runs):
         t0 = time.perf_counter()
@@ -460,7 +461,8 @@ def circle_flight(
 ) -> tuple[float, list[Sample]]:
     """Our closed loop on the circle: FlightController + sim.Multirotor (RK4, sim_dt_s [s]),
     from hover at rest at the circle's start, under the paper's disturbance bounds, with
-    the loop of mavctl.scenarios.flight (the thrusts kept per step). Returns the wall time
+    the loop of mavctl.experiments.scenarios.flight (the thrusts kept per step). Returns the wall
+    time
     [s] (gc enabled, as deployed) and, if record, the samples at the attitude rate."""
     ctl = FlightController(airframe, gains)
     dt = ctl.attitude_period_s

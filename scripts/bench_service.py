@@ -7,13 +7,14 @@ Usage::
 
 scripts/bench.py prints these rows in its table too (this module is imported by it); run
 alone it prints just them. Both runs spawn ``mavctl sim`` and ``mavctl run`` as separate
-processes (``python -m mavctl.cli``) on free loopback UDP ports, as mavctl.demo and
-mavctl.hil_flight do, and this process is the ground station:
+processes (``python -m mavctl.cli``) on free loopback UDP ports, as mavctl.experiments.demo and
+mavctl.experiments.hil_flight do, and this process is the ground station:
 
 * lockstep SITL (``mavctl sim --lockstep`` + ``mavctl run --lockstep``): the paper's HIL
-  waypoint mission of mavctl.hil (w0 -> w1 -> w2 -> w3 at 0.5 m/s, then the hold at w3;
+  waypoint mission of mavctl.experiments.hil (w0 -> w1 -> w2 -> w3 at 0.5 m/s, then the hold at w3;
   75 s of vehicle time, the first 20 s, the climb to w1, with --quick), uploaded and flown
-  in AUTO.MISSION with the GCS exchanges of mavctl.hil_flight (its Gcs: MPC_TKO_SPEED, the
+  in AUTO.MISSION with the GCS exchanges of mavctl.experiments.hil_flight (its Gcs: MPC_TKO_SPEED,
+  the
   mission upload, the mode, arming). Flown twice:
 
   - quad_x with the flight gains, attitude loop and simulator step at 1 kHz (the issue's
@@ -26,7 +27,7 @@ mavctl.hil_flight do, and this process is the ground station:
 * real time (``mavctl sim`` + ``mavctl run --duration D --stats-json F``, no lockstep):
   quad_x with the flight gains at 1 kHz, armed and hovering (NAV_TAKEOFF to
   MIS_TAKEOFF_ALT, then AUTO.LOITER) for D = 60 s of wall time (10 s with --quick). The
-  figures are the controller's own loop statistics (mavctl.loop_stats.LoopStats: achieved
+  figures are the controller's own loop statistics (mavctl.service.loop_stats.LoopStats: achieved
   rate, period jitter |period - 1 ms| p50/p99, overruns, compute time) and its memory,
   VmRSS and VmHWM from /proc/<pid>/status, sampled every 0.5 s while it runs (the last
   VmHWM sample is the peak; Linux only). The simulator runs its default real-time
@@ -50,11 +51,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mavctl.demo import DemoError, _spawn, _stop, free_udp_port
-from mavctl.frames import vec_g_from_ned
-from mavctl.hil import HIL_WAYPOINTS_G, hil_trajectory
-from mavctl.hil_flight import Gcs, start_mission
-from mavctl.vehicle_link import mavlink, open_link
+from mavctl.experiments.demo import DemoError, _spawn, _stop, free_udp_port
+from mavctl.experiments.hil import HIL_WAYPOINTS_G, hil_trajectory
+from mavctl.experiments.hil_flight import Gcs, start_mission
+from mavctl.link.dialect import mavlink, open_link
+from mavctl.link.frames import vec_g_from_ned
 
 RT_PRIORITY = 50  # real time: the controller under SCHED_FIFO (mavctl run --rt-priority)
 LOCKSTEP_RTF_TARGET = 4.0  # lockstep SITL at 1 kHz, vehicle s / wall s
@@ -138,7 +139,8 @@ def fly_lockstep(
 ) -> LockstepResult:
     """Fly the HIL mission for duration_s [s] of vehicle time with the two lockstep processes.
 
-    The ground-station side is mavctl.hil_flight's: MPC_TKO_SPEED = 0.5 m/s, the mission of
+    The ground-station side is mavctl.experiments.hil_flight's: MPC_TKO_SPEED = 0.5 m/s, the
+    mission of
     mission_items(), AUTO.MISSION, arm; then it follows LOCAL_POSITION_NED (vehicle time).
     """
     p_vehicle, p_gcs = free_udp_port(), free_udp_port()

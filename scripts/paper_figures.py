@@ -18,19 +18,21 @@ Writes
     OUTDIR/fig8_hil_inputs.png      (params/airframes/quanser_hover.toml, gains
                                     params/gains/hil.toml): the waypoint mission
                                     w0 -> w1 -> w2 -> w3 at 0.5 m/s, then a hold
-                                    (mavctl.hil), position, rig roll/pitch, torque and
+                                    (mavctl.experiments.hil), position, rig roll/pitch, torque and
                                     force commands; --seed seeds the encoder glitches,
                                     --hil-duration shortens the 75 s mission;
     OUTDIR/summary.json             both laws' summaries (ScenarioResult.summary()) for
                                     Figs. 3-4, with the FNTSMC/NTSMC settling-time ratio,
-                                    and under "hil" both laws' mavctl.hil.hil_metrics and
-                                    the paper's claims (mavctl.hil.paper_claims);
+                                    and under "hil" both laws' mavctl.experiments.hil.hil_metrics
+                                    and
+                                    the paper's claims (mavctl.experiments.hil.paper_claims);
 
 and prints the settling times of both laws for Figs. 3-4 and the HIL peaks, settling
-times, RMS torques and claims. The scenarios of Figs. 3-4 are mavctl.scenarios.attitude_step
+times, RMS torques and claims. The scenarios of Figs. 3-4 are
+mavctl.experiments.scenarios.attitude_step
 and position_step (disturbances uniform inside the paper's bounds, redrawn every control
 period from --seed, the same sequence for both laws); the figures are drawn by
-mavctl.plots.plot_results and plot_hil_figures.
+mavctl.experiments.plots.plot_results and plot_hil_figures.
 """
 
 from __future__ import annotations
@@ -68,9 +70,9 @@ def _deg(a: float | None) -> str:
 
 def run_hil(outdir: Path, seed: int = 0, duration_s: float | None = None) -> dict:
     """Figs. 6-8: the HIL mission for both laws; write the figures, return the summary entry."""
-    from mavctl.hil import fly_hil_in_process, hil_metrics, paper_claims
-    from mavctl.params import load_airframe, load_gains, resolve_params_path
-    from mavctl.plots import plot_hil_figures
+    from mavctl.experiments.hil import fly_hil_in_process, hil_metrics, paper_claims
+    from mavctl.experiments.plots import plot_hil_figures
+    from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 
     gains_path = resolve_params_path(HIL_GAINS, "gains")
     airframe_path = resolve_params_path(HIL_AIRFRAME, "airframes")
@@ -99,10 +101,10 @@ def run(
     duration_s: Figs. 3-4's step runs [s]; hil_duration_s: Figs. 6-8's HIL run [s]
     (None: the whole mission).
     """
-    from mavctl.controller import Law
-    from mavctl.params import load_airframe, load_gains, resolve_params_path
-    from mavctl.plots import plot_results
-    from mavctl.scenarios import attitude_step, position_step
+    from mavctl.core.controller import Law
+    from mavctl.experiments.plots import plot_results
+    from mavctl.experiments.scenarios import attitude_step, position_step
+    from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 
     gains_path = resolve_params_path(GAINS, "gains")
     airframe_path = resolve_params_path(AIRFRAME, "airframes")

@@ -1,7 +1,8 @@
 """Soak: bad MAVLink thrown at both processes while they fly (issue 7, "Bad input").
 
 Starts `mavctl sim` and `mavctl run` on free 127.0.0.1 ports, flies an armed hover at 2 m
-in OFFBOARD (a setpoint first, then OFFBOARD, then arm, as mavctl/demo.py does), then sends
+in OFFBOARD (a setpoint first, then OFFBOARD, then arm, as mavctl/experiments/demo.py does), then
+sends
 --count datagrams (default 100,000) to EACH of three targets:
 
 * the controller's GCS port: random bytes, frames with a bad CRC, truncated frames,
@@ -74,9 +75,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MAVLINK20", "1")
 
-from mavctl import fastlink  # noqa: E402
-from mavctl.params import load_airframe, resolve_params_path  # noqa: E402
-from mavctl.vehicle_link import mavlink  # noqa: E402
+from mavctl.link import fastlink  # noqa: E402
+from mavctl.link.dialect import mavlink  # noqa: E402
+from mavctl.model.loader import load_airframe, resolve_params_path  # noqa: E402
 
 A = mavlink
 HOVER_NED = (0.0, 0.0, -2.0)
@@ -253,7 +254,7 @@ class Garbage:
                 0, 1, 1, 1, MASK_POS_YAW, *v, 0, 0, 0, 0, 0, 0, self.floats(), 0
             )
         if kind == 1:  # a parameter set to NaN / inf / huge / negative: refused
-            from mavctl.parameters import PARAMS
+            from mavctl.autopilot.parameters import PARAMS
 
             spec = PARAMS[int(r.integers(0, len(PARAMS)))]
             value = float(r.choice([math.nan, math.inf, -math.inf, 1e30, -1e30, -1.0]))

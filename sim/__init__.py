@@ -1,35 +1,7 @@
-"""Simulated vehicle (plant) and the controllers' design models. Pure library: no I/O.
+"""The simulated vehicle, in two layers.
 
-* :class:`sim.multirotor.Multirotor`: the full vehicle model of Section II (rigid body,
-  rotor dynamics (13), rotor gyroscopic terms (5), ground contact), forces from the physics
-  of each rotor.
-* :mod:`sim.disturbances`: Fd_G, Td_B sources (uniform random inside the bounds (3), (8);
-  sine waves; sums).
-* :class:`sim.quanser_rig.QuanserRig`: the Quanser 3-DOF Hover HIL rig (attitude on a
-  pivot, simulated translation, encoder-only measurement).
-* :mod:`sim.design_models`: the attitude (25)/(27) and position (51)-(52) design models on
-  which the paper evaluates each law alone (Figs. 3-4).
+* :mod:`sim.plant`: the vehicle's physics (multirotor, Quanser rig, disturbances, design
+  models). Pure: no I/O, no MAVLink; imports only the paper core's types.
+* :mod:`sim.service`: the simulated vehicle process (`mavctl sim`), the plant behind a
+  MAVLink interface. Uses the plant, the core and mavctl's link layer.
 """
-
-from sim.design_models import AttitudeDesignModel, PositionDesignModel
-from sim.disturbances import (
-    Disturbance,
-    NoDisturbance,
-    SinusoidalDisturbance,
-    Sum,
-    UniformDisturbance,
-)
-from sim.multirotor import Multirotor
-from sim.quanser_rig import QuanserRig
-
-__all__ = [
-    "AttitudeDesignModel",
-    "Disturbance",
-    "Multirotor",
-    "NoDisturbance",
-    "PositionDesignModel",
-    "QuanserRig",
-    "SinusoidalDisturbance",
-    "Sum",
-    "UniformDisturbance",
-]

@@ -1,7 +1,7 @@
-"""`python -m sim`: the simulated vehicle service (same as `mavctl sim`, see sim.service)."""
+"""`python -m sim`: the simulated vehicle process (same as `mavctl sim`)."""
 
 import sys
 
-from sim.service import main
+from sim.service.simulator import main
 
 sys.exit(main())

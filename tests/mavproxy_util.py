@@ -22,7 +22,7 @@ import threading
 import time
 from pathlib import Path
 
-from mavctl.vehicle_link import mavlink, open_link
+from mavctl.link.dialect import mavlink, open_link
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}

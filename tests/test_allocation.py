@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl.allocator1 import allocate_attitude
-from mavctl.allocator2 import AllocationStatus, ThrustAllocator
-from mavctl.effectiveness import gamma_matrix
-from mavctl.params import load_airframe
+from mavctl.core.allocator1 import allocate_attitude
+from mavctl.core.allocator2 import AllocationStatus, ThrustAllocator
+from mavctl.core.effectiveness import gamma_matrix
+from mavctl.model.loader import load_airframe
 
 AIRFRAMES = sorted((Path(__file__).parent.parent / "params" / "airframes").glob("*.toml"))
 MULTI = {p.stem: load_airframe(p) for p in AIRFRAMES}

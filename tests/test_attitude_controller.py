@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from mavctl.attitude_controller import F1, Delta_inv_times, attitude_law, dF1dp_times
-from mavctl.config import AttitudeGains
-from mavctl.so3 import (
+from mavctl.core.attitude_controller import F1, Delta_inv_times, attitude_law, dF1dp_times
+from mavctl.core.config import AttitudeGains
+from mavctl.core.so3 import (
     attitude_matrix,
     euler123_attitude_matrix,
     mrp_from_attitude_matrix,

@@ -1,4 +1,5 @@
-"""The PX4-like autopilot (mavctl.autopilot): modes, commands, offboard, failsafes, telemetry.
+"""The PX4-like autopilot (mavctl.autopilot.commander): modes, commands, offboard, failsafes,
+telemetry.
 
 Messages are built with pymavlink's encoder and round-tripped through pack/decode, so they
 are wire-valid; closed-loop cases fly the FlightController on the 6-DOF simulator in-process
@@ -12,13 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from mavctl.autopilot import Autopilot
-from mavctl.controller import FlightController
-from mavctl.parameters import ParameterServer
-from mavctl.params import load_airframe, load_gains
-from mavctl.px4_modes import Mode
-from mavctl.vehicle_link import Home, global_from_ned, mavlink
-from sim.multirotor import Multirotor
+from mavctl.autopilot.commander import Autopilot
+from mavctl.autopilot.parameters import ParameterServer
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.controller import FlightController
+from mavctl.link.dialect import mavlink
+from mavctl.link.geodesy import Home, global_from_ned
+from mavctl.model.loader import load_airframe, load_gains
+from sim.plant.multirotor import Multirotor
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")

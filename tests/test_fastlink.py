@@ -1,4 +1,4 @@
-"""mavctl.fastlink packs and parses the vehicle link's hot messages exactly as pymavlink."""
+"""mavctl.link.fastlink packs and parses the vehicle link's hot messages exactly as pymavlink."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import random
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavctl import fastlink
+from mavctl.link import fastlink
 
 
 def _x25_reference(data: bytes) -> int:

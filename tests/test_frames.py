@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from mavctl.frames import (
+from mavctl.core.so3 import attitude_matrix, euler123_attitude_matrix, quat_from_attitude_matrix
+from mavctl.link.frames import (
     euler_ned_from_quat,
     heading_g_from_yaw_ned,
     quat_gb_from_ned_frd,
@@ -14,7 +15,6 @@ from mavctl.frames import (
     vec_flu_from_frd,
     vec_ned_from_g,
 )
-from mavctl.so3 import attitude_matrix, euler123_attitude_matrix, quat_from_attitude_matrix
 
 
 def body_axes_in_g(q_GB):

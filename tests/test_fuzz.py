@@ -28,16 +28,18 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mavctl import fastlink
-from mavctl.autopilot import Autopilot
-from mavctl.controller import FlightController
-from mavctl.parameters import PARAMS, ParameterServer, _rates_reason, _value_reason
-from mavctl.params import load_airframe, load_gains
-from mavctl.px4_modes import Mode
-from mavctl.state import Setpoint
-from mavctl.vehicle_link import Home, StateAssembler, mavlink
-from sim.multirotor import Multirotor
-from sim.service import SimVehicle
+from mavctl.autopilot.commander import Autopilot
+from mavctl.autopilot.parameters import PARAMS, ParameterServer, _rates_reason, _value_reason
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.controller import FlightController
+from mavctl.core.state import Setpoint
+from mavctl.link import fastlink
+from mavctl.link.dialect import mavlink
+from mavctl.link.geodesy import Home
+from mavctl.link.vehicle_link import StateAssembler
+from mavctl.model.loader import load_airframe, load_gains
+from sim.plant.multirotor import Multirotor
+from sim.service.simulator import SimVehicle
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")

@@ -1,6 +1,6 @@
 """The paper's HIL experiment (Sec. IV-B, Figs. 6-8): mission, metrics, in-process run, CLI.
 
-(a) the metrics of mavctl.hil on synthetic records with known answers;
+(a) the metrics of mavctl.experiments.hil on synthetic records with known answers;
 (b) the in-process mission on the emulated Quanser rig for both laws (each flown once per
     session): Fig. 7's peaks < 5 deg at every waypoint, the ~1 deg oscillation between
     waypoints, the final position within FINAL_BOUND_M of w3 (observed ~0.02 m FNTSMC,
@@ -17,9 +17,9 @@ import math
 import numpy as np
 import pytest
 
-from mavctl import hil
 from mavctl.cli import main
-from mavctl.params import load_airframe, load_gains, resolve_params_path
+from mavctl.experiments import hil
+from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 
 FINAL_BOUND_M = 0.1  # |r - w3| at the end of the 15 s hold [m]
 DT = 0.01  # synthetic records' sample period [s]

@@ -1,11 +1,12 @@
 """The paper's HIL experiment flown over MAVLink: `mavctl sim` emulating the Quanser rig and
 `mavctl run` as two processes on 127.0.0.1 in lockstep, this test as the ground station
-(mavctl.hil_flight). One run per law for the whole module (about a minute of wall time each).
+(mavctl.experiments.hil_flight). One run per law for the whole module (about a minute of wall time
+each).
 
 What must hold (issue 5, "Tests"): the mission closes for both laws with roll/pitch peaks
 under 5 deg at every waypoint and the final position within FINAL_BOUND_M of w3; and the
 MAVLink path (frames, normalised commands, the controller's rate estimator fed encoder
-angles over UDP) flies like the in-process run of mavctl.hil on the same rig and seed.
+angles over UDP) flies like the in-process run of mavctl.experiments.hil on the same rig and seed.
 """
 
 from __future__ import annotations
@@ -15,9 +16,15 @@ import math
 import numpy as np
 import pytest
 
-from mavctl.hil import HIL_WAYPOINTS_G, LAWS, fly_hil_in_process, hil_metrics, paper_claims
-from mavctl.hil_flight import fly
-from mavctl.params import load_airframe, load_gains, resolve_params_path
+from mavctl.experiments.hil import (
+    HIL_WAYPOINTS_G,
+    LAWS,
+    fly_hil_in_process,
+    hil_metrics,
+    paper_claims,
+)
+from mavctl.experiments.hil_flight import fly
+from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 
 FINAL_BOUND_M = 0.1  # |r - w3| at the end of the hold [m]; ~0.015 m is typical
 AIRFRAME = load_airframe(resolve_params_path("quanser_hover", "airframes"))

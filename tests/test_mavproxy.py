@@ -37,9 +37,10 @@ from mavproxy_util import (
     write_wpl,
 )
 
-from mavctl.demo import free_udp_port
-from mavctl.px4_modes import Mode
-from mavctl.vehicle_link import Home, global_from_ned, mavlink, ned_from_global
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.experiments.demo import free_udp_port
+from mavctl.link.dialect import mavlink
+from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
 
 HOME = Home(-23.2123, -45.8739, 610.0)  # the controller's default home = local origin
 ALT_M = 3.0  # mission height above home [m]

@@ -1,4 +1,4 @@
-"""Tests of the vehicle side of the MAVLink mission protocol (mavctl/mission.py).
+"""Tests of the vehicle side of the MAVLink mission protocol (mavctl/autopilot/mission.py).
 
 A pymavlink-like ground station (system 255, component 190) builds its messages with
 ``mavlink.MAVLink(None, 255, 190).<name>_encode(...)``; every message, both ways, is packed
@@ -11,9 +11,9 @@ import math
 
 import pytest
 
-from mavctl.mission import REREQUEST_HOLDOFF_S, MissionServer, validate_mission
-from mavctl.mission_types import SUPPORTED_COMMANDS, MissionItem
-from mavctl.vehicle_link import mavlink
+from mavctl.autopilot.mission import REREQUEST_HOLDOFF_S, MissionServer, validate_mission
+from mavctl.autopilot.mission_types import SUPPORTED_COMMANDS, MissionItem
+from mavctl.link.dialect import mavlink
 
 NAN = float("nan")
 FR_REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

@@ -1,4 +1,4 @@
-"""mavctl.navigator: setpoint logic (with an ideal tracker) and closed-loop flights.
+"""mavctl.autopilot.navigator: setpoint logic (with an ideal tracker) and closed-loop flights.
 
 The unit tests fly an ideal vehicle that is where the reference is (clipped at the ground,
 where it rests). The closed-loop tests fly the whole hierarchy (FlightController, quad_x,
@@ -10,10 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from mavctl.controller import FlightController
-from mavctl.frames import vec_ned_from_g
-from mavctl.mission_types import MissionItem
-from mavctl.navigator import (
+from mavctl.autopilot.mission_types import MissionItem
+from mavctl.autopilot.navigator import (
     CurrentItem,
     ItemReached,
     ItemSkipped,
@@ -25,10 +23,13 @@ from mavctl.navigator import (
     TakeoffComplete,
     TargetReached,
 )
-from mavctl.params import load_airframe, load_gains
-from mavctl.state import Setpoint, VehicleState
-from mavctl.vehicle_link import Home, global_from_ned, mavlink
-from sim.multirotor import Multirotor
+from mavctl.core.controller import FlightController
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.dialect import mavlink
+from mavctl.link.frames import vec_ned_from_g
+from mavctl.link.geodesy import Home, global_from_ned
+from mavctl.model.loader import load_airframe, load_gains
+from sim.plant.multirotor import Multirotor
 
 ROOT = Path(__file__).resolve().parent.parent
 HOME = Home(47.397742, 8.545594, 488.0)

@@ -1,4 +1,4 @@
-"""Tests of mavctl.parameters: the table, the parameter protocol, validation, files."""
+"""Tests of mavctl.autopilot.parameters: the table, the parameter protocol, validation, files."""
 
 from __future__ import annotations
 
@@ -12,9 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-import mavctl.parameters as parameters
-from mavctl.config import Gains
-from mavctl.parameters import (
+import mavctl.autopilot.parameters as parameters
+from mavctl.autopilot.parameters import (
     PARAM_CAPABILITIES,
     PARAMS,
     SERVICE_FILE,
@@ -30,8 +29,9 @@ from mavctl.parameters import (
     param_capabilities,
     param_index,
 )
-from mavctl.params import ParamsError, load_gains, resolve_params_path
-from mavctl.vehicle_link import mavlink
+from mavctl.core.config import Gains
+from mavctl.link.dialect import mavlink
+from mavctl.model.loader import ParamsError, load_gains, resolve_params_path
 
 GAINS_PATH = resolve_params_path("flight", "gains")
 GAINS = load_gains(GAINS_PATH)

@@ -1,4 +1,5 @@
-"""Tests of mavctl.params: the shipped files load and match the paper; bad files are refused."""
+"""Tests of mavctl.model.loader: the shipped files load and match the paper; bad files are
+refused."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mavctl.config import ActuatorModel, Airframe, Gains
-from mavctl.effectiveness import gamma_matrix
-from mavctl.params import (
+from mavctl.core.config import ActuatorModel, Airframe, Gains
+from mavctl.core.effectiveness import gamma_matrix
+from mavctl.model.loader import (
     PARAMS_DIR,
     ParamsError,
     load_airframe,
@@ -543,7 +544,7 @@ HOVER_BASE = tomllib.loads((PARAMS_DIR / "airframes" / "quanser_hover.toml").rea
 
 
 def test_quanser_hover_declares_no_rate_sensor_and_the_rig():
-    from mavctl.config import RateSource, RigParams
+    from mavctl.core.config import RateSource, RigParams
 
     a = airframe("quanser_hover")
     assert a.sensors.rate_source is RateSource.ATTITUDE
@@ -555,7 +556,7 @@ def test_quanser_hover_declares_no_rate_sensor_and_the_rig():
 
 
 def test_sensors_and_rig_are_optional():
-    from mavctl.config import RateSource
+    from mavctl.core.config import RateSource
 
     a = airframe("quad_x")
     assert a.sensors.rate_source is RateSource.GYRO and a.rig is None
@@ -623,7 +624,7 @@ def test_bad_sensors_or_rig_is_rejected(tmp_path: Path, mutate, key: str, rule: 
 
 
 def test_rate_estimator_for_follows_the_airframe(tmp_path: Path):
-    from mavctl.rate_estimator import rate_estimator_for
+    from mavctl.service.rate_estimator import rate_estimator_for
 
     hover = airframe("quanser_hover")
     est = rate_estimator_for(hover, 1.0 / 500.0)

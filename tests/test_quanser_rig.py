@@ -1,4 +1,4 @@
-"""Tests of the Quanser 3-DOF Hover rig emulation (sim/quanser_rig.py).
+"""Tests of the Quanser 3-DOF Hover rig emulation (sim/plant/quanser_rig.py).
 
 Sign conventions checked here (FLU body, NWU ground, ZYX Euler angles): a positive
 torque about +y_B (left) pitches the nose DOWN (theta > 0), so front > back voltage gives
@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl.params import load_airframe
-from sim.disturbances import NoDisturbance
-from sim.quanser_rig import (
+from mavctl.model.loader import load_airframe
+from sim.plant.disturbances import NoDisturbance
+from sim.plant.quanser_rig import (
     QuanserRig,
     RigParams,
     euler_zyx_from_quat,

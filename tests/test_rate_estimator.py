@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from mavctl import so3
-from mavctl.rate_estimator import RateEstimator
+from mavctl.core import so3
+from mavctl.service.rate_estimator import RateEstimator
 
 AXIS = (0.48, -0.6, 0.64)  # unit: 0.2304 + 0.36 + 0.4096 = 1
 

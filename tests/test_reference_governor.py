@@ -1,4 +1,4 @@
-"""The reference governor of Remark 4 (mavctl.reference_governor) in and out of the loop."""
+"""The reference governor of Remark 4 (mavctl.core.reference_governor) in and out of the loop."""
 
 import math
 from collections import Counter
@@ -7,17 +7,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl import scenarios
-from mavctl.controller import FlightController
-from mavctl.params import load_airframe, load_gains
-from mavctl.reference_governor import (
+from mavctl.core.controller import FlightController
+from mavctl.core.reference_governor import (
     GovernorSettings,
     ReferenceGovernor,
     admissible,
     force_limits,
 )
-from mavctl.state import Setpoint, VehicleState
-from sim.multirotor import Multirotor
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.experiments import scenarios
+from mavctl.model.loader import load_airframe, load_gains
+from sim.plant.multirotor import Multirotor
 
 ROOT = Path(__file__).parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")

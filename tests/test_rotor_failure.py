@@ -5,12 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl.allocator2 import AllocationStatus, ThrustAllocator
-from mavctl.controller import FlightController
-from mavctl.fault_scenarios import rotor_failure_mission
-from mavctl.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
-from mavctl.params import load_airframe, load_gains
-from sim.multirotor import Multirotor
+from mavctl.core.allocator2 import AllocationStatus, ThrustAllocator
+from mavctl.core.controller import FlightController
+from mavctl.experiments.fault_scenarios import rotor_failure_mission
+from mavctl.model.loader import load_airframe, load_gains
+from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
+from sim.plant.multirotor import Multirotor
 
 ROOT = Path(__file__).parent.parent
 AF = {

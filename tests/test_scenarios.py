@@ -1,6 +1,7 @@
 """Closed-loop behaviour: the paper's Figs. 3-4 claims and the whole hierarchy in 6-DOF flight.
 
-Bounds used for the 6-DOF flights (mavctl.scenarios.flight_trajectory, disturbances uniform
+Bounds used for the 6-DOF flights (mavctl.experiments.scenarios.flight_trajectory, disturbances
+uniform
 over |Fd|_inf <= 0.7 N and |Td|_inf <= 0.05 N m, the paper's numerical bounds), documented
 in the README:
 - hover after take-off (t in [4, 8] s) and the end of the final hold (last 1 s): |rtilde|
@@ -18,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl import scenarios
 from mavctl.cli import main
-from mavctl.params import load_airframe, load_gains
+from mavctl.experiments import scenarios
+from mavctl.model.loader import load_airframe, load_gains
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")

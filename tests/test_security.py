@@ -1,4 +1,4 @@
-"""Security of the GCS link (mavctl.security): MAVLink 2 signing and the --gcs-sysid filter.
+"""Security of the GCS link (mavctl.link.security): MAVLink 2 signing and the --gcs-sysid filter.
 
 In-process tests drive a real ControllerService over loopback UDP sockets and call its
 `_drain_gcs` directly, so every rejection can be counted exactly; one test runs `mavctl run`
@@ -20,9 +20,11 @@ from pathlib import Path
 import pytest
 
 from mavctl import cli
-from mavctl.demo import free_udp_port
-from mavctl.params import load_airframe, load_gains
-from mavctl.security import (
+from mavctl.core.state import VehicleState
+from mavctl.experiments.demo import free_udp_port
+from mavctl.link.dialect import mavlink, open_link
+from mavctl.link.geodesy import Home
+from mavctl.link.security import (
     MAVLINK_EPOCH_UNIX_S,
     SIGNING_OFF_WARNING,
     CommandFilter,
@@ -32,9 +34,8 @@ from mavctl.security import (
     restrict_udpout_to_loopback,
     signing_timestamp,
 )
-from mavctl.service import ControllerService
-from mavctl.state import VehicleState
-from mavctl.vehicle_link import Home, mavlink, open_link
+from mavctl.model.loader import load_airframe, load_gains
+from mavctl.service.runner import ControllerService
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
@@ -304,7 +305,7 @@ def test_radio_status_is_accepted_unsigned(bench_factory):
 
 
 def test_signing_off_warns_once_at_start(bench_factory, caplog):
-    with caplog.at_level(logging.WARNING, logger="mavctl.security"):
+    with caplog.at_level(logging.WARNING, logger="mavctl.link.security"):
         b = bench_factory()
     assert [r.getMessage() for r in caplog.records].count(SIGNING_OFF_WARNING) == 1
     unsigned = b.client()
@@ -505,8 +506,8 @@ def test_mavctl_run_with_signing_and_sysids_and_without(tmp_path):
 
 
 def test_the_controller_binds_both_default_links_to_loopback():
-    from mavctl.params import load_airframe, load_gains, resolve_params_path
-    from mavctl.service import ControllerService
+    from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
+    from mavctl.service.runner import ControllerService
 
     airframe = load_airframe(resolve_params_path("quad_x", "airframes"))
     gains = load_gains(resolve_params_path("flight", "gains"))

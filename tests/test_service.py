@@ -23,18 +23,13 @@ from pathlib import Path
 
 import pytest
 
-from mavctl.controller import FlightController
-from mavctl.demo import free_udp_port
-from mavctl.params import load_airframe, load_gains
-from mavctl.so3 import heading_of
-from mavctl.state import Setpoint, VehicleState
-from mavctl.vehicle_link import (
-    StateAssembler,
-    decode_rotor_commands,
-    mavlink,
-    open_link,
-    send_state,
-)
+from mavctl.core.controller import FlightController
+from mavctl.core.so3 import heading_of
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.experiments.demo import free_udp_port
+from mavctl.link.dialect import mavlink, open_link
+from mavctl.link.vehicle_link import StateAssembler, decode_rotor_commands, send_state
+from mavctl.model.loader import load_airframe, load_gains
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = [sys.executable, "-m", "mavctl.cli"]
@@ -243,7 +238,7 @@ def _as_received(state: VehicleState) -> VehicleState:
     """The state after the wire's float32 encoding, as the controller decodes it."""
     from pymavlink.dialects.v20 import common
 
-    from mavctl.frames import quat_ned_frd_from_gb, vec_frd_from_flu, vec_ned_from_g
+    from mavctl.link.frames import quat_ned_frd_from_gb, vec_frd_from_flu, vec_ned_from_g
 
     enc = common.MAVLink(None, 1, 1)
     q, w = quat_ned_frd_from_gb(state.q_GB), vec_frd_from_flu(state.Omega_B)
@@ -518,7 +513,7 @@ def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
     EMERGENCY."""
     import math as m
 
-    from mavctl.service import STATE_HOLD_S
+    from mavctl.service.runner import STATE_HOLD_S
 
     veh_port, gcs_port = free_udp_port(), free_udp_port()
     vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)

@@ -1,5 +1,5 @@
 """Tests of the simulated vehicle (sim/): each checks a physical quantity against a hand
-formula or an independent model (Gamma (18) of mavctl.effectiveness)."""
+formula or an independent model (Gamma (18) of mavctl.core.effectiveness)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl.config import Actuator, ActuatorModel, Airframe, Rotor
-from mavctl.effectiveness import gamma_matrix
-from sim import (
+from mavctl.core.config import Actuator, ActuatorModel, Airframe, Rotor
+from mavctl.core.effectiveness import gamma_matrix
+from sim.plant import (
     AttitudeDesignModel,
     Multirotor,
     NoDisturbance,
@@ -125,7 +125,7 @@ def quanser_voltage() -> Airframe:
 def _file_airframes() -> list[Airframe]:
     """Every params/airframes/*.toml, if the loader is available."""
     try:
-        from mavctl.params import load_airframe
+        from mavctl.model.loader import load_airframe
     except ImportError:
         return []
     return [load_airframe(p) for p in sorted(PARAMS_AIRFRAMES.glob("*.toml"))]

@@ -1,4 +1,4 @@
-"""Tests of the simulated-vehicle MAVLink service (sim/service.py).
+"""Tests of the simulated-vehicle MAVLink service (sim/service/simulator.py).
 
 (1) SimVehicle driven directly (no sockets); (2) the real process in lockstep over UDP on
 127.0.0.1 with a pymavlink test client acting as the controller; (3) the real process in
@@ -22,16 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavctl.params import load_airframe, resolve_params_path
-from mavctl.vehicle_link import (
-    Home,
-    mav_type_for,
-    mavlink,
-    ned_from_global,
-    open_link,
-    send_rotor_commands,
-)
-from sim.service import DEFAULT_HOME, RESEND_WALL_S, SimVehicle, main
+from mavctl.link.dialect import mav_type_for, mavlink, open_link
+from mavctl.link.geodesy import Home, ned_from_global
+from mavctl.link.vehicle_link import send_rotor_commands
+from mavctl.model.loader import load_airframe, resolve_params_path
+from sim.service.simulator import DEFAULT_HOME, RESEND_WALL_S, SimVehicle, main
 
 REPO = Path(__file__).resolve().parent.parent
 AIRFRAME = load_airframe(resolve_params_path("quad_x", "airframes"))
@@ -325,7 +320,14 @@ def sim_process(tmp_path: Path, *args: str) -> Iterator[tuple[int, subprocess.Po
     log = tmp_path / f"sim_{port}.log"
     with open(log, "w") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "sim.service", "--endpoint", f"udpin:127.0.0.1:{port}", *args],
+            [
+                sys.executable,
+                "-m",
+                "sim.service",
+                "--endpoint",
+                f"udpin:127.0.0.1:{port}",
+                *args,
+            ],
             cwd=REPO,
             env=env,
             stdout=out,
@@ -554,8 +556,8 @@ HOVER = load_airframe(resolve_params_path("quanser_hover", "airframes"))
 
 def _rig_state(msgs):
     """(ZYX roll, pitch, yaw of q_GB [rad], the FRD rates, t_ms) of the state pair."""
-    from mavctl.frames import quat_ned_frd_from_gb
-    from sim.quanser_rig import euler_zyx_from_quat
+    from mavctl.link.frames import quat_ned_frd_from_gb
+    from sim.plant.quanser_rig import euler_zyx_from_quat
 
     aq = of_type(msgs, "ATTITUDE_QUATERNION")[0]
     q_ned = (aq.q1, aq.q2, aq.q3, aq.q4)

@@ -1,11 +1,11 @@
-"""mavctl.state_check: which vehicle samples the controller refuses to fly on."""
+"""mavctl.service.state_check: which vehicle samples the controller refuses to fly on."""
 
 from __future__ import annotations
 
 import math
 
-from mavctl.state import VehicleState
-from mavctl.state_check import StateChecker, jump_reason
+from mavctl.core.state import VehicleState
+from mavctl.service.state_check import StateChecker, jump_reason
 
 Q0 = (1.0, 0.0, 0.0, 0.0)
 

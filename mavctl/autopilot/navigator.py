@@ -1,0 +1,653 @@
+"""Flight intents -> position setpoints: hold, take-off, land, return, go-to and missions.
+
+The navigator plays the part of PX4's navigator + flight tasks: it turns what the ground
+station asks for into the position command (rbar_G, vbar_G, psibar) that the FNTSMC position
+loop tracks. It is pure logic: no I/O and no clock. Every call takes the vehicle state (and
+so its vehicle time t_s); `update(state)` returns the setpoint for that instant and the
+events that happened since the last call.
+
+Frames: G = North-West-Up about home (home is the origin of G), heading psi about z_G from
+x_G = North (MAVLink yaw = -psi, see mavctl.link.frames). Positions [m], speeds [m/s].
+
+Motion primitive
+    Every movement is one straight line segment flown at constant speed (as the paper's
+    HIL command, mavctl.core.trajectory): rbar moves from the segment start to its end with
+    vbar = speed * direction, then holds the end with vbar = 0 (abar = 0 throughout, vbar
+    jumps at the corners). The segment speed is limited so that its climb rate stays within
+    `max_climb_speed_m_s` and its descent rate within `max_descent_speed_m_s`. A target is
+    *reached* when the segment's reference has arrived (rbar = end) AND the vehicle is
+    within the acceptance radius of the end (3D distance).
+
+Where a segment starts
+    A command from outside (hold, takeoff, land, rtl, goto, start_mission) starts from the
+    vehicle's position at that moment (the reference restarts with zero error); the steps
+    inside an activity (the next mission item, the next RTL leg) start where the reference
+    is, so the reference is continuous along a mission (a waypoint's segment starts at the
+    previous waypoint).
+
+Heading
+    A command from outside captures the vehicle's current heading and holds it. Only an
+    explicit yaw changes it: goto(psi_rad=...), or param4 [deg, MAVLink yaw, clockwise from
+    North] of NAV_WAYPOINT, NAV_TAKEOFF, NAV_LOITER_UNLIM and NAV_LAND (NaN = keep; 0 means
+    North). The heading setpoint turns towards a new heading along the shorter way at
+    `yaw_rate_max_deg_s`. Reaching an item does not wait for the heading.
+
+Activities (`mode`)
+    hold(state)               hold the current position and heading (PX4 Hold / Loiter).
+    takeoff(state, alt_m)     vertical climb at takeoff_speed_m_s to alt_m above home
+                              (default takeoff_alt_m; never descends: an altitude below the
+                              current one is reached at once), TakeoffComplete, then hold.
+    land(state, at_G)         if at_G is given, first fly at cruise speed (current altitude)
+                              above it; then descend at land_speed_m_s to land_margin_m
+                              *below* the ground (z = -margin), so that the vehicle really
+                              touches down and stays pressed on the ground; Landed once the
+                              vehicle has been below landed_alt_m with |v| < landed_speed_m_s
+                              for landed_time_s; then the reference stays at z = -margin.
+    rtl(state)                climb vertically to max(current z, rtl_return_alt_m) at the
+                              climb limit, fly at cruise speed to above home, land there.
+    goto(state, target_G, speed_m_s, psi_rad)
+                              one segment to target_G (default speed: the cruise speed),
+                              TargetReached, then hold there (PX4 DO_REPOSITION).
+    set_speed(speed_m_s)      the cruise speed (DO_CHANGE_SPEED); a cruise segment in
+                              progress is re-timed from the next update on.
+    start_mission(state, items, seq)
+                              run the mission items from index seq (below); resets
+                              the cruise speed to cruise_speed_m_s and the DO_JUMP counters.
+    update(state)             NavOutput(setpoint, events). Before any command it starts a
+                              hold, so its setpoint is always valid.
+
+Mission items (MissionItem; positions via MissionItem.position_G(home))
+    NAV_WAYPOINT          segment at cruise speed from the previous waypoint (or the current
+                          position) to the item; reached within param2 [m] if > 0, else
+                          acceptance_radius_m; ItemReached; then hold param1 [s]; next item.
+    NAV_LOITER_TIME       as a waypoint with the default radius, staying param1 [s].
+    NAV_LOITER_UNLIM      go there, ItemReached, stay until something else is commanded.
+    NAV_TAKEOFF           vertical climb at takeoff speed, at the current horizontal
+                          position, to the z of the item's position (any frame; x, y
+                          unused; never descends); ItemReached + TakeoffComplete.
+    NAV_LAND              fly above the item's x, y (a global frame with x = y = 0, or a
+                          NaN, means the current position; z unused), then land as land();
+                          ItemReached + Landed when landed, then the next item.
+    NAV_RETURN_TO_LAUNCH  as rtl(); ItemReached + Landed when landed, then the next item.
+    DO_CHANGE_SPEED       param2 = speed [m/s] (-1 or <= 0: no change; param1 speed type
+                          2/3 = climb/descent speed: ignored), at once; next item.
+    DO_JUMP               param1 = target seq (index), param2 = repeat count (-1 = forever): a
+                          counter per jump item (reset by start_mission) counts the jumps
+                          made; while it is below the repeat count the mission jumps to the
+                          target, afterwards it goes on with the next item (as PX4: repeat
+                          2 flies the loop 3 times).
+    end of the mission    MissionFinished, then hold the last reference (PX4 loiters; after
+                          a final NAV_LAND that is the pressed-on-the-ground reference).
+    Other commands and items whose position is not finite are skipped (ItemSkipped). A DO
+    loop without any NAV item between its jumps (e.g. DO_JUMP to itself, forever) is cut
+    after MAX_ITEMS_PER_UPDATE items: the mission is then finished. `items[i]` is mission
+    index i (CurrentItem and ItemReached carry item.seq, normally equal to i).
+
+Events (frozen dataclasses, so that events of different kinds never compare equal)
+    CurrentItem(seq)       the mission item in progress changed (at most one per update).
+    ItemReached(seq)       a NAV item was reached: on arrival, before its hold time (PX4
+                           reports waypoints after the hold); LOITER_UNLIM on arrival too.
+    ItemSkipped(seq, reason)
+    MissionFinished()      past the last item (once per mission run).
+    TakeoffComplete()      takeoff() or NAV_TAKEOFF reached its altitude.
+    TargetReached()        goto() reached its target.
+    Landed()               a landing (land, rtl, NAV_LAND, NAV_RETURN_TO_LAUNCH) touched down.
+
+Queries: `mode` (NavMode), `phase` (the current step: hold, climb, cruise, return,
+approach, descend, loiter, landed), `landed` (a landing touched down and nothing was
+commanded since), `current_seq`, `mission_finished`, `cruise_speed_m_s`, `heading(t_s)`.
+
+For the service: call update() at least at the position-loop rate with the latest state
+and feed its setpoint to the controller; events raised by a command (e.g. ItemSkipped) come
+out of the next update. The navigator never arms or disarms: disarm on Landed (or once
+`landed` has held for a while, PX4's COM_DISARM_LAND), since the landed reference keeps
+pushing down. Commands while disarmed are accepted but meaningless; gate them outside.
+
+Not implemented: arming/disarming (above); a land detector outside of landings; landing on
+ground higher than home (Landed needs z < landed_alt_m: flat ground at home altitude, no
+terrain); PX4's faster descent above MPC_LAND_ALT1/2, RTL_DESCEND_ALT, RTL_MIN_DIST and
+RTL_LAND_DELAY (the descent is at land_speed_m_s from any height); jerk/acceleration-limited
+trajectories and corner smoothing (vbar steps at the corners, as in the paper); heading
+towards the next waypoint (MPC_YAW_MODE) and yaw acceptance (MIS_YAW_TMT); separate
+horizontal/vertical acceptance (NAV_MC_ALT_RAD: one 3D radius here); geofence;
+DO_SET_HOME; DO_REPOSITION's radius/loiter-direction fields; braking before a hold (hold
+takes the position at the command, a fast vehicle overshoots it and comes back).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+from enum import StrEnum
+from typing import NamedTuple
+
+from mavctl.autopilot.mission_types import GLOBAL_FRAMES_AMSL, GLOBAL_FRAMES_RELATIVE, MissionItem
+from mavctl.core.so3 import heading_of
+from mavctl.core.state import Setpoint, Vec3, VehicleState
+from mavctl.core.trajectory import Leg
+from mavctl.link.dialect import mavlink
+from mavctl.link.frames import heading_g_from_yaw_ned
+from mavctl.link.geodesy import Home
+
+MAX_ITEMS_PER_UPDATE = 1000  # items processed in one update before a DO loop is cut
+_GLOBAL_FRAMES = GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_RELATIVE
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class NavParams:
+    """Navigator tuning (PX4 parameter of the same role in brackets)."""
+
+    cruise_speed_m_s: float = 2.0  # default horizontal segment speed [MPC_XY_CRUISE]
+    max_speed_m_s: float = 5.0  # upper bound for any requested speed [MPC_XY_VEL_MAX]
+    max_climb_speed_m_s: float = 1.5  # climb-rate limit of segments, RTL climb [MPC_Z_V_AUTO_UP]
+    max_descent_speed_m_s: float = 1.0  # descent-rate limit of segments [MPC_Z_V_AUTO_DN]
+    takeoff_speed_m_s: float = 1.0  # take-off climb rate [MPC_TKO_SPEED]
+    land_speed_m_s: float = 0.5  # landing descent rate [MPC_LAND_SPEED]
+    takeoff_alt_m: float = 2.5  # default take-off altitude above home [MIS_TAKEOFF_ALT]
+    rtl_return_alt_m: float = 5.0  # RTL climbs to max(current, this) above home [RTL_RETURN_ALT]
+    acceptance_radius_m: float = 0.5  # default 3D acceptance radius [NAV_ACC_RAD]
+    yaw_rate_max_deg_s: float = 45.0  # heading setpoint slew rate [MPC_YAWRAUTO_MAX]
+    landed_alt_m: float = 0.1  # landed when z below this above home ... [LNDMC_ALT_MAX role]
+    landed_speed_m_s: float = 0.25  # ... and |v| below this [LNDMC_Z_VEL_MAX role]
+    landed_time_s: float = 1.0  # ... for this long [LNDMC_TRIG_TIME]
+    land_margin_m: float = 0.5  # the landing reference ends this far below the ground [-]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            # RTL_RETURN_ALT 0 (PX4's minimum, as the parameter allows): RTL does not climb
+            lo_ok = value >= 0.0 if f.name == "rtl_return_alt_m" else value > 0.0
+            if not (math.isfinite(value) and lo_ok):
+                raise ValueError(f"NavParams.{f.name} must be finite and > 0, got {value}")
+
+
+class NavMode(StrEnum):
+    IDLE = "idle"  # no command yet
+    HOLD = "hold"
+    TAKEOFF = "takeoff"
+    LAND = "land"
+    RTL = "rtl"
+    GOTO = "goto"
+    MISSION = "mission"
+
+
+# ---------------------------------------------------------------------------- events
+@dataclass(frozen=True, slots=True)
+class CurrentItem:
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class ItemReached:
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class ItemSkipped:
+    seq: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class MissionFinished:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class TakeoffComplete:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class TargetReached:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class Landed:
+    pass
+
+
+NavEvent = (
+    CurrentItem
+    | ItemReached
+    | ItemSkipped
+    | MissionFinished
+    | TakeoffComplete
+    | TargetReached
+    | Landed
+)
+
+
+class NavOutput(NamedTuple):
+    setpoint: Setpoint
+    events: tuple[NavEvent, ...]
+
+
+# ---------------------------------------------------------------------------- steps
+# An activity is a queue of steps; each step sets the reference leg when it starts and
+# says when it is done. `name` is the phase reported by Navigator.phase.
+
+
+@dataclass
+class _Move:
+    """A constant-speed segment to target(start); speed None = the cruise speed."""
+
+    name: str
+    target: Callable[[Vec3], Vec3]
+    speed_m_s: float | None
+    radius_m: float
+    psi_rad: float | None = None
+    events: tuple[NavEvent, ...] = ()
+
+
+@dataclass
+class _Hold:
+    """Hold the reference where it is for duration_s (inf = until another command)."""
+
+    name: str
+    duration_s: float = math.inf
+    events: tuple[NavEvent, ...] = ()
+
+
+@dataclass
+class _Descend:
+    """Descend at land speed to z = -land_margin_m; done when landed."""
+
+    name: str = "descend"
+    events: tuple[NavEvent, ...] = (Landed(),)
+
+
+_Step = _Move | _Hold | _Descend
+
+
+def _fixed(point: Vec3) -> Callable[[Vec3], Vec3]:
+    p = (float(point[0]), float(point[1]), float(point[2]))
+    return lambda _start: p
+
+
+def _wrap(a: float) -> float:
+    """Angle in (-pi, pi]."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    a = a + 2.0 * math.pi if a <= 0.0 else a
+    return a - math.pi
+
+
+def _finite(v: Sequence[float]) -> bool:
+    return all(math.isfinite(x) for x in v)
+
+
+def _yaw_param(value: float) -> float | None:
+    """Heading psi [rad] of a MAVLink yaw param [deg, clockwise from North]; NaN = None."""
+    return heading_g_from_yaw_ned(math.radians(value)) if math.isfinite(value) else None
+
+
+def leg_reference(leg: Leg, t_s: float) -> tuple[Vec3, Vec3]:
+    """(rbar, vbar) of a constant-speed leg at t_s: before t0 the start, after it the end."""
+    T = leg.duration_s
+    tau = t_s - leg.t0_s
+    if T == 0.0 or tau >= T:
+        return leg.end, _ZERO3
+    if tau <= 0.0:
+        tau = 0.0
+    u = tuple((e - s) / T for s, e in zip(leg.start, leg.end, strict=True))
+    r = tuple(s + ui * tau for s, ui in zip(leg.start, u, strict=True))
+    return r, u  # type: ignore[return-value]
+
+
+class Navigator:
+    """Flight activities -> position setpoints for the FNTSMC position loop (module doc)."""
+
+    def __init__(self, home: Home, params: NavParams | None = None) -> None:
+        self.home = home
+        self.home_G: Vec3 = _ZERO3  # RTL target (DO_SET_HOME); the origin of G by default
+        self.params = params or NavParams()
+        self.mode = NavMode.IDLE
+        self.cruise_speed_m_s = self.params.cruise_speed_m_s
+        self._steps: deque[_Step] = deque()
+        self._step: _Step | None = None
+        self._leg: Leg | None = None
+        self._retime = False
+        self._psi_from = 0.0
+        self._psi_to = 0.0
+        self._psi_t0 = 0.0
+        self._events: list[NavEvent] = []
+        self._landed_since: float | None = None
+        # mission
+        self._items: tuple[MissionItem, ...] = ()
+        self._index: int | None = None  # index of the item in progress
+        self._next_index: int | None = None  # index to start from at the next update
+        self._reported: int | None = None
+        self._jumps: dict[int, int] = {}
+        self.mission_finished = False
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def phase(self) -> str:
+        """The current step: e.g. hold, climb, cruise, descend, landed (informational)."""
+        if self._step is not None:
+            return self._step.name
+        return "idle" if self.mode is NavMode.IDLE else "starting"
+
+    @property
+    def landed(self) -> bool:
+        """A landing has touched down (Landed) and nothing has been commanded since."""
+        return self.phase == "landed"
+
+    @property
+    def current_seq(self) -> int | None:
+        """seq of the mission item in progress (None outside missions / before the start)."""
+        if self.mode is not NavMode.MISSION or self._index is None:
+            return None
+        return self._items[self._index].seq
+
+    def heading(self, t_s: float) -> float:
+        """The heading setpoint psibar [rad] at t_s (slewing towards the last target)."""
+        d = _wrap(self._psi_to - self._psi_from)
+        turned = math.radians(self.params.yaw_rate_max_deg_s) * max(0.0, t_s - self._psi_t0)
+        if turned >= abs(d):
+            return _wrap(self._psi_to)
+        return _wrap(self._psi_from + math.copysign(turned, d))
+
+    # ------------------------------------------------------------------ commands
+    def hold(self, state: VehicleState) -> None:
+        """Hold the current position and heading."""
+        self._command(state, NavMode.HOLD, [_Hold("hold")])
+
+    loiter = hold
+
+    def takeoff(self, state: VehicleState, alt_m: float | None = None) -> None:
+        """Climb vertically at take-off speed to alt_m [m] above home, then hold."""
+        alt = self.params.takeoff_alt_m if alt_m is None or not math.isfinite(alt_m) else alt_m
+        self._command(state, NavMode.TAKEOFF, [self._takeoff_move(alt, ()), _Hold("hold")])
+
+    def land(self, state: VehicleState, at_G: Vec3 | None = None) -> None:
+        """Land here, or above at_G (its x, y; z unused) after flying there at cruise speed."""
+        self._command(state, NavMode.LAND, [*self._land_steps(at_G, ()), _Hold("landed")])
+
+    def rtl(self, state: VehicleState) -> None:
+        """Climb to max(z, rtl_return_alt_m), fly to above home at cruise speed, land."""
+        self._command(state, NavMode.RTL, [*self._rtl_steps(()), _Hold("landed")])
+
+    def goto(
+        self,
+        state: VehicleState,
+        target_G: Vec3,
+        speed_m_s: float | None = None,
+        psi_rad: float | None = None,
+    ) -> None:
+        """Fly one constant-speed segment to target_G, then hold there.
+
+        speed_m_s: segment speed (None, NaN or <= 0: the cruise speed, following set_speed);
+        psi_rad: heading psibar to turn to (G, None or NaN: keep the current heading).
+        """
+        if not _finite(target_G):
+            raise ValueError(f"goto target must be finite, got {target_G}")
+        speed = speed_m_s if speed_m_s is not None and speed_m_s > 0.0 else None
+        psi = psi_rad if psi_rad is not None and math.isfinite(psi_rad) else None
+        radius = self.params.acceptance_radius_m
+        move = _Move("cruise", _fixed(target_G), speed, radius, psi, (TargetReached(),))
+        self._command(state, NavMode.GOTO, [move, _Hold("hold")])
+
+    reposition = goto
+
+    def set_speed(self, speed_m_s: float) -> bool:
+        """Set the cruise speed [m/s] (clipped to max_speed_m_s); False if not > 0."""
+        if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
+            return False
+        self.cruise_speed_m_s = min(float(speed_m_s), self.params.max_speed_m_s)
+        self._retime = True
+        return True
+
+    def start_mission(
+        self, state: VehicleState, items: Sequence[MissionItem], seq: int = 0
+    ) -> None:
+        """Run items from index seq; resets the cruise speed and the DO_JUMP counters."""
+        self._command(state, NavMode.MISSION, [])
+        self._items = tuple(items)
+        self._next_index = max(0, int(seq))
+        self._jumps = {}
+        self.cruise_speed_m_s = self.params.cruise_speed_m_s
+
+    # ------------------------------------------------------------------ update
+    def update(self, state: VehicleState) -> NavOutput:
+        """The setpoint at state.t_s and the events since the last update."""
+        t = state.t_s
+        if self.mode is NavMode.IDLE:
+            self.hold(state)
+        if self._next_index is not None:
+            index, self._next_index = self._next_index, None
+            self._advance_mission(state, index)
+        if self._retime:
+            self._retime = False
+            step = self._step
+            if isinstance(step, _Move) and step.speed_m_s is None and self._leg is not None:
+                if t < self._leg.t0_s + self._leg.duration_s:
+                    start, _ = leg_reference(self._leg, t)
+                    self._leg = Leg(t, start, self._leg.end, self._speed_for(start, self._leg.end))
+        for _ in range(MAX_ITEMS_PER_UPDATE):
+            if self._step is None:
+                if not self._steps:
+                    if self.mode is NavMode.MISSION and self._index is not None:
+                        self._advance_mission(state, self._index + 1)
+                    if not self._steps:  # nothing left: hold the reference
+                        self._steps.append(_Hold("landed" if self._pressed() else "hold"))
+                self._start(self._steps.popleft(), state)
+            if not self._done(self._step, state):
+                break
+            self._events.extend(self._step.events)
+            if isinstance(self._step, _Descend):  # touched down: press at the full margin
+                end = self._leg.end  # type: ignore[union-attr]
+                self._leg = Leg(t, end, end, 0.0)
+            self._step = None
+        else:  # a DO loop without NAV items: cut it
+            self._finish_mission()
+            self._steps.clear()
+            self._start(_Hold("hold"), state)
+        if self.mode is NavMode.MISSION and self._index is not None:
+            if self._index != self._reported:
+                self._reported = self._index
+                self._events.append(CurrentItem(self._items[self._index].seq))
+        r, v = leg_reference(self._leg, t)  # type: ignore[arg-type]
+        events, self._events = tuple(self._events), []
+        return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t)), events)
+
+    # ------------------------------------------------------------------ internals
+    def _command(self, state: VehicleState, mode: NavMode, steps: list[_Step]) -> None:
+        """A command from outside: new activity from the vehicle's position and heading."""
+        self.mode = mode
+        self._steps = deque(steps)
+        self._step = None
+        self._leg = None  # the next step starts from the vehicle's position
+        self._retime = False
+        self._next_index = None
+        self._index = None
+        self._reported = None
+        self.mission_finished = False
+        psi = heading_of(state.q_GB)
+        self._psi_from = self._psi_to = psi
+        self._psi_t0 = state.t_s
+
+    def _pressed(self) -> bool:
+        """The reference is held below the ground: a landing has touched down."""
+        return self._leg is not None and self._leg.end[2] < 0.0 and self._leg.speed_m_s == 0.0
+
+    def _reference(self, state: VehicleState) -> Vec3:
+        if self._leg is None:
+            return tuple(map(float, state.r_G))  # type: ignore[return-value]
+        return leg_reference(self._leg, state.t_s)[0]
+
+    def _speed_for(self, start: Vec3, end: Vec3, speed: float | None = None) -> float:
+        """Segment speed: requested (or cruise), clipped, climb/descent rates limited."""
+        p = self.params
+        s = min(self.cruise_speed_m_s if speed is None else speed, p.max_speed_m_s)
+        d = math.dist(start, end)
+        dz = end[2] - start[2]
+        if d > 0.0 and dz != 0.0:
+            vz_max = p.max_climb_speed_m_s if dz > 0 else p.max_descent_speed_m_s
+            s = min(s, vz_max * d / abs(dz))
+        return s
+
+    def _start(self, step: _Step, state: VehicleState) -> None:
+        t = state.t_s
+        start = self._reference(state)
+        if isinstance(step, _Move):
+            end = step.target(start)
+            self._leg = Leg(t, start, end, self._speed_for(start, end, step.speed_m_s))
+            if step.psi_rad is not None:
+                self._psi_from, self._psi_to, self._psi_t0 = self.heading(t), step.psi_rad, t
+        elif isinstance(step, _Descend):
+            end = (start[0], start[1], -self.params.land_margin_m)
+            self._leg = Leg(t, start, end, self.params.land_speed_m_s)
+            self._landed_since = None
+        else:
+            self._leg = Leg(t, start, start, 0.0)
+        self._step = step
+
+    def _done(self, step: _Step, state: VehicleState) -> bool:
+        t = state.t_s
+        leg = self._leg
+        assert leg is not None
+        if isinstance(step, _Move):
+            arrived = t >= leg.t0_s + leg.duration_s
+            return arrived and math.dist(state.r_G, leg.end) <= step.radius_m
+        if isinstance(step, _Descend):
+            p = self.params
+            speed = math.sqrt(sum(v * v for v in state.v_G))
+            if state.r_G[2] < p.landed_alt_m and speed < p.landed_speed_m_s:
+                if self._landed_since is None:
+                    self._landed_since = t
+                return t - self._landed_since >= p.landed_time_s
+            self._landed_since = None
+            return False
+        return t - leg.t0_s >= step.duration_s
+
+    # activity building blocks (shared by the commands and the mission items)
+    def _takeoff_move(
+        self, alt_m: float, events: tuple[NavEvent, ...], psi: float | None = None
+    ) -> _Move:
+        def target(s: Vec3) -> Vec3:
+            return (s[0], s[1], max(alt_m, s[2]))
+
+        p = self.params
+        events = (*events, TakeoffComplete())
+        return _Move("climb", target, p.takeoff_speed_m_s, p.acceptance_radius_m, psi, events)
+
+    def _land_steps(
+        self, at_G: Vec3 | None, events: tuple[NavEvent, ...], psi: float | None = None
+    ) -> list[_Step]:
+        steps: list[_Step] = []
+        if at_G is not None or psi is not None:
+            x, y = (at_G[0], at_G[1]) if at_G is not None else (math.nan, math.nan)
+
+            def above(s: Vec3) -> Vec3:
+                return (x, y, s[2]) if math.isfinite(x + y) else s
+
+            steps.append(_Move("approach", above, None, self.params.acceptance_radius_m, psi))
+        steps.append(_Descend(events=(*events, Landed())))
+        return steps
+
+    def _rtl_steps(self, events: tuple[NavEvent, ...]) -> list[_Step]:
+        p = self.params
+
+        def climb(s: Vec3) -> Vec3:
+            return (s[0], s[1], max(s[2], p.rtl_return_alt_m))
+
+        hx, hy, _ = self.home_G
+
+        def home(s: Vec3) -> Vec3:
+            return (hx, hy, s[2])
+
+        return [
+            _Move("climb", climb, p.max_climb_speed_m_s, p.acceptance_radius_m),
+            _Move("return", home, None, p.acceptance_radius_m),
+            _Descend(events=(*events, Landed())),
+        ]
+
+    # mission
+    def _finish_mission(self) -> None:
+        if not self.mission_finished:
+            self.mission_finished = True
+            self._events.append(MissionFinished())
+
+    def _advance_mission(self, state: VehicleState, index: int) -> None:
+        """Queue the steps of the first NAV item from index on (DO items act at once)."""
+        items = self._items
+        for _ in range(MAX_ITEMS_PER_UPDATE):
+            if index >= len(items):
+                self._finish_mission()
+                return
+            item = items[index]
+            cmd = item.command
+            if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+                if int(item.param1) not in (2, 3):
+                    self.set_speed(item.param2)
+                index += 1
+                continue
+            if cmd == mavlink.MAV_CMD_DO_JUMP:
+                target, repeat = int(item.param1), int(item.param2)
+                if not 0 <= target < len(items):
+                    self._events.append(ItemSkipped(item.seq, f"DO_JUMP target {target}"))
+                    index += 1
+                    continue
+                done = self._jumps.get(index, 0)
+                if repeat < 0 or done < repeat:
+                    self._jumps[index] = done + 1
+                    index = target
+                else:
+                    index += 1
+                continue
+            steps = self._item_steps(item, state)
+            if steps is None:
+                index += 1
+                continue
+            self._index = index
+            self._steps.extend(steps)
+            return
+        # a DO loop: leave it to update's guard by queuing nothing more
+        self._index = None
+        self._finish_mission()
+
+    def _item_steps(self, item: MissionItem, state: VehicleState) -> list[_Step] | None:
+        p = self.params
+        cmd, seq = item.command, item.seq
+        reached = (ItemReached(seq),)
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._rtl_steps(reached)
+        pos = item.position_G(self.home)
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            at: Vec3 | None = pos
+            if item.frame in _GLOBAL_FRAMES and item.x == 0 and item.y == 0:
+                at = None
+            if at is not None and not math.isfinite(at[0] + at[1]):
+                at = None
+            return self._land_steps(at, reached, _yaw_param(item.param4))
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            alt = pos[2] if math.isfinite(pos[2]) else p.takeoff_alt_m
+            return [self._takeoff_move(alt, reached, _yaw_param(item.param4))]
+        if cmd not in (
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            mavlink.MAV_CMD_NAV_LOITER_TIME,
+            mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        ):
+            self._events.append(ItemSkipped(seq, f"command {cmd} not supported"))
+            return None
+        if not _finite(pos):
+            self._events.append(ItemSkipped(seq, "position not finite"))
+            return None
+        if cmd == mavlink.MAV_CMD_NAV_WAYPOINT:
+            radius = item.param2 if item.param2 > 0.0 else p.acceptance_radius_m
+            hold = item.param1 if item.param1 > 0.0 else 0.0
+            move = _Move("cruise", _fixed(pos), None, radius, _yaw_param(item.param4), reached)
+            return [move, _Hold("hold", hold)]
+        if cmd == mavlink.MAV_CMD_NAV_LOITER_TIME:
+            hold = item.param1 if item.param1 > 0.0 else 0.0
+            move = _Move("cruise", _fixed(pos), None, p.acceptance_radius_m, None, reached)
+            return [move, _Hold("loiter", hold)]
+        move = _Move(
+            "cruise", _fixed(pos), None, p.acceptance_radius_m, _yaw_param(item.param4), reached
+        )
+        return [move, _Hold("loiter")]

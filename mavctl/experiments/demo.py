@@ -1,0 +1,382 @@
+"""`mavctl demo`: the whole product on loopback, as a user would run it.
+
+Starts `mavctl sim --lockstep` and `mavctl run --lockstep` as separate processes on free
+loopback ports and acts as the ground station: waits for the vehicle, sends a take-off
+target and arms, flies a square of waypoints by streaming position + velocity targets
+(SET_POSITION_TARGET_LOCAL_NED, straight segments at constant speed from
+mavctl.core.trajectory), descends, disarms once on the ground, then stops both processes and
+writes to the output folder:
+    demo.tlog        the GCS link, both directions (mavlogdump.py reads it)
+    demo.png         position vs command, attitude, rotor commands (from the tlog)
+    controller.json  the controller's loop statistics
+    summary.json     waypoint errors and timings
+Exit 0 on success. On any failure (a process dies, no vehicle, arming refused, a waypoint
+not reached in time) it prints what failed, stops every process it started and exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mavctl.core.trajectory import Trajectory
+from mavctl.link.dialect import mavlink, open_link
+from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
+
+# position-only + velocity + yaw (ignore accel, force, yaw rate): bits 6-9 and 11
+_MASK_POS_VEL_YAW = 0b101111000000
+_ACCEPT_M = 0.3  # waypoint acceptance radius [m]
+
+
+class DemoError(RuntimeError):
+    pass
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def square_mission(side_m: float, alt_m: float, speed_m_s: float) -> tuple[Trajectory, list]:
+    """Take-off, a square (north, then east), back to the start and down.
+
+    Waypoints in G [m]: North-West-Up (mavctl.link.frames), so east is -y_G.
+    """
+    wps = [
+        (0.0, 0.0, alt_m),
+        (side_m, 0.0, alt_m),
+        (side_m, -side_m, alt_m),
+        (0.0, -side_m, alt_m),
+        (0.0, 0.0, alt_m),
+    ]
+    traj = Trajectory((0.0, 0.0, 0.0)).line_to(wps[0], 0.5).hold(2.0)
+    for wp in wps[1:]:
+        traj.line_to(wp, speed_m_s).hold(2.0)
+    traj.line_to((0.0, 0.0, 0.0), 0.4).hold(2.0)
+    return traj, wps
+
+
+def _spawn(cmd: list[str], log_path: Path) -> subprocess.Popen:
+    fh = open(log_path, "w")  # noqa: SIM115 - closed with the process
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5)
+
+
+class Demo:
+    def __init__(
+        self,
+        out: Path,
+        airframe: str,
+        seed: int,
+        side_m: float,
+        alt_m: float,
+        speed_m_s: float,
+        timeout_s: float,
+    ) -> None:
+        self.out = out
+        self.airframe = airframe
+        self.seed = seed
+        self.traj, self.wps = square_mission(side_m, alt_m, speed_m_s)
+        self.timeout_s = timeout_s
+        self.procs: list[subprocess.Popen] = []
+        self.samples: list[tuple[float, tuple, tuple]] = []  # t, r_G, rbar_G
+        self._next_hb = 0.0
+
+    def run(self) -> dict:
+        self.out.mkdir(parents=True, exist_ok=True)
+        p_vehicle, p_gcs = free_udp_port(), free_udp_port()
+        py = [sys.executable, "-m", "mavctl.cli"]
+        self.procs.append(
+            _spawn(
+                py
+                + [
+                    "sim",
+                    "--lockstep",
+                    "--endpoint",
+                    f"udpin:127.0.0.1:{p_vehicle}",
+                    "--airframe",
+                    self.airframe,
+                    "--seed",
+                    str(self.seed),
+                ],
+                self.out / "sim.log",
+            )
+        )
+        self.procs.append(
+            _spawn(
+                py
+                + [
+                    "run",
+                    "--lockstep",
+                    "--vehicle",
+                    f"udpout:127.0.0.1:{p_vehicle}",
+                    "--gcs",
+                    f"udpin:127.0.0.1:{p_gcs}",
+                    "--airframe",
+                    self.airframe,
+                    "--tlog",
+                    str(self.out / "demo.tlog"),
+                    "--stats-json",
+                    str(self.out / "controller.json"),
+                ],
+                self.out / "controller.log",
+            )
+        )
+        gcs = open_link(f"udpout:127.0.0.1:{p_gcs}", 255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        try:
+            return self._fly(gcs)
+        finally:
+            gcs.close()
+            _stop(self.procs)
+
+    def _check_alive(self) -> None:
+        for p, name in zip(self.procs, ("simulator", "controller"), strict=True):
+            if p.poll() is not None:
+                raise DemoError(
+                    f"the {name} process exited with code {p.returncode} "
+                    f"(see {self.out}/{'sim' if name == 'simulator' else name}.log)"
+                )
+
+    def _recv(self, gcs, types, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self._check_alive()
+            if time.monotonic() >= self._next_hb:  # a GCS heartbeat at 1 Hz
+                self._next_hb = time.monotonic() + 1.0
+                gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            msg = gcs.recv_match(type=types, blocking=True, timeout=0.2)
+            if msg is not None:
+                return msg
+        return None
+
+    def _command(self, gcs, command: int, *params: float):
+        """COMMAND_LONG and its COMMAND_ACK (None if none came within 10 s)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        gcs.mav.command_long_send(1, 1, command, 0, *p)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            ack = self._recv(gcs, "COMMAND_ACK", max(0.1, end - time.monotonic()))
+            if ack is not None and ack.command == command:
+                return ack
+        return None
+
+    def _send_target(self, gcs, t_s: float) -> tuple:
+        sp = self.traj.setpoint(t_s)
+        r, v = vec_ned_from_g(sp.r_G), vec_ned_from_g(sp.v_G)
+        gcs.mav.set_position_target_local_ned_send(
+            int(t_s * 1000),
+            1,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            _MASK_POS_VEL_YAW,
+            r[0],
+            r[1],
+            r[2],
+            v[0],
+            v[1],
+            v[2],
+            0,
+            0,
+            0,
+            0.0,
+            0,
+        )
+        return sp.r_G
+
+    def _fly(self, gcs) -> dict:
+        print("demo: waiting for the vehicle ...", flush=True)
+        if self._recv(gcs, "HEARTBEAT", 20.0) is None:
+            raise DemoError("no HEARTBEAT from the controller within 20 s")
+        if self._recv(gcs, "LOCAL_POSITION_NED", 20.0) is None:
+            raise DemoError("no vehicle state (LOCAL_POSITION_NED) within 20 s")
+        # as PX4 offboard clients do: a setpoint first, then OFFBOARD mode, then arm
+        self._send_target(gcs, 0.0)
+        ack = self._command(
+            gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6
+        )  # PX4 OFFBOARD
+        if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise DemoError(f"OFFBOARD mode refused: {ack}")
+        self._send_target(gcs, 0.0)
+        ack = self._command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise DemoError(f"arming refused: {ack}")
+        print("demo: armed, taking off", flush=True)
+        wall0 = time.monotonic()
+        t_arm = None
+        reached: dict[int, float] = {}
+        closest = [math.inf] * len(self.wps)
+        next_print = 0.0
+        while True:
+            if time.monotonic() - wall0 > self.timeout_s:
+                raise DemoError(
+                    f"mission not finished within {self.timeout_s:.0f} s wall time "
+                    f"(waypoints reached: {sorted(reached)})"
+                )
+            msg = self._recv(gcs, ["LOCAL_POSITION_NED", "STATUSTEXT"], 5.0)
+            if msg is None:
+                raise DemoError("telemetry stopped")
+            if msg.get_type() == "STATUSTEXT":
+                print(f"demo: vehicle says: {msg.text}", flush=True)
+                continue
+            t = msg.time_boot_ms * 1e-3
+            t_arm = t if t_arm is None else t_arm
+            tm = t - t_arm
+            r = vec_g_from_ned((msg.x, msg.y, msg.z))
+            rbar = self._send_target(gcs, tm)
+            self.samples.append((tm, r, rbar))
+            for i, wp in enumerate(self.wps):
+                d = math.dist(r, wp)
+                closest[i] = min(closest[i], d)
+                if i not in reached and d < _ACCEPT_M and (i == 0 or i - 1 in reached):
+                    reached[i] = tm
+                    print(
+                        f"demo: t = {tm:5.1f} s  waypoint {i} (north {wp[0]:.0f}, east "
+                        f"{0.0 - wp[1]:.0f}, up {wp[2]:.0f} m) reached (error {d:.2f} m)",
+                        flush=True,
+                    )
+            if tm >= next_print:
+                next_print = tm + 2.0
+                print(
+                    f"demo: t = {tm:5.1f} s  north {r[0]:6.2f} m, east {0.0 - r[1]:6.2f} m, "
+                    f"up {r[2]:5.2f} m",
+                    flush=True,
+                )
+            if tm > self.traj.end_time_s and r[2] < 0.05:
+                break
+        if len(reached) != len(self.wps):
+            missed = sorted(set(range(len(self.wps))) - set(reached))
+            raise DemoError(f"waypoints not reached: {missed}")
+        ack = self._command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            raise DemoError(f"disarm refused after landing: {ack}")
+        print(
+            f"demo: landed and disarmed after {tm:.1f} s of flight "
+            f"({time.monotonic() - wall0:.1f} s wall time)",
+            flush=True,
+        )
+        return {
+            "flight_time_s": tm,
+            "wall_time_s": time.monotonic() - wall0,
+            "waypoints": [list(w) for w in self.wps],
+            "reached_at_s": [reached[i] for i in range(len(self.wps))],
+            "closest_approach_m": closest,
+            "max_tracking_error_m": max(math.dist(r, rb) for _, r, rb in self.samples),
+        }
+
+
+def plot_tlog(tlog: Path, png: Path) -> None:
+    """Position vs command, attitude and rotor commands, read back from the tlog."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    pos, att, act, cmd = [], [], [], []
+    while True:
+        m = log.recv_match(
+            type=[
+                "LOCAL_POSITION_NED",
+                "ATTITUDE",
+                "ACTUATOR_OUTPUT_STATUS",
+                "SET_POSITION_TARGET_LOCAL_NED",
+            ]
+        )
+        if m is None:
+            break
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            pos.append((m.time_boot_ms * 1e-3, m.x, m.y, -m.z))
+        elif kind == "ATTITUDE":
+            att.append(
+                (
+                    m.time_boot_ms * 1e-3,
+                    math.degrees(m.roll),
+                    math.degrees(m.pitch),
+                    math.degrees(m.yaw),
+                )
+            )
+        elif kind == "ACTUATOR_OUTPUT_STATUS":
+            act.append((m.time_usec * 1e-6, *m.actuator[: bin(m.active).count("1")]))
+        else:
+            cmd.append((pos[-1][0] if pos else 0.0, m.x, m.y, -m.z))
+    fig, axes = plt.subplots(3, 1, figsize=(10, 10), sharex=True)
+    for i, name in enumerate(("north [m]", "east [m]", "altitude [m]")):
+        axes[0].plot([p[0] for p in pos], [p[1 + i] for p in pos], label=name)
+        axes[0].plot([c[0] for c in cmd], [c[1 + i] for c in cmd], "k--", lw=0.8)
+    axes[0].set_ylabel("position (solid), command (dashed)")
+    axes[0].legend()
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        axes[1].plot([a[0] for a in att], [a[1 + i] for a in att], label=name)
+    axes[1].set_ylabel("attitude [deg]")
+    axes[1].legend()
+    if act:
+        for i in range(len(act[0]) - 1):
+            axes[2].plot([a[0] for a in act], [a[1 + i] for a in act], label=f"rotor {i + 1}")
+    axes[2].set_ylabel("rotor command [0-1]")
+    axes[2].set_xlabel("vehicle time [s]")
+    axes[2].legend()
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("mavctl demo: square mission over MAVLink (sim + controller, lockstep)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mavctl demo", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    parser.add_argument("--airframe", default="quad_x")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--side", type=float, default=4.0, help="square side [m] (default 4)")
+    parser.add_argument("--alt", type=float, default=2.0, help="altitude [m] (default 2)")
+    parser.add_argument("--speed", type=float, default=1.0, help="speed [m/s] (default 1)")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=180.0,
+        help="give up after this wall time [s] (default 180)",
+    )
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    demo = Demo(out, args.airframe, args.seed, args.side, args.alt, args.speed, args.timeout)
+    try:
+        summary = demo.run()
+    except DemoError as exc:
+        print(f"mavctl demo: FAILED: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("mavctl demo: interrupted", file=sys.stderr)
+        return 1
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_tlog(out / "demo.tlog", out / "demo.png")
+    print(
+        f"demo: wrote {out}/demo.tlog, {out}/demo.png, {out}/controller.json, {out}/summary.json",
+        flush=True,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,204 @@
+"""In-process closed-loop scenarios (no sockets): the paper's Figs. 3-4 and a 6-DOF flight.
+
+- attitude-step: the attitude law (32) on its design model (24)-(25): from the origin to
+  the Euler 1-2-3 attitude (pi/6, pi/6, pi/6) rad, Td uniform over |Td|_inf <= 0.05 N m.
+- position-step: the position law (54) on its design model (51)-(52): from the origin to
+  (1, 1, 1) m, Fd uniform over |Fd|_inf <= 0.7 N.
+- flight: the whole hierarchy on the 6-DOF simulator (sim.Multirotor): take-off to a hover,
+  a position step, then a line-segment waypoint path, under the same disturbance bounds.
+
+Disturbance samples are redrawn every control period (1 / attitude rate) from the
+injected seed, so two laws run with the same seed see the same disturbance sequence.
+The design models integrate with RK4 at the control period, the input held over a step.
+
+Each run returns a ScenarioResult: time histories plus the summary metrics of the JSON
+output (`settling_time_s` is the time after which the error norm stays inside `band` for
+the rest of the run, None if it never does).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavctl.core.attitude_controller import attitude_law
+from mavctl.core.config import Airframe, Gains
+from mavctl.core.controller import FlightController, Law
+from mavctl.core.position_controller import position_law
+from mavctl.core.so3 import attitude_matrix, euler123_attitude_matrix
+from mavctl.core.state import Setpoint
+from mavctl.core.trajectory import Trajectory
+from sim.plant.design_models import AttitudeDesignModel, PositionDesignModel
+from sim.plant.disturbances import UniformDisturbance
+from sim.plant.multirotor import Multirotor
+
+SCENARIOS = ("attitude-step", "position-step", "flight")
+ATTITUDE_BAND = 0.01  # MRP norm [-], about 4.6 deg
+POSITION_BAND = 0.05  # [m]
+PAPER_RHO_T_NM = 0.05  # |Td|_inf bound of the numerical scenarios (Sec. IV-A) [N m]
+PAPER_RHO_F_N = 0.7  # |Fd|_inf bound [N]
+# 6-DOF integration step: one RK4 step per 1 kHz control period. The motor lag (13) is
+# integrated exactly by sim.Multirotor, so RK4 only carries the rigid body, whose fastest
+# closed-loop dynamics are ~10 Hz; halving the step changes a flight by < 1e-6 m
+# (tests/test_scenarios.py::test_flight_integration_step_is_converged).
+SIM_DT_S = 0.001
+
+
+@dataclass
+class ScenarioResult:
+    """Time histories (rows = samples, columns = x, y, z) and summary metrics.
+
+    error: p (attitude, [-]) or rtilde (position/flight, [m]); error_rate: pdot [1/s] or
+    vtilde [m/s]; control: Tbar_B [N m] or Fbar_G [N]; sliding: Sa or Sp.
+    """
+
+    scenario: str
+    law: str
+    seed: int
+    band: float
+    t: np.ndarray
+    error: np.ndarray
+    error_rate: np.ndarray
+    control: np.ndarray
+    sliding: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    allocation_counts: dict[str, int] | None = None
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.error, axis=1)
+
+    def settling_time_s(self) -> float | None:
+        outside = np.nonzero(self.error_norm > self.band)[0]
+        if len(outside) == 0:
+            return float(self.t[0])
+        last = outside[-1]
+        return None if last + 1 >= len(self.t) else float(self.t[last + 1])
+
+    def summary(self) -> dict:
+        e = self.error_norm
+        out = {
+            "scenario": self.scenario,
+            "law": self.law,
+            "seed": self.seed,
+            "duration_s": float(self.t[-1]),
+            "band": self.band,
+            "settling_time_s": self.settling_time_s(),
+            "final_error": float(e[-1]),
+            "peak_error": float(e.max()),
+            "rms_error": float(np.sqrt(np.mean(e**2))),
+        }
+        if self.allocation_counts is not None:
+            out["allocation_status_counts"] = dict(self.allocation_counts)
+        for key, value in self.extra.items():
+            if np.ndim(value) == 0:
+                out[key] = float(value)
+        return out
+
+
+def _result(scenario, law, seed, band, rows, extra=None, counts=None) -> ScenarioResult:
+    t, err, rate, ctl, sld = (np.array(c, dtype=float) for c in zip(*rows, strict=True))
+    return ScenarioResult(
+        scenario, str(Law(law).value), seed, band, t, err, rate, ctl, sld, extra or {}, counts
+    )
+
+
+def attitude_step(
+    gains: Gains,
+    J: tuple[float, float, float],
+    law: Law | str = Law.FNTSMC,
+    seed: int = 0,
+    duration_s: float = 10.0,
+    target_rad: tuple[float, float, float] = (math.pi / 6,) * 3,
+    rho_T_Nm: float = PAPER_RHO_T_NM,
+) -> ScenarioResult:
+    """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target."""
+    g = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).attitude
+    dt = 1.0 / gains.attitude_rate_hz
+    Dbar = euler123_attitude_matrix(*target_rad)
+    model = AttitudeDesignModel(J)
+    dist = UniformDisturbance(0.0, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
+    rows = []
+    for k in range(int(round(duration_s / dt)) + 1):
+        t = k * dt
+        out = attitude_law(g, J, attitude_matrix(model.q_GB), Dbar, model.Omega_B)
+        rows.append((t, out.p, out.pdot, out.Tbar_B, out.Sa))
+        model.step(out.Tbar_B, dist.torque_B(t), dt)
+    return _result("attitude-step", law, seed, ATTITUDE_BAND, rows)
+
+
+def position_step(
+    gains: Gains,
+    m: float,
+    g: float,
+    law: Law | str = Law.FNTSMC,
+    seed: int = 0,
+    duration_s: float = 10.0,
+    target_m: tuple[float, float, float] = (1.0, 1.0, 1.0),
+    rho_F_N: float = PAPER_RHO_F_N,
+) -> ScenarioResult:
+    """Fig. 4: the position law on its design model, step to target_m."""
+    pg = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).position
+    dt = 1.0 / gains.attitude_rate_hz
+    model = PositionDesignModel(m, g)
+    dist = UniformDisturbance(rho_F_N, 0.0, np.random.default_rng(seed), hold_s=dt)
+    zero = (0.0, 0.0, 0.0)
+    rows = []
+    for k in range(int(round(duration_s / dt)) + 1):
+        t = k * dt
+        out = position_law(pg, m, g, model.r_G, model.v_G, target_m, zero)
+        rows.append((t, out.rt, out.vt, out.Fbar_G, out.Sp))
+        model.step(out.Fbar_G, dist.force_G(t), dt)
+    return _result("position-step", law, seed, POSITION_BAND, rows)
+
+
+def flight_trajectory(hover_z_m: float = 1.5) -> Trajectory:
+    """Take-off to hover, a (1, 1, 0) m position step, then a waypoint path and hold."""
+    h = hover_z_m
+    return (
+        Trajectory((0.0, 0.0, 0.0))
+        .line_to((0.0, 0.0, h), 0.5)  # take-off at 0.5 m/s
+        .hold(5.0)
+        .step_to((1.0, 1.0, h), 8.0)  # position step
+        .through([(3.0, 1.0, h + 0.5), (3.0, 3.0, h + 0.5), (1.0, 1.0, h)], 0.5)
+        .hold(6.0)
+    )
+
+
+def flight(
+    airframe: Airframe,
+    gains: Gains,
+    law: Law | str = Law.FNTSMC,
+    seed: int = 0,
+    duration_s: float | None = None,
+    trajectory: Trajectory | None = None,
+    rho_F_N: float = PAPER_RHO_F_N,
+    rho_T_Nm: float = PAPER_RHO_T_NM,
+    sim_dt_s: float = SIM_DT_S,
+) -> ScenarioResult:
+    """The whole hierarchy flying the 6-DOF simulator from rest on the ground."""
+    traj = trajectory or flight_trajectory()
+    duration_s = traj.end_time_s if duration_s is None else duration_s
+    ctl = FlightController(airframe, gains, law)
+    dt = ctl.attitude_period_s
+    dist = UniformDisturbance(rho_F_N, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
+    vehicle = Multirotor(airframe, dt_s=sim_dt_s, disturbance=dist)
+    act = airframe.actuator
+    counts: Counter[str] = Counter()
+    rows, att_err, thrusts = [], [], []
+    for _ in range(int(round(duration_s / dt)) + 1):
+        state = vehicle.state()
+        sp: Setpoint = traj.setpoint(state.t_s)
+        out = ctl.step(state, sp)
+        counts[out.allocation.status.value] += 1
+        rows.append(
+            (state.t_s, out.position.rt, out.position.vt, out.position.Fbar_G, out.position.Sp)
+        )
+        att_err.append(out.attitude.p)
+        thrusts.append(out.f)
+        vehicle.advance([act.command_for_thrust(f) for f in out.f], dt)
+    extra = {"attitude_error": np.array(att_err), "thrust": np.array(thrusts)}
+    return _result("flight", law, seed, POSITION_BAND, rows, extra, dict(counts))

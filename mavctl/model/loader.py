@@ -1,0 +1,559 @@
+"""Load and validate the parameter files in ``params/`` into :mod:`mavctl.core.config` dataclasses.
+
+Each file is read once with :mod:`tomllib`, checked strictly and turned into a frozen
+dataclass. Any problem raises :class:`ParamsError` whose message names the file, the key
+(dotted, with list indices: ``actuator.f_max_N``, ``rotors[3].spin``, ``attitude.G2[1]``;
+indices are 0-based, so ``rotors[0]`` is the paper's rotor 1) and the rule that was broken.
+Every key is required (except the tables marked OPTIONAL), unknown keys are rejected at
+every level, ints are accepted where a float is expected, bools never count as numbers, and
+every number must be finite.
+
+Frames and units are the paper's: body B is FLU (x forward, y left, z up), SI units.
+
+Airframe file (``params/airframes/<name>.toml``)::
+
+    name = "..."                       # string
+    mass_kg = 0.7                      # m > 0 [kg]
+    inertia_kg_m2 = [Jx, Jy, Jz]       # diag(J_B), J_B = Ja + nr Jr, each > 0 [kg m^2]
+    gravity_m_s2 = 9.81                # g > 0 [m/s^2]
+
+    [actuator]
+    model = "speed"                    # "speed" (f = kf w^2) or "voltage" (f = kf V)
+    kf = 3.13e-5                       # > 0, N/(rad/s)^2 or N/V
+    ktau = 7.5e-7                      # > 0, N m/(rad/s)^2 or N m/V
+    kw = 1.0                           # > 0, motor DC gain (13) [-]
+    Tw_s = 0.01                        # > 0, motor time constant (13) [s]
+    Jr_kg_m2 = 3.357e-5                # >= 0, rotor inertia [kg m^2]
+    f_min_N = 0.2                      # 0 <= f_min_N < f_max_N [N] (11)
+    f_max_N = 4.3                      # [N] (11)
+    df_max_N_per_s = 205.0             # > 0, thrust rate bound (12) [N/s]
+    u_max = 370.6                      # > 0, rad/s or V; thrust_from_command(u_max kw)
+                                       # must reach f_max_N within 1 %
+
+    [[rotors]]                         # an even number nr >= 4 of these
+    position_m = [x, y, z]             # a_i in B [m]
+    spin = "cw"                        # "cw" -> Rotor.spin = -1, "ccw" -> +1 (seen from above)
+
+    [sensors]                          # OPTIONAL (default: a gyro, rate_source = "gyro")
+    rate_source = "attitude"           # "gyro" (measured; NaN samples estimated) or
+                                       # "attitude" (no rate sensor: always estimated)
+    rate_filter_cutoff_hz = 20.0       # > 0, estimator low-pass cut-off [Hz]
+    rate_filter_damping = 0.6          # > 0, its damping ratio [-]
+
+    [rig]                              # OPTIONAL, voltage model only: the airframe is the
+                                       # emulated Quanser 3-DOF Hover (sim.plant.quanser_rig)
+    roll_limit_deg = 30.0              # in (0, 90), mechanical stop [deg]
+    pitch_limit_deg = 30.0             # in (0, 90) [deg]
+    spring_stiffness_Nm_per_rad = [k_roll, k_pitch]   # >= 0, restoring spring [N m/rad]
+    spring_damping_Nms_per_rad = [c_roll, c_pitch]    # >= 0, its damping [N m s/rad]
+    friction_Nms_per_rad = [bx, by, bz]               # >= 0, viscous pivot friction
+    encoder_counts_per_rev = 8192      # integer >= 1 [counts/rev]
+    glitch_rate_per_s = 2.0            # >= 0, <= measurement rate, per channel [1/s]
+    glitch_size_counts = 20            # integer >= 1, largest glitch [counts]
+    measurement_rate_hz = 500.0        # > 0, encoder sample rate [Hz]
+
+The rotor layout must give a Gamma (18) of rank 4, otherwise the collective thrust and the
+three torques are not independently controllable.
+
+Gains file (``params/gains/<name>.toml``)::
+
+    name = "..."
+    attitude_rate_hz = 1000.0          # > 0 [Hz]
+    position_rate_hz = 100.0           # > 0, <= attitude rate, attitude/position an integer
+
+    [attitude]                         # law (28), (32), (46); vectors are diagonals
+    L1 = [..3]   L2 = [..3]            # each component > 0
+    G1 = [..3]                         # each component > 1
+    G2 = [..3]                         # each component in (1, 2)
+    C1 = [..3]   C2 = [..3]            # each component > 0
+    rho_T_Nm = 0.0866                  # > 0 [N m]
+    delta = 0.01                       # > 0 [-]
+
+    [position]                         # law (53), (54), (46)
+    L3, L4 (> 0), G3 (> 1), G4 (in (1, 2)), C3, C4 (> 0), rho_F_N (> 0) [N], delta (> 0) [m]
+
+The dataclasses' ``source`` field is set to the path of the file that was loaded.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavctl.core.config import (
+    Actuator,
+    ActuatorModel,
+    Airframe,
+    AttitudeGains,
+    Gains,
+    PositionGains,
+    RateSource,
+    RigParams,
+    Rotor,
+    Sensors,
+    Vec3,
+)
+from mavctl.core.effectiveness import gamma_matrix
+
+__all__ = [
+    "PARAMS_DIR",
+    "PARAMS_KINDS",
+    "ParamsError",
+    "available_params",
+    "load_airframe",
+    "load_gains",
+    "resolve_params_path",
+]
+
+PARAMS_DIR: Path = Path(__file__).resolve().parents[2] / "params"
+"""The repository's ``params/`` folder (``airframes/`` and ``gains/`` below it)."""
+
+PARAMS_KINDS = ("airframes", "gains")
+
+_SPINS = {"cw": -1, "ccw": +1}
+_THRUST_REACH_TOL = 0.01  # thrust at u_max must reach f_max_N within 1 %
+_RATE_RATIO_TOL = 1e-9
+
+_AIRFRAME_KEYS = ("name", "mass_kg", "inertia_kg_m2", "gravity_m_s2", "actuator", "rotors")
+_ACTUATOR_KEYS = (
+    "model",
+    "kf",
+    "ktau",
+    "kw",
+    "Tw_s",
+    "Jr_kg_m2",
+    "f_min_N",
+    "f_max_N",
+    "df_max_N_per_s",
+    "u_max",
+)
+_ROTOR_KEYS = ("position_m", "spin")
+_AIRFRAME_OPTIONAL = ("sensors", "rig")
+_SENSORS_KEYS = ("rate_source", "rate_filter_cutoff_hz", "rate_filter_damping")
+_RIG_KEYS = (
+    "roll_limit_deg",
+    "pitch_limit_deg",
+    "spring_stiffness_Nm_per_rad",
+    "spring_damping_Nms_per_rad",
+    "friction_Nms_per_rad",
+    "encoder_counts_per_rev",
+    "glitch_rate_per_s",
+    "glitch_size_counts",
+    "measurement_rate_hz",
+)
+_GAINS_KEYS = ("name", "attitude_rate_hz", "position_rate_hz", "attitude", "position")
+_ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
+_POSITION_KEYS = ("L3", "L4", "G3", "G4", "C3", "C4", "rho_F_N", "delta")
+
+
+class ParamsError(ValueError):
+    """A parameter file is missing, unreadable or breaks a rule; the message says which."""
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+class _File:
+    """Error reporting and typed access for one file being loaded."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def error(self, key: str, rule: str) -> ParamsError:
+        return ParamsError(f"{self.path}: {key}: {rule}")
+
+    def read(self) -> dict[str, Any]:
+        try:
+            raw = self.path.read_bytes()
+        except FileNotFoundError:
+            raise ParamsError(f"{self.path}: cannot read file: no such file") from None
+        except IsADirectoryError:
+            raise ParamsError(f"{self.path}: cannot read file: is a directory") from None
+        except OSError as exc:
+            raise ParamsError(f"{self.path}: cannot read file: {exc.strerror or exc}") from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ParamsError(f"{self.path}: cannot read file: not UTF-8 ({exc})") from None
+        try:
+            return tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ParamsError(f"{self.path}: TOML syntax error: {exc}") from None
+
+    # -- structure
+
+    def keys(
+        self,
+        table: dict[str, Any],
+        prefix: str,
+        expected: Iterable[str],
+        optional: Iterable[str] = (),
+    ) -> None:
+        """Reject unknown keys (first, so a typo is named as such), then missing ones
+        (keys in ``optional`` may be absent)."""
+        required = tuple(expected)
+        expected = required + tuple(optional)
+        for key in table:
+            if key not in expected:
+                hint = difflib.get_close_matches(key, expected, n=1)
+                did_you_mean = f"; did you mean {hint[0]!r}?" if hint else ""
+                raise self.error(
+                    _join(prefix, key),
+                    f"unknown key (expected one of: {', '.join(expected)}){did_you_mean}",
+                )
+        for key in required:
+            if key not in table:
+                raise self.error(_join(prefix, key), "missing key")
+
+    def table(self, key: str, value: Any) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.error(key, f"must be a table (got {_describe(value)})")
+        return value
+
+    def array_of_tables(self, key: str, value: Any) -> list[dict[str, Any]]:
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, f"must be an array of tables [[{key}]] (got {_describe(value)})")
+        return value
+
+    # -- scalars
+
+    def string(self, key: str, value: Any) -> str:
+        if not isinstance(value, str):
+            raise self.error(key, f"must be a string (got {_describe(value)})")
+        if not value.strip():
+            raise self.error(key, "must be a non-empty string")
+        return value
+
+    def number(self, key: str, value: Any) -> float:
+        if isinstance(value, bool):
+            raise self.error(key, f"must be a number, not a bool (got {value!r})")
+        if not isinstance(value, (int, float)):
+            raise self.error(key, f"must be a number (got {_describe(value)})")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.error(key, f"must be finite (got {x})")
+        return x
+
+    def vec3(self, key: str, value: Any) -> Vec3:
+        if not isinstance(value, list) or len(value) != 3:
+            raise self.error(key, f"must be a list of exactly 3 numbers (got {_describe(value)})")
+        x, y, z = (self.number(f"{key}[{i}]", v) for i, v in enumerate(value))
+        return (x, y, z)
+
+    # -- rules
+
+    def positive(self, key: str, x: float) -> float:
+        if not x > 0.0:
+            raise self.error(key, f"must be > 0 (got {x})")
+        return x
+
+    def nonnegative(self, key: str, x: float) -> float:
+        if not x >= 0.0:
+            raise self.error(key, f"must be >= 0 (got {x})")
+        return x
+
+    def vec3_rule(self, key: str, v: Vec3, lo: float, hi: float | None = None) -> Vec3:
+        """Each component in (lo, hi) (open), or > lo if hi is None."""
+        for i, x in enumerate(v):
+            if hi is None and not x > lo:
+                raise self.error(f"{key}[{i}]", f"must be > {lo:g} (got {x})")
+            if hi is not None and not lo < x < hi:
+                raise self.error(f"{key}[{i}]", f"must be in ({lo:g}, {hi:g}) (got {x})")
+        return v
+
+
+def _join(prefix: str, key: str) -> str:
+    return f"{prefix}.{key}" if prefix else key
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+# --------------------------------------------------------------------------- airframes
+
+
+def load_airframe(path: str | Path) -> Airframe:
+    """Read, validate and return the airframe in the TOML file ``path`` (schema above)."""
+    f = _File(Path(path))
+    data = f.read()
+    f.keys(data, "", _AIRFRAME_KEYS, _AIRFRAME_OPTIONAL)
+
+    name = f.string("name", data["name"])
+    mass = f.positive("mass_kg", f.number("mass_kg", data["mass_kg"]))
+    inertia = f.vec3_rule("inertia_kg_m2", f.vec3("inertia_kg_m2", data["inertia_kg_m2"]), 0.0)
+    gravity = f.positive("gravity_m_s2", f.number("gravity_m_s2", data["gravity_m_s2"]))
+    actuator = _actuator(f, f.table("actuator", data["actuator"]))
+    rotors = _rotors(f, f.array_of_tables("rotors", data["rotors"]))
+
+    sensors = _sensors(f, f.table("sensors", data["sensors"])) if "sensors" in data else Sensors()
+    rig = _rig(f, f.table("rig", data["rig"]), actuator) if "rig" in data else None
+
+    airframe = Airframe(
+        name=name,
+        mass_kg=mass,
+        inertia_kg_m2=inertia,
+        gravity_m_s2=gravity,
+        actuator=actuator,
+        rotors=rotors,
+        source=str(f.path),
+        sensors=sensors,
+        rig=rig,
+    )
+    rank = int(np.linalg.matrix_rank(gamma_matrix(airframe)))
+    if rank != 4:
+        raise f.error(
+            "rotors",
+            f"Gamma (18) has rank {rank}, must be 4: with this rotor layout and these spins "
+            "the collective thrust and the three torques are not independently controllable",
+        )
+    return airframe
+
+
+def _actuator(f: _File, t: dict[str, Any]) -> Actuator:
+    p = "actuator"
+    f.keys(t, p, _ACTUATOR_KEYS)
+
+    model_text = f.string(f"{p}.model", t["model"])
+    try:
+        model = ActuatorModel(model_text)
+    except ValueError:
+        choices = " or ".join(f'"{m.value}"' for m in ActuatorModel)
+        raise f.error(f"{p}.model", f"must be {choices} (got {model_text!r})") from None
+
+    num = {k: f.number(f"{p}.{k}", t[k]) for k in _ACTUATOR_KEYS if k != "model"}
+    for k in ("kf", "ktau", "kw", "Tw_s", "df_max_N_per_s", "u_max"):
+        f.positive(f"{p}.{k}", num[k])
+    f.nonnegative(f"{p}.Jr_kg_m2", num["Jr_kg_m2"])
+    f_min, f_max = num["f_min_N"], num["f_max_N"]
+    f.nonnegative(f"{p}.f_min_N", f_min)
+    if not f_max > f_min:
+        raise f.error(f"{p}.f_max_N", f"must be > f_min_N (got {f_max} <= {f_min})")
+
+    actuator = Actuator(model=model, **num)
+    reach = actuator.thrust_from_command(actuator.u_max * actuator.kw)
+    if reach < (1.0 - _THRUST_REACH_TOL) * f_max:
+        unit = "rad/s" if model is ActuatorModel.SPEED else "V"
+        needed = actuator.command_for_thrust((1.0 - _THRUST_REACH_TOL) * f_max)
+        raise f.error(
+            f"{p}.u_max",
+            f"steady thrust at u_max, thrust_from_command(u_max * kw) = {reach:.6g} N, "
+            f"must reach f_max_N = {f_max:.6g} N within 1 % "
+            f"(got u_max = {actuator.u_max:g} {unit}, needs >= {needed:.6g} {unit})",
+        )
+    return actuator
+
+
+def _rotors(f: _File, tables: list[dict[str, Any]]) -> tuple[Rotor, ...]:
+    nr = len(tables)
+    if nr < 4:
+        raise f.error("rotors", f"rotor count must be >= 4 (got {nr})")
+    if nr % 2:
+        raise f.error("rotors", f"rotor count must be even (got {nr})")
+    rotors = []
+    for i, t in enumerate(tables):
+        p = f"rotors[{i}]"
+        f.keys(t, p, _ROTOR_KEYS)
+        position = f.vec3(f"{p}.position_m", t["position_m"])
+        spin_text = f.string(f"{p}.spin", t["spin"])
+        if spin_text not in _SPINS:
+            raise f.error(f"{p}.spin", f'must be "cw" or "ccw" (got {spin_text!r}; rotor {i + 1})')
+        rotors.append(Rotor(position_B_m=position, spin=_SPINS[spin_text]))
+    return tuple(rotors)
+
+
+def _sensors(f: _File, t: dict[str, Any]) -> Sensors:
+    p = "sensors"
+    f.keys(t, p, _SENSORS_KEYS)
+    text = f.string(f"{p}.rate_source", t["rate_source"])
+    try:
+        source = RateSource(text)
+    except ValueError:
+        choices = " or ".join(f'"{s.value}"' for s in RateSource)
+        raise f.error(f"{p}.rate_source", f"must be {choices} (got {text!r})") from None
+    cutoff = f.positive(
+        f"{p}.rate_filter_cutoff_hz",
+        f.number(f"{p}.rate_filter_cutoff_hz", t["rate_filter_cutoff_hz"]),
+    )
+    damping = f.positive(
+        f"{p}.rate_filter_damping", f.number(f"{p}.rate_filter_damping", t["rate_filter_damping"])
+    )
+    return Sensors(source, cutoff, damping)
+
+
+def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
+    p = "rig"
+    f.keys(t, p, _RIG_KEYS)
+    if actuator.model is not ActuatorModel.VOLTAGE:
+        raise f.error(p, 'the emulated Quanser rig needs actuator.model = "voltage"')
+    limits = {}
+    for k in ("roll_limit_deg", "pitch_limit_deg"):
+        x = f.number(f"{p}.{k}", t[k])
+        if not 0.0 < x < 90.0:
+            raise f.error(f"{p}.{k}", f"must be in (0, 90) deg (got {x})")
+        limits[k] = math.radians(x)
+    pair = {}
+    for k in ("spring_stiffness_Nm_per_rad", "spring_damping_Nms_per_rad"):
+        v = t[k]
+        if not isinstance(v, list) or len(v) != 2:
+            raise f.error(f"{p}.{k}", f"must be [roll, pitch], 2 numbers (got {_describe(v)})")
+        pair[k] = tuple(
+            f.nonnegative(f"{p}.{k}[{i}]", f.number(f"{p}.{k}[{i}]", x)) for i, x in enumerate(v)
+        )
+    friction = f.vec3(f"{p}.friction_Nms_per_rad", t["friction_Nms_per_rad"])
+    for i, x in enumerate(friction):
+        f.nonnegative(f"{p}.friction_Nms_per_rad[{i}]", x)
+    ints = {}
+    for k in ("encoder_counts_per_rev", "glitch_size_counts"):
+        v = t[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise f.error(f"{p}.{k}", f"must be an integer >= 1 (got {_describe(v)})")
+        ints[k] = v
+    rate = f.positive(
+        f"{p}.measurement_rate_hz", f.number(f"{p}.measurement_rate_hz", t["measurement_rate_hz"])
+    )
+    glitches = f.nonnegative(
+        f"{p}.glitch_rate_per_s", f.number(f"{p}.glitch_rate_per_s", t["glitch_rate_per_s"])
+    )
+    if glitches > rate:
+        raise f.error(
+            f"{p}.glitch_rate_per_s", f"must be <= measurement_rate_hz (got {glitches} > {rate})"
+        )
+    return RigParams(
+        roll_limit_rad=limits["roll_limit_deg"],
+        pitch_limit_rad=limits["pitch_limit_deg"],
+        spring_stiffness_Nm_per_rad=pair["spring_stiffness_Nm_per_rad"],  # type: ignore[arg-type]
+        spring_damping_Nms_per_rad=pair["spring_damping_Nms_per_rad"],  # type: ignore[arg-type]
+        friction_Nms_per_rad=friction,
+        encoder_counts_per_rev=ints["encoder_counts_per_rev"],
+        glitch_rate_per_s=glitches,
+        glitch_size_counts=ints["glitch_size_counts"],
+        measurement_rate_hz=rate,
+    )
+
+
+# --------------------------------------------------------------------------- gains
+
+
+def load_gains(path: str | Path) -> Gains:
+    """Read, validate and return the controller gains in the TOML file ``path``."""
+    f = _File(Path(path))
+    data = f.read()
+    f.keys(data, "", _GAINS_KEYS)
+
+    name = f.string("name", data["name"])
+    att_hz = f.positive("attitude_rate_hz", f.number("attitude_rate_hz", data["attitude_rate_hz"]))
+    pos_hz = f.positive("position_rate_hz", f.number("position_rate_hz", data["position_rate_hz"]))
+    if pos_hz > att_hz:
+        raise f.error("position_rate_hz", f"must be <= attitude_rate_hz (got {pos_hz} > {att_hz})")
+    ratio = att_hz / pos_hz
+    if abs(ratio - round(ratio)) > _RATE_RATIO_TOL:
+        raise f.error(
+            "position_rate_hz",
+            f"attitude_rate_hz / position_rate_hz must be an integer "
+            f"(got {att_hz} / {pos_hz} = {ratio:.9g})",
+        )
+
+    a = f.table("attitude", data["attitude"])
+    f.keys(a, "attitude", _ATTITUDE_KEYS)
+    L1, L2, G1, G2, C1, C2 = _law_vectors(f, "attitude", a, ("L1", "L2", "G1", "G2", "C1", "C2"))
+    attitude = AttitudeGains(
+        L1=L1,
+        L2=L2,
+        G1=G1,
+        G2=G2,
+        C1=C1,
+        C2=C2,
+        rho_T_Nm=f.positive("attitude.rho_T_Nm", f.number("attitude.rho_T_Nm", a["rho_T_Nm"])),
+        delta=f.positive("attitude.delta", f.number("attitude.delta", a["delta"])),
+    )
+
+    q = f.table("position", data["position"])
+    f.keys(q, "position", _POSITION_KEYS)
+    L3, L4, G3, G4, C3, C4 = _law_vectors(f, "position", q, ("L3", "L4", "G3", "G4", "C3", "C4"))
+    position = PositionGains(
+        L3=L3,
+        L4=L4,
+        G3=G3,
+        G4=G4,
+        C3=C3,
+        C4=C4,
+        rho_F_N=f.positive("position.rho_F_N", f.number("position.rho_F_N", q["rho_F_N"])),
+        delta=f.positive("position.delta", f.number("position.delta", q["delta"])),
+    )
+
+    return Gains(
+        name=name,
+        attitude=attitude,
+        position=position,
+        attitude_rate_hz=att_hz,
+        position_rate_hz=pos_hz,
+        source=str(f.path),
+    )
+
+
+def _law_vectors(
+    f: _File, prefix: str, t: dict[str, Any], names: tuple[str, str, str, str, str, str]
+) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3, Vec3]:
+    """(Lambda_a, Lambda_b, Gamma_a, Gamma_b, C_a, C_b) of one law, checked.
+
+    Lambda > 0, Gamma_a > 1 (exponent of the position-like term), Gamma_b in (1, 2)
+    (exponent of the rate term, so that 2I - Gamma_b > 0 in (32), (54)), C > 0.
+    """
+    la, lb, ga, gb, ca, cb = (f.vec3(f"{prefix}.{n}", t[n]) for n in names)
+    keys = [f"{prefix}.{n}" for n in names]
+    return (
+        f.vec3_rule(keys[0], la, 0.0),
+        f.vec3_rule(keys[1], lb, 0.0),
+        f.vec3_rule(keys[2], ga, 1.0),
+        f.vec3_rule(keys[3], gb, 1.0, 2.0),
+        f.vec3_rule(keys[4], ca, 0.0),
+        f.vec3_rule(keys[5], cb, 0.0),
+    )
+
+
+# --------------------------------------------------------------------------- names
+
+
+def available_params(kind: str) -> list[str]:
+    """Bare names (file stems) of the files in ``PARAMS_DIR / kind``, sorted."""
+    _check_kind(kind)
+    folder = PARAMS_DIR / kind
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def resolve_params_path(name_or_path: str | Path, kind: str) -> Path:
+    """Path of a parameter file given as a path or as a bare name like ``"quad_x"``.
+
+    ``kind`` is ``"airframes"`` or ``"gains"``. An existing file path is returned as given;
+    otherwise a bare name (no directory part, ``.toml`` optional) is looked up in
+    ``PARAMS_DIR / kind``. Raises ParamsError listing the available names if neither exists.
+    """
+    _check_kind(kind)
+    given = Path(name_or_path)
+    if given.is_file():
+        return given
+    if given.name == str(name_or_path) and given.name not in ("", ".", ".."):
+        stem = given.name[: -len(".toml")] if given.name.endswith(".toml") else given.name
+        candidate = PARAMS_DIR / kind / f"{stem}.toml"
+        if candidate.is_file():
+            return candidate
+    names = ", ".join(available_params(kind)) or "(none)"
+    raise ParamsError(
+        f"{name_or_path}: no such {kind} file, and not a name in {PARAMS_DIR / kind} "
+        f"(available: {names})"
+    )
+
+
+def _check_kind(kind: str) -> None:
+    if kind not in PARAMS_KINDS:
+        raise ParamsError(f"kind must be one of {', '.join(PARAMS_KINDS)} (got {kind!r})")

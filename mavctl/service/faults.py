@@ -1,0 +1,95 @@
+"""Rotor failure detection from commanded versus actual thrusts (issue 7).
+
+A rotor whose actual thrust does not follow its command is declared failed. The actual
+thrust comes from the vehicle's reported rotor outputs: ACTUATOR_OUTPUT_STATUS carries the
+actual normalised outputs c_i in [0, 1] (c = u / u_max, u the rotor speed or voltage), so
+f_actual_i = actuator.thrust_from_command(c_i u_max) (`thrust_from_output`).
+
+The commanded thrust f_cmd_i [N] is what CA2 sent. A healthy rotor follows it through the
+motor lag (13), so the detector compares the actual thrust with the *expected* one, the
+command passed through a first-order lag of time constant Tw_s (the thrust of a SPEED rotor
+is kf u^2, whose lag is not exactly first order; the residual of that is small against the
+threshold). Residual r_i = |f_expected_i - f_actual_i| [N].
+
+Rule: rotor i is declared failed when r_i > threshold_N on every sample for window_s [s].
+The declared thrust is the mean actual thrust over that window (what CA2 should assume).
+Defaults (`DetectorSettings.for_airframe`): threshold_N = 0.2 f_max (0.86 N on quad_x,
+0.57 N on hexa_x; a rotor stuck at 0 N near hover, f ~ 0.4 f_max, exceeds it by ~2x) and
+window_s = 0.1 s (10 Tw): a single rotor stuck at 0 near hover is declared 0.1 s after its
+residual first exceeds the threshold, i.e. within window_s + ~Tw of the failure. A rotor
+that fails while it is commanded below threshold_N is only seen when its command rises
+(the controller asks for more once the vehicle starts to tilt).
+Declared rotors are not checked again (their command equals the declared thrust).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from mavctl.core.config import Actuator, Airframe
+
+
+def thrust_from_output(actuator: Actuator, c: float) -> float:
+    """Actual thrust [N] of a rotor whose normalised output (u / u_max) is c in [0, 1]."""
+    c = 0.0 if not c > 0.0 else 1.0 if c > 1.0 else c
+    return actuator.thrust_from_command(c * actuator.u_max)
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    """threshold_N [N]: residual above which a sample counts as faulty. window_s [s]: how
+    long it must stay above. Tw_s [s]: lag of the expected thrust (the motor's, (13))."""
+
+    threshold_N: float
+    window_s: float = 0.1
+    Tw_s: float = 0.01
+
+    @staticmethod
+    def for_airframe(airframe: Airframe) -> DetectorSettings:
+        act = airframe.actuator
+        return DetectorSettings(threshold_N=0.2 * act.f_max_N, window_s=0.1, Tw_s=act.Tw_s)
+
+
+class RotorFailureDetector:
+    """Per-rotor residual monitor; call `update` once per sample period_s [s]."""
+
+    def __init__(self, nr: int, settings: DetectorSettings, period_s: float) -> None:
+        if not settings.threshold_N > 0.0 or not settings.window_s > 0.0:
+            raise ValueError("detector threshold_N and window_s must be > 0")
+        self.nr = nr
+        self.settings = settings
+        self.period_s = period_s
+        self._alpha = 1.0 - math.exp(-period_s / settings.Tw_s) if settings.Tw_s > 0 else 1.0
+        self._needed = max(1, round(settings.window_s / period_s))
+        self.reset()
+
+    def reset(self) -> None:
+        self.expected: list[float] | None = None
+        self._count = [0] * self.nr
+        self._sum = [0.0] * self.nr
+        self.declared: dict[int, float] = {}
+
+    def update(self, f_cmd: list[float] | tuple[float, ...], f_actual) -> dict[int, float]:
+        """Feed one sample: commanded and actual thrusts [N]. Returns the rotors declared
+        failed at this sample, {index: mean actual thrust over the window [N]}."""
+        if self.expected is None:
+            self.expected = [float(f) for f in f_actual]
+        new: dict[int, float] = {}
+        thr, a = self.settings.threshold_N, self._alpha
+        for i in range(self.nr):
+            fa = float(f_actual[i])
+            e = self.expected[i]
+            if i in self.declared or not math.isfinite(fa):
+                continue
+            if abs(e - fa) > thr:
+                self._count[i] += 1
+                self._sum[i] += fa
+                if self._count[i] >= self._needed:
+                    new[i] = self.declared[i] = self._sum[i] / self._count[i]
+            else:
+                self._count[i], self._sum[i] = 0, 0.0
+            fc = float(f_cmd[i])
+            if math.isfinite(fc):
+                self.expected[i] = e + a * (fc - e)  # first-order lag of the command (13)
+        return new

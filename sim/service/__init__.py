@@ -1,0 +1,1 @@
+"""The simulated vehicle process, `mavctl sim`: the plant behind the vehicle link (MAVLink)."""

@@ -1,0 +1,7 @@
+"""`python -m sim.service`: the simulated vehicle process (same as `mavctl sim`)."""
+
+import sys
+
+from sim.service.simulator import main
+
+sys.exit(main())
