@@ -435,7 +435,7 @@ def _run_controller(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["sim"]:
-        from sim.service.simulator import main as sim_main
+        from sim.service.cli import main as sim_main
 
         return sim_main(argv[1:])
     if argv[:1] == ["demo"]:

@@ -2,6 +2,6 @@
 
 import sys
 
-from sim.service.simulator import main
+from sim.service.cli import main
 
 sys.exit(main())

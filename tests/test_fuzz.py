@@ -39,7 +39,7 @@ from mavctl.link.geodesy import Home
 from mavctl.link.vehicle_link import StateAssembler
 from mavctl.model.loader import load_airframe, load_gains
 from sim.plant.multirotor import Multirotor
-from sim.service.simulator import SimVehicle
+from sim.service.vehicle import SimVehicle
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")

@@ -1,4 +1,5 @@
-"""Tests of the simulated-vehicle MAVLink service (sim/service/simulator.py).
+"""Tests of the simulated-vehicle MAVLink service (sim/service: vehicle, streams, commands,
+link, cli).
 
 (1) SimVehicle driven directly (no sockets); (2) the real process in lockstep over UDP on
 127.0.0.1 with a pymavlink test client acting as the controller; (3) the real process in
@@ -26,7 +27,8 @@ from mavctl.link.dialect import mav_type_for, mavlink, open_link
 from mavctl.link.geodesy import Home, ned_from_global
 from mavctl.link.vehicle_link import send_rotor_commands
 from mavctl.model.loader import load_airframe, resolve_params_path
-from sim.service.simulator import DEFAULT_HOME, RESEND_WALL_S, SimVehicle, main
+from sim.service.cli import main
+from sim.service.vehicle import DEFAULT_HOME, RESEND_WALL_S, SimVehicle
 
 REPO = Path(__file__).resolve().parent.parent
 AIRFRAME = load_airframe(resolve_params_path("quad_x", "airframes"))

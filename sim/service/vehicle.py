@@ -1,0 +1,542 @@
+"""The simulated vehicle without I/O, :class:`SimVehicle`: messages and wall times in, messages out.
+
+The vehicle is :class:`sim.plant.multirotor.Multirotor` for an airframe of ``params/airframes``
+(or, for an airframe with a ``[rig]`` table, the emulated Quanser bench
+:class:`sim.plant.quanser_rig.QuanserRig`), resting on the ground at the home origin, disarmed.
+It talks MAVLink 2 as system 1, component MAV_COMP_ID_AUTOPILOT1 (both configurable). The
+protocol of the state and the rotor commands is :mod:`mavctl.link.vehicle_link`; frames are
+converted only by :mod:`mavctl.link.frames` (MAVLink: local NED, body FRD; inside: the paper's
+G = NWU, B = FLU). Its telemetry streams are the table of :mod:`sim.service.streams`; the
+socket, the clock and the process are :mod:`sim.service.link` and :mod:`sim.service.cli`.
+Commands
+    COMMAND_LONG / COMMAND_INT addressed to this system/component (or broadcast): the table of
+    :mod:`sim.service.commands` (anything not in it: COMMAND_ACK UNSUPPORTED, never silence).
+    TIMESYNC with tc1 == 0 is answered with tc1 = vehicle (sim) time [ns] (at least 1, so the
+    answer is never mistaken for a request), ts1 echoed.
+
+Rotor commands
+    HIL_ACTUATOR_CONTROLS (and SET_ACTUATOR_CONTROL_TARGET group 0, real time only) decoded
+    by vehicle_link.decode_rotor_commands: controls[i] in [0, 1] (NaN -> 0) is mapped to the
+    rotor command u_i = airframe.actuator.command_for_control(c_i), the inverse of the map the
+    controller uses; disarmed (no MAV_MODE_FLAG_SAFETY_ARMED) commands every rotor to 0.
+
+Real time (default)
+    The physics steps on the wall clock (time.monotonic, drift-free t_next += dt; if it falls
+    more than 0.1 s behind it skips ahead and counts an overrun), holding the latest command.
+    Watchdog: if no rotor command arrives for more than --command-timeout [s] of wall time
+    while armed, the rotors are commanded to 0 and STATUSTEXT WARNING "rotor commands lost for
+    X.X s: rotors cut" is sent; the next command is applied again with STATUSTEXT INFO "rotor
+    commands restored".
+
+Lockstep (--lockstep)
+    The vehicle publishes the state at t_k and advances one step of --dt (a whole number of
+    ms) only when the HIL_ACTUATOR_CONTROLS with the lockstep flag and time_usec ==
+    round(t_k 1e6) arrives; any other rotor command (stale or future time, no lockstep flag,
+    SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
+    time the state messages of t_k are sent again (a lost datagram or a restarted controller
+    cannot hang the run) and a HEARTBEAT at least every 1 s of wall time.
+    Determinism rule: sim time stays at 0 (the vehicle resting, disarmed) until the first
+    armed matching command; from then on every matching command advances one step, armed
+    or not. No wall-clock value enters the physics, so two runs with the same seed and the
+    same command sequence give bit-identical --trace-csv files."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import TextIO
+
+import numpy as np
+
+from mavctl.core.config import Airframe
+from mavctl.core.state import VehicleState
+from mavctl.link.dialect import mav_type_for, mavlink
+from mavctl.link.geodesy import Home
+from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands
+from sim.plant.disturbances import Disturbance, NoDisturbance
+from sim.plant.multirotor import Multirotor
+from sim.plant.quanser_rig import QuanserRig
+from sim.service import streams
+from sim.service.commands import COMMANDS, ack
+from sim.service.streams import (
+    OTHER_STREAMS,
+    RIG_SENSORS,
+    SENSORS,
+    STATE_STREAMS,
+    STREAM_BY_NAME,
+    STREAM_OF_MESSAGE_ID,
+    STREAM_ORDER,
+    STREAMS,
+    Message,
+    Schedule,
+)
+
+__all__ = ["DEFAULT_HOME", "HEARTBEAT_WALL_S", "RESEND_WALL_S", "SimVehicle", "VehicleStats"]
+
+DEFAULT_HOME = Home(-23.2123, -45.8739, 610.0)
+MAX_SUBSTEP_US = 1000  # physics sub-step <= 1 ms (RK4, as the in-process flights)
+RESEND_WALL_S = 0.1  # lockstep: re-send the state while waiting [s of wall time]; well
+# inside the controller's 0.5 s link timeout, so a vehicle waiting to be armed is not "lost"
+HEARTBEAT_WALL_S = 1.0  # lockstep: heartbeat at least this often [s of wall time]
+
+
+@dataclass
+class VehicleStats:
+    """Counters of a run (all plain integers)."""
+
+    steps: int = 0
+    commands_applied: int = 0  # rotor commands taken (lockstep: the ones that stepped)
+    commands_ignored: int = 0  # lockstep: stale/future time, no lockstep flag, wrong kind
+    commands_prearm: int = 0  # lockstep: matching but disarmed before the first armed one
+    watchdog_cuts: int = 0
+    messages_in: int = 0
+    malformed_in: int = 0  # BAD_DATA / unreadable datagrams (counted by the link)
+    handler_errors: int = 0  # exceptions while handling a message (counted by the loop)
+    pack_errors: int = 0  # outgoing messages that could not be packed (counted by the link)
+    send_errors: int = 0  # writes that failed (counted by the link)
+    overruns: int = 0  # real time: the physics fell > MAX_LAG_S behind and skipped ahead
+
+    ERRORS = ("malformed_in", "handler_errors", "pack_errors", "send_errors")
+
+    @property
+    def errors(self) -> int:
+        """Sum of the error counters (SYS_STATUS errors_comm)."""
+        return sum(getattr(self, name) for name in self.ERRORS)
+
+    def as_dict(self) -> dict[str, int]:
+        """Every counter by name (for --stats-json)."""
+        return asdict(self)
+
+
+class SimVehicle:
+    """The simulated vehicle without I/O: messages and wall times in, messages out.
+
+    Owns the :class:`~sim.plant.multirotor.Multirotor`, the stream schedules, the lockstep state
+    machine and the command watchdog. Every method takes the current wall time ``wall_s``
+    [s] (any monotonic clock; it only drives the watchdog, the lockstep re-sends and the
+    wall-clock heartbeat, never the physics) and returns the MAVLink message objects to send
+    (pymavlink ``MAVLink_*_message``; the caller packs them with its own link).
+
+    Usage, real time: ``start(now)`` once, then ``step(now)`` every ``dt_s`` and
+    ``handle(msg, now)`` for every message received. Lockstep: ``start(now)``, then
+    ``handle(msg, now)`` (a matching command advances one step and returns the next
+    publication) and ``idle(now)`` whenever nothing arrives (``next_wall_event()`` says
+    when it next has something to do). ``announce(now)`` greets a new peer.
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        *,
+        dt_s: float = 0.001,
+        lockstep: bool = False,
+        disturbance: Disturbance | None = None,
+        command_timeout_s: float = 0.5,
+        state_rate_hz: float = 250.0,
+        home: Home = DEFAULT_HOME,
+        sysid: int = 1,
+        compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+        trace: TextIO | None = None,
+        initial_altitude_m: float = 0.0,
+        seed: int = 0,
+        rotor_failures: Sequence[tuple[float, int, float | None]] = (),
+    ) -> None:
+        """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
+        (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
+        command_timeout_s: watchdog [s of wall time] (real time only); state_rate_hz: the
+        state pair's rate in real time [Hz]; home: origin of the local frame; sysid, compid:
+        this vehicle's MAVLink address (used for command targeting and ACKs); trace: text
+        file receiving one CSV row per physics step; initial_altitude_m: start this high
+        [m] with the rotors at hover speed (0: resting on the ground, rotors stopped);
+        seed: the encoder-glitch generator of an emulated rig; rotor_failures: (sim time
+        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject.
+
+        An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
+        bench, :class:`sim.plant.quanser_rig.QuanserRig`: the state pair carries its encoder
+        measurement (no rate: NaN fields) sampled at the rig's measurement rate, which in
+        lockstep must be 1 / dt_s; there is no HIGHRES_IMU; disturbance None means the
+        paper's HIL force (0.01 N sine at pi rad/s). Otherwise :class:`Multirotor` (None:
+        no disturbance).
+        """
+        dt_us = round(dt_s * 1e6)
+        if not (dt_us >= 1 and abs(dt_s * 1e6 - dt_us) < 1e-6):
+            raise ValueError(f"dt_s must be a positive whole number of microseconds (got {dt_s})")
+        if lockstep and dt_us % 1000:
+            raise ValueError(f"in lockstep dt_s must be a whole number of ms (got {dt_s})")
+        if not command_timeout_s > 0.0:
+            raise ValueError(f"command_timeout_s must be > 0 (got {command_timeout_s})")
+        if not 0.0 < state_rate_hz <= 1e6:
+            raise ValueError(f"state_rate_hz must be in (0, 1e6] (got {state_rate_hz})")
+        self.airframe = airframe
+        self.nr = airframe.nr
+        self.dt_us = dt_us
+        self.dt_s = dt_us * 1e-6
+        self.lockstep = lockstep
+        self.command_timeout_s = float(command_timeout_s)
+        self.home = home
+        self.sysid = sysid
+        self.compid = compid
+        self.trace = trace
+        self.stats = VehicleStats()
+        self.mav_type = mav_type_for(self.nr)
+
+        n_sub = -(-dt_us // MAX_SUBSTEP_US)  # ceil: sub-steps of at most 1 ms
+        self.rig: QuanserRig | None = None
+        self.plant: Multirotor | QuanserRig
+        if airframe.rig is not None:
+            rig = QuanserRig(
+                airframe,
+                dt_s=self.dt_s / n_sub,
+                rng=np.random.default_rng(seed),
+                disturbance=disturbance,
+            )
+            sample_us = 1e6 / airframe.rig.measurement_rate_hz
+            if lockstep and abs(dt_us - sample_us) > 1e-6:
+                raise ValueError(
+                    f"in lockstep the rig's step must be its measurement period "
+                    f"{sample_us / 1e6:g} s (got {dt_s})"
+                )
+            if initial_altitude_m > 0.0:
+                rig.reset(r_G=(0.0, 0.0, float(initial_altitude_m)), voltages=rig.hover_voltages())
+            self.rig = self.plant = rig
+        else:
+            self.plant = Multirotor(
+                airframe,
+                dt_s=self.dt_s / n_sub,
+                r_G=(0.0, 0.0, float(initial_altitude_m)),
+                at_hover=initial_altitude_m > 0.0,
+                disturbance=disturbance if disturbance is not None else NoDisturbance(),
+            )
+        self.enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._g = airframe.gravity_m_s2
+
+        self._failures = sorted(
+            (round(t * 1e6), int(i), f) for t, i, f in rotor_failures
+        )  # (t_us, rotor, thrust) still to inject
+        for _, i, _ in self._failures:
+            if self.rig is not None or not 1 <= i <= self.nr:
+                raise ValueError(f"cannot fail rotor {i} of this vehicle")
+        self._k = 0  # physics steps taken
+        self._zero = (0.0,) * self.nr
+        self._controls: tuple[float, ...] = self._zero  # normalised, of the last command
+        self._armed = False  # the last command taken was armed
+        self._cut = False  # watchdog: rotors cut
+        self._running = not lockstep  # lockstep: time runs after the first armed command
+        self._last_cmd_wall: float | None = None
+        self._last_hb_wall = -math.inf
+        self._last_state_wall = -math.inf
+        self._started = False
+        # lockstep, set by run(): a step returns only the state, the other streams come
+        # from publish_rest() once it is sent (off the controller's critical path)
+        self.defer_rest = False
+        self._rest_due = False  # publish_rest() has streams to send
+
+        intervals = {s.name: s.default_interval_us for s in STREAMS}
+        intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
+        self.sensors = SENSORS
+        if self.rig is not None:  # encoders only: no IMU; the state no fresher than a sample
+            del intervals["HIGHRES_IMU"]
+            intervals["STATE"] = max(intervals["STATE"], round(sample_us))
+            self.sensors = RIG_SENSORS
+        self.default_intervals_us = intervals
+        self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
+
+    # ------------------------------------------------------------------ read-only state
+
+    @property
+    def multirotor(self) -> Multirotor | QuanserRig:
+        """The simulated vehicle (the same object as ``plant``)."""
+        return self.plant
+
+    @property
+    def t_us(self) -> int:
+        """Sim time [us] (integer: steps * dt)."""
+        return self._k * self.dt_us
+
+    @property
+    def t_s(self) -> float:
+        """Sim time [s]."""
+        return self.t_us / 1e6  # correctly rounded: 100000 us -> 0.1
+
+    @property
+    def steps(self) -> int:
+        return self._k
+
+    @property
+    def armed(self) -> bool:
+        """True while an armed command is being applied (not cut by the watchdog)."""
+        return self._armed and not self._cut
+
+    @property
+    def rotors_cut(self) -> bool:
+        return self._cut
+
+    @property
+    def running(self) -> bool:
+        """Lockstep: True once the first armed command arrived (sim time runs)."""
+        return self._running
+
+    @property
+    def error_count(self) -> int:
+        """The error counters' sum (SYS_STATUS errors_comm)."""
+        return self.stats.errors
+
+    @property
+    def applied_controls(self) -> tuple[float, ...]:
+        """The normalised rotor commands being applied, in [0, 1] (0 if disarmed or cut)."""
+        return self._controls if self.armed else self._zero
+
+    @property
+    def rotor_outputs(self) -> tuple[float, ...]:
+        """The rotors' actual normalised outputs in [0, 1] (u_i / u_max, after the motor lag
+        and any failure), what ACTUATOR_OUTPUT_STATUS reports."""
+        if self.rig is not None:
+            u_max = self.airframe.actuator.u_max
+            return tuple(min(max(v / u_max, 0.0), 1.0) for v in self.rig.voltages)
+        return self.plant.rotor_outputs
+
+    @property
+    def rotor_commands(self) -> list[float]:
+        """The rotor commands u_i being applied (rad/s or V), command_for_control(c_i)."""
+        act = self.airframe.actuator
+        return [act.command_for_control(c) for c in self.applied_controls]
+
+    def interval_us(self, message_id: int) -> int | None:
+        """Current interval [us] of the stream of a message id (-1 off), None if unknown."""
+        name = STREAM_OF_MESSAGE_ID.get(message_id)
+        return None if name not in self.schedules else self.schedules[name].interval_us
+
+    def measured_state(self) -> VehicleState:
+        """What the vehicle reports as its state: the true state, or for an emulated rig its
+        encoder measurement (the sample of the current period; Omega_B NaN, no sensor)."""
+        if self.rig is None:
+            return self.plant.state()
+        y = self.rig.measurement(self.t_s)
+        return replace(y.as_vehicle_state(), t_s=self.t_s)
+
+    def specific_force_frd(self) -> tuple[float, float, float]:
+        """Accelerometer reading [m/s^2] in FRD: R(q_GB)^T (vdot_G + g e3), vdot_G = 0 at
+        rest on the ground."""
+        return streams.specific_force_frd(self.plant, self._g)
+
+    # ------------------------------------------------------------------ entry points
+
+    def start(self, wall_s: float) -> list[Message]:
+        """First publication at t = 0 (every stream due then); writes the trace header + row."""
+        if self._started:
+            return []
+        self._started = True
+        self._last_cmd_wall = None
+        if self.trace is not None:
+            cols = ["t_s", "r_G_x_m", "r_G_y_m", "r_G_z_m", "v_G_x_m_s", "v_G_y_m_s"]
+            cols += ["v_G_z_m_s", "q_GB_0", "q_GB_1", "q_GB_2", "q_GB_3"]
+            cols += ["Omega_B_x_rad_s", "Omega_B_y_rad_s", "Omega_B_z_rad_s"]
+            cols += [f"f_{i + 1}_N" for i in range(self.nr)]
+            cols += [f"u_{i + 1}" for i in range(self.nr)]
+            self.trace.write(",".join(cols) + "\n")
+            self._trace_row()
+        return self._publish(wall_s)
+
+    def step(self, wall_s: float) -> list[Message]:
+        """Real time: the watchdog check, then one physics step of dt_s; the streams now due."""
+        if self.lockstep:
+            raise RuntimeError("step() is for real time; in lockstep commands advance the time")
+        out = self._watchdog(wall_s)
+        out += self._advance(wall_s)
+        return out
+
+    def handle(self, msg: Message, wall_s: float) -> list[Message]:
+        """Process one received message; returns the replies (and, in lockstep, the next
+        publication when the message was the matching command)."""
+        self.stats.messages_in += 1
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            return []  # our own echo
+        handler = _MESSAGE_HANDLERS.get(msg.get_type())
+        return [] if handler is None else handler(self, msg, wall_s)
+
+    def idle(self, wall_s: float) -> list[Message]:
+        """Lockstep, while waiting: the state again every 0.1 s, a HEARTBEAT every 1 s of
+        wall time. Real time: nothing (the watchdog runs in :meth:`step`)."""
+        if not self.lockstep or not self._started:
+            return []
+        out: list[Message] = []
+        if wall_s - self._last_state_wall >= RESEND_WALL_S:
+            out += self._state_messages(wall_s)
+        if wall_s - self._last_hb_wall >= HEARTBEAT_WALL_S:
+            out += self.emit("HEARTBEAT", wall_s)
+        return out
+
+    def next_wall_event(self) -> float:
+        """Wall time [s] at which :meth:`idle` next has something to send (inf: never)."""
+        if not self.lockstep:
+            return math.inf
+        return min(self._last_state_wall + RESEND_WALL_S, self._last_hb_wall + HEARTBEAT_WALL_S)
+
+    def announce(self, wall_s: float) -> list[Message]:
+        """For a newly seen peer: a HEARTBEAT and, in lockstep, the current state at once."""
+        out = self.emit("HEARTBEAT", wall_s)
+        if self.lockstep and self._started:
+            out += self._state_messages(wall_s)
+        return out
+
+    # ------------------------------------------------------------------ received messages
+
+    def _on_rotor_message(self, msg: Message, wall_s: float) -> list[Message]:
+        """HIL_ACTUATOR_CONTROLS (any target) or SET_ACTUATOR_CONTROL_TARGET (addressed)."""
+        if msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(msg):
+            return []
+        cmd = decode_rotor_commands(msg, self.nr)
+        if cmd is None:
+            return []
+        return self._on_rotor_command(cmd, wall_s)
+
+    def _on_command_message(self, msg: Message, wall_s: float) -> list[Message]:
+        """COMMAND_LONG / COMMAND_INT addressed to this vehicle (or broadcast)."""
+        if not self._for_me(msg):
+            return []
+        handler = COMMANDS.get(msg.command)
+        if handler is None:
+            return [ack(self, msg, mavlink.MAV_RESULT_UNSUPPORTED)]
+        return handler(self, msg, wall_s)
+
+    def _on_timesync(self, msg: Message, wall_s: float) -> list[Message]:
+        """A TIMESYNC request (tc1 == 0) is answered with tc1 = sim time [ns] (>= 1)."""
+        if msg.tc1 != 0:
+            return []
+        return [self.enc.timesync_encode(max(1, self.t_us * 1000), msg.ts1)]
+
+    # ------------------------------------------------------------------ rotor commands
+
+    def _on_rotor_command(self, cmd: RotorCommand, wall_s: float) -> list[Message]:
+        if self.lockstep:
+            if not cmd.lockstep or cmd.t_us != self.t_us:
+                self.stats.commands_ignored += 1
+                return []
+            if not self._running:
+                if not cmd.armed:
+                    self.stats.commands_prearm += 1
+                    return []  # determinism rule: time stays at 0 until armed
+                self._running = True
+            self._take(cmd)
+            return self._advance(wall_s)
+        out: list[Message] = []
+        if self._cut:
+            self._cut = False
+            out.append(self._statustext(mavlink.MAV_SEVERITY_INFO, "rotor commands restored"))
+        self._take(cmd)
+        self._last_cmd_wall = wall_s
+        return out
+
+    def _take(self, cmd: RotorCommand) -> None:
+        self.stats.commands_applied += 1
+        self._armed = cmd.armed
+        c = tuple(cmd.controls) + self._zero[len(cmd.controls) :]
+        self._controls = c if cmd.armed else self._zero
+
+    def _watchdog(self, wall_s: float) -> list[Message]:
+        if not self._armed or self._cut or self._last_cmd_wall is None:
+            return []
+        silent = wall_s - self._last_cmd_wall
+        if silent <= self.command_timeout_s:
+            return []
+        self._cut = True
+        self.stats.watchdog_cuts += 1
+        text = f"rotor commands lost for {silent:.1f} s: rotors cut"
+        return [self._statustext(mavlink.MAV_SEVERITY_WARNING, text)]
+
+    # ------------------------------------------------------------------ addressing, failures
+
+    def _for_me(self, msg: Message) -> bool:
+        ts, tc = msg.target_system, msg.target_component
+        return ts in (0, self.sysid) and tc in (0, self.compid)
+
+    def fail_rotor(self, index: int, thrust_N: float | None = 0.0) -> None:
+        """Rotor `index` (1-based, as MAVLink numbers motors) stuck at thrust_N [N] (None:
+        at its current thrust), whatever it is commanded; ValueError if not possible."""
+        if self.rig is not None:
+            raise ValueError("the emulated rig has no rotor-failure model")
+        if not 1 <= index <= self.nr:
+            raise ValueError(f"rotor {index} does not exist (1..{self.nr})")
+        f = self.plant.thrusts_N[index - 1] if thrust_N is None else float(thrust_N)
+        self.plant.fail_rotor(index - 1, "stuck", thrust_N=f)
+
+    # ------------------------------------------------------------------ physics + streams
+
+    def _advance(self, wall_s: float) -> list[Message]:
+        out: list[Message] = []
+        while self._failures and self._failures[0][0] <= self.t_us:
+            _, i, f = self._failures.pop(0)
+            self.fail_rotor(i, f)
+            text = f"rotor {i} failed: stuck at {self.plant.failed_rotors[i - 1]:.2f} N"
+            out.append(self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text))
+        self.plant.advance(self.rotor_commands, self.dt_s)
+        self._k += 1
+        self.stats.steps = self._k
+        if self.trace is not None:
+            self._trace_row()
+        return out + self._publish(wall_s)
+
+    def _trace_row(self) -> None:
+        x = self.plant.state()
+        values = (self.t_s, *x.r_G, *x.v_G, *x.q_GB, *x.Omega_B, *self.plant.thrusts_N)
+        values += tuple(self.rotor_commands)
+        self.trace.write(",".join(map(repr, values)) + "\n")  # repr: exact round trip
+
+    def _publish(self, wall_s: float) -> list[Message]:
+        """The streams due now. With defer_rest (lockstep) only the state (STATE_STREAMS)
+        is returned; the others wait for publish_rest(), so that the state, which the
+        controller waits for, goes out before they are even built."""
+        defer = self.defer_rest and self.lockstep
+        self._rest_due = defer
+        return self._emit_due(STATE_STREAMS if defer else STREAM_ORDER, wall_s)
+
+    def publish_rest(self, wall_s: float) -> list[Message]:
+        """defer_rest: the other streams due at the step just published (after the state was
+        sent; nothing if no step was published since the last call). Messages from one
+        socket arrive in order, so the controller still reads them before the next state."""
+        if not self._rest_due:
+            return []
+        self._rest_due = False
+        return self._emit_due(OTHER_STREAMS, wall_s)
+
+    def _emit_due(self, names: tuple[str, ...], wall_s: float) -> list[Message]:
+        """The messages of those of the streams `names` that are due at the current time."""
+        t_us = self.t_us
+        out: list[Message] = []
+        for name in names:
+            sched = self.schedules.get(name)  # the rig has no HIGHRES_IMU
+            if sched is not None and sched.due(t_us):
+                out += self.emit(name, wall_s)
+        return out
+
+    def emit(self, name: str, wall_s: float) -> list[Message]:
+        """The message(s) of one stream at the current sim time (its encoder in the table);
+        notes the wall time of the last state and heartbeat sent (lockstep re-sends)."""
+        stream = STREAM_BY_NAME[name]
+        if stream.carries_state:
+            self._last_state_wall = wall_s
+        elif name == "HEARTBEAT":
+            self._last_hb_wall = wall_s
+        return stream.encode(self)
+
+    def _state_messages(self, wall_s: float) -> list[Message]:
+        """The state at t_k: the pair, plus HIL_STATE_QUATERNION if that stream is on."""
+        out = self.emit("STATE", wall_s)
+        if self.schedules["HIL_STATE_QUATERNION"].interval_us > 0:
+            out += self.emit("HIL_STATE_QUATERNION", wall_s)
+        return out
+
+    def _statustext(self, severity: int, text: str) -> Message:
+        return self.enc.statustext_encode(severity, text[:50].encode())
+
+
+Handler = Callable[[SimVehicle, Message, float], list[Message]]
+# received message type -> handler (anything else is ignored)
+_MESSAGE_HANDLERS: dict[str, Handler] = {
+    "HIL_ACTUATOR_CONTROLS": SimVehicle._on_rotor_message,
+    "SET_ACTUATOR_CONTROL_TARGET": SimVehicle._on_rotor_message,
+    "COMMAND_LONG": SimVehicle._on_command_message,
+    "COMMAND_INT": SimVehicle._on_command_message,
+    "TIMESYNC": SimVehicle._on_timesync,
+}
