@@ -82,7 +82,7 @@ import numpy as np
 from mavctl.core.config import ActuatorModel, Airframe, RigParams
 from mavctl.core.state import VehicleState
 from sim.plant.disturbances import Disturbance, SinusoidalDisturbance
-from sim.plant.multirotor import RigidBodyState, rk4_combine, substeps
+from sim.plant.rigid_body import RigidBodyState, rk4_combine, substeps
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
