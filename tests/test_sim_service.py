@@ -9,8 +9,11 @@ subprocess is stopped in a finally block.
 
 from __future__ import annotations
 
+import io
+import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -18,6 +21,7 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +31,9 @@ from mavctl.link.dialect import mav_type_for, mavlink, open_link
 from mavctl.link.geodesy import Home, ned_from_global
 from mavctl.link.vehicle_link import send_rotor_commands
 from mavctl.model.loader import load_airframe, resolve_params_path
+from sim.service import streams
 from sim.service.cli import main
+from sim.service.link import ErrorLog, Link, run
 from sim.service.vehicle import DEFAULT_HOME, RESEND_WALL_S, SimVehicle
 
 REPO = Path(__file__).resolve().parent.parent
@@ -314,7 +320,8 @@ def free_udp_port() -> int:
 
 @contextmanager
 def sim_process(tmp_path: Path, *args: str) -> Iterator[tuple[int, subprocess.Popen, Path]]:
-    """Start `python -m sim.service` on a free port; yields (port, process, stdout file)."""
+    """Start `python -m sim.service` on a free port; yields (port, process, stdout file).
+    The process writes its --stats-json next to the stdout file (see sim_stats)."""
     port = free_udp_port()
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])
@@ -328,6 +335,8 @@ def sim_process(tmp_path: Path, *args: str) -> Iterator[tuple[int, subprocess.Po
                 "sim.service",
                 "--endpoint",
                 f"udpin:127.0.0.1:{port}",
+                "--stats-json",
+                str(log.with_suffix(".json")),
                 *args,
             ],
             cwd=REPO,
@@ -352,6 +361,25 @@ def stop(proc: subprocess.Popen, log: Path) -> str:
     proc.send_signal(signal.SIGINT)
     assert proc.wait(5) == 0, log.read_text()
     return log.read_text()
+
+
+ERROR_COUNTERS = ("malformed_in", "handler_errors", "pack_errors", "send_errors")
+
+
+def sim_stats(log: Path) -> dict:
+    """The --stats-json the process of sim_process (stdout `log`) wrote at its clean exit."""
+    return json.loads(log.with_suffix(".json").read_text())
+
+
+def assert_no_errors(log: Path, allow: tuple[str, ...] = ()) -> dict:
+    """Every error counter of the stopped process is 0 (except those in `allow`); returns
+    the counters."""
+    doc = sim_stats(log)
+    counters = doc["counters"]
+    assert doc["errors"] == sum(counters[k] for k in ERROR_COUNTERS)
+    bad = {k: counters[k] for k in ERROR_COUNTERS if k not in allow and counters[k] != 0}
+    assert not bad, f"simulator errors {bad}: {log.read_text()}"
+    return counters
 
 
 class Controller:
@@ -432,6 +460,8 @@ def test_lockstep_process_heartbeat_and_200_steps(tmp_path, controller_factory):
         print(f"lockstep over UDP: {200 / wall:.0f} steps per wall second")
         out = stop(proc, log)
     assert "stopped at t = 0.200 s sim: 200 steps" in out
+    assert "0 pack errors, 0 send errors" in out
+    assert assert_no_errors(log)["steps"] == 200
     rows = read_trace(trace)
     assert rows[0][:2] == ["t_s", "r_G_x_m"] and len(rows[0]) == 14 + 4 + 4
     assert rows[0][-4:] == ["u_1", "u_2", "u_3", "u_4"]  # the applied rotor commands
@@ -454,6 +484,7 @@ def _deterministic_run(tmp_path: Path, factory, seed: int, name: str) -> str:
         ctl.connect()
         ctl.lockstep(300, lambda k: hover_controls(1.3 if k < 150 else 0.9))
         stop(proc, log)
+    assert_no_errors(log)
     return trace.read_text()
 
 
@@ -489,6 +520,8 @@ def test_garbage_does_not_stop_the_vehicle(tmp_path, controller_factory):
     assert "100 steps" in out
     malformed = int(out.split(" malformed")[0].rsplit(" ", 1)[-1])
     assert malformed >= len(junk)
+    # garbage is malformed input, not an error of the vehicle's own
+    assert assert_no_errors(log, allow=("malformed_in",))["malformed_in"] == malformed
 
 
 def test_real_time_watchdog_cuts_and_the_vehicle_lands(tmp_path, controller_factory):
@@ -529,6 +562,7 @@ def test_real_time_watchdog_cuts_and_the_vehicle_lands(tmp_path, controller_fact
         out = stop(proc, log)
     assert "1 watchdog cuts" in out
     assert "WARNING: rotor commands lost for" in out  # also in the process's log
+    assert assert_no_errors(log)["watchdog_cuts"] == 1
 
 
 def test_home_option_moves_the_origin():
@@ -549,6 +583,9 @@ def test_real_time_duration_stops_by_itself(tmp_path):
     rows = read_trace(trace)
     assert len(rows) == 1 + 201 and len(rows[0]) == 14 + 6 + 6
     assert all(float(r[3]) == 0.0 for r in rows[1:])  # disarmed: resting on the ground
+    doc = sim_stats(log)
+    assert (doc["steps"], doc["t_s"], doc["errors"]) == (200, 0.2, 0)
+    assert_no_errors(log)
 
 
 # --------------------------------------------------------------------------- the emulated rig
@@ -665,3 +702,87 @@ def test_deferred_streams_are_the_same_messages_after_the_state():
         assert [m.to_dict() for m in state + rest] == [m.to_dict() for m in a]
         seen_rest |= set(types(rest))
     assert {"HIGHRES_IMU", "ATTITUDE", "ACTUATOR_OUTPUT_STATUS"} <= seen_rest
+
+
+# --------------------------------------------------------------------------- errors are heard
+
+
+def _unpackable_heartbeat(v: SimVehicle):
+    return v.enc.heartbeat_encode(300, 0, 0, 0, 0, 3)  # type is a uint8: cannot be packed
+
+
+def _datagram_types(rx: socket.socket) -> list[str]:
+    data, _ = rx.recvfrom(65535)
+    return types(mavlink.MAVLink(None).parse_buffer(data) or [])
+
+
+def test_link_counts_logs_and_drops_a_message_it_cannot_pack():
+    """A message that cannot be packed is dropped (the rest of the datagram goes out),
+    counted in pack_errors (and SYS_STATUS errors_comm) and logged with its traceback at
+    most once per second, with the number suppressed in between."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        rx.settimeout(2.0)
+        conn = open_link(f"udpout:127.0.0.1:{rx.getsockname()[1]}", 1, 1)
+        try:
+            v = SimVehicle(AIRFRAME)
+            now = [100.0]
+            log = io.StringIO()
+            link = Link(conn, v.stats, errors=ErrorLog(log, clock=lambda: now[0]))
+            state = v.start(0.0)[:2]
+            link.send([*state, _unpackable_heartbeat(v), *v.announce(0.0)])
+            assert _datagram_types(rx) == [*types(state), "HEARTBEAT"]
+            assert v.stats.pack_errors == 1 and v.stats.handler_errors == 0
+            first = log.getvalue()
+            assert first.startswith("mavctl sim: pack error: cannot pack HEARTBEAT: error(")
+            assert "Traceback (most recent call last)" in first and "struct.error" in first
+            now[0] += 0.5  # within the second: counted, not logged
+            for _ in range(3):
+                link.send([_unpackable_heartbeat(v)])
+            assert v.stats.pack_errors == 4 and log.getvalue() == first
+            now[0] += 0.6
+            link.send([_unpackable_heartbeat(v)])
+            lines = [ln for ln in log.getvalue().splitlines() if ln.startswith("mavctl sim:")]
+            assert len(lines) == 2 and lines[1].endswith("(3 more suppressed since the last one)")
+            (status,) = v.emit("SYS_STATUS", 0.0)
+            assert status.errors_comm == 5 == v.stats.errors
+        finally:
+            conn.close()
+
+
+def test_run_survives_a_stream_that_cannot_be_packed(monkeypatch):
+    """Through the real loop: an ATTITUDE encoder (registered in the stream table) whose
+    message cannot be packed; every other stream still flows, each failure is counted and
+    told once (a line with its traceback, or in a "more suppressed" count)."""
+
+    def bad_attitude(v):
+        return [v.enc.attitude_encode(2**40, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # uint32 time
+
+    table = streams.STREAM_BY_NAME
+    monkeypatch.setitem(table, "ATTITUDE", replace(table["ATTITUDE"], encode=bad_attitude))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        rx.settimeout(2.0)
+        conn = open_link(f"udpout:127.0.0.1:{rx.getsockname()[1]}", 1, 1)
+        try:
+            v = SimVehicle(AIRFRAME)
+            log = io.StringIO()
+            result = run(v, conn, duration_s=0.2, log=log)
+            seen = set()
+            rx.settimeout(0.0)
+            try:
+                while True:
+                    seen |= set(_datagram_types(rx))
+            except BlockingIOError:
+                pass
+        finally:
+            conn.close()
+    assert result.steps == 200
+    assert v.stats.pack_errors == 11  # ATTITUDE at 50 Hz over [0, 0.2] s
+    assert v.stats.errors == 11 and "11 pack errors" in result.summary()
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "HIGHRES_IMU"} <= seen and "ATTITUDE" not in seen
+    text = log.getvalue()
+    logged = text.count("mavctl sim: pack error: cannot pack ATTITUDE")
+    told = sum(int(m) for m in re.findall(r"(\d+) more suppressed", text))
+    assert 1 <= logged <= 1 + int(result.wall_s) and logged + told == 11, text  # 1 per s
+    assert text.count("Traceback") == logged
