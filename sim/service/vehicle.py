@@ -8,6 +8,7 @@ protocol of the state and the rotor commands is :mod:`mavctl.link.vehicle_link`;
 converted only by :mod:`mavctl.link.frames` (MAVLink: local NED, body FRD; inside: the paper's
 G = NWU, B = FLU). Its telemetry streams are the table of :mod:`sim.service.streams`; the
 socket, the clock and the process are :mod:`sim.service.link` and :mod:`sim.service.cli`.
+
 Commands
     COMMAND_LONG / COMMAND_INT addressed to this system/component (or broadcast): the table of
     :mod:`sim.service.commands` (anything not in it: COMMAND_ACK UNSUPPORTED, never silence).
@@ -21,12 +22,11 @@ Rotor commands
     controller uses; disarmed (no MAV_MODE_FLAG_SAFETY_ARMED) commands every rotor to 0.
 
 Real time (default)
-    The physics steps on the wall clock (time.monotonic, drift-free t_next += dt; if it falls
-    more than 0.1 s behind it skips ahead and counts an overrun), holding the latest command.
-    Watchdog: if no rotor command arrives for more than --command-timeout [s] of wall time
-    while armed, the rotors are commanded to 0 and STATUSTEXT WARNING "rotor commands lost for
-    X.X s: rotors cut" is sent; the next command is applied again with STATUSTEXT INFO "rotor
-    commands restored".
+    The runner (:func:`sim.service.link.run`) calls :meth:`SimVehicle.step` every dt of wall
+    time; the latest command is held. Watchdog: if no rotor command arrives for more than
+    --command-timeout [s] of wall time while armed, the rotors are commanded to 0 and
+    STATUSTEXT WARNING "rotor commands lost for X.X s: rotors cut" is sent; the next command
+    is applied again with STATUSTEXT INFO "rotor commands restored".
 
 Lockstep (--lockstep)
     The vehicle publishes the state at t_k and advances one step of --dt (a whole number of
@@ -38,14 +38,15 @@ Lockstep (--lockstep)
     Determinism rule: sim time stays at 0 (the vehicle resting, disarmed) until the first
     armed matching command; from then on every matching command advances one step, armed
     or not. No wall-clock value enters the physics, so two runs with the same seed and the
-    same command sequence give bit-identical --trace-csv files."""
+    same command sequence give bit-identical --trace-csv files.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import TextIO
+from typing import ClassVar, TextIO
 
 import numpy as np
 
@@ -97,7 +98,12 @@ class VehicleStats:
     send_errors: int = 0  # writes that failed (counted by the link)
     overruns: int = 0  # real time: the physics fell > MAX_LAG_S behind and skipped ahead
 
-    ERRORS = ("malformed_in", "handler_errors", "pack_errors", "send_errors")
+    ERRORS: ClassVar[tuple[str, ...]] = (
+        "malformed_in",
+        "handler_errors",
+        "pack_errors",
+        "send_errors",
+    )  # the error counters; 0 in a clean run
 
     @property
     def errors(self) -> int:
@@ -239,7 +245,8 @@ class SimVehicle:
             del intervals["HIGHRES_IMU"]
             intervals["STATE"] = max(intervals["STATE"], round(sample_us))
             self.sensors = RIG_SENSORS
-        self.default_intervals_us = intervals
+        self.default_intervals_us = intervals  # stream name -> default interval [us], -1 off
+        # stream name -> its schedule (SET_MESSAGE_INTERVAL in sim.service.commands sets them)
         self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
 
     # ------------------------------------------------------------------ read-only state
