@@ -34,7 +34,14 @@ import math
 import sys
 from pathlib import Path
 
-from mavctl.model.loader import ParamsError, load_airframe, load_gains, resolve_params_path
+from mavctl.model.loader import (
+    SERVICE_FILE,
+    ParamsError,
+    load_airframe,
+    load_gains,
+    load_service_settings,
+    resolve_params_path,
+)
 
 DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
@@ -393,7 +400,7 @@ def _run_controller(args: argparse.Namespace) -> int:
             )
         gains = replace(gains, attitude_rate_hz=att, position_rate_hz=pos)
     from mavctl.autopilot.commander import PARAM_ENCODING
-    from mavctl.autopilot.parameters import SERVICE_FILE, ParameterServer, load_service_settings
+    from mavctl.autopilot.param_protocol import ParameterServer
     from mavctl.link.security import load_signing_key
     from mavctl.service.runner import COMP_ID, SYS_ID
 

@@ -254,7 +254,7 @@ class Garbage:
                 0, 1, 1, 1, MASK_POS_YAW, *v, 0, 0, 0, 0, 0, 0, self.floats(), 0
             )
         if kind == 1:  # a parameter set to NaN / inf / huge / negative: refused
-            from mavctl.autopilot.parameters import PARAMS
+            from mavctl.model.schema import PARAMS
 
             spec = PARAMS[int(r.integers(0, len(PARAMS)))]
             value = float(r.choice([math.nan, math.inf, -math.inf, 1e30, -1e30, -1.0]))

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from mavctl.autopilot.commander import Autopilot
-from mavctl.autopilot.parameters import ParameterServer
+from mavctl.autopilot.param_protocol import ParameterServer
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.controller import FlightController
 from mavctl.link.dialect import mavlink

@@ -29,7 +29,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavctl.autopilot.commander import Autopilot
-from mavctl.autopilot.parameters import PARAMS, ParameterServer, _rates_reason, _value_reason
+from mavctl.autopilot.param_protocol import ParameterServer
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.controller import FlightController
 from mavctl.core.state import Setpoint
@@ -38,6 +38,7 @@ from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.vehicle_link import StateAssembler
 from mavctl.model.loader import load_airframe, load_gains
+from mavctl.model.schema import PARAMS, check_value, rates_reason
 from sim.plant.multirotor import Multirotor
 from sim.service.simulator import SimVehicle
 
@@ -182,8 +183,8 @@ def assert_floats_finite(msgs) -> None:
 def assert_params_in_range(params: ParameterServer) -> None:
     values = params.values()
     for spec in PARAMS:
-        assert _value_reason(spec, values[spec.name]) is None, (spec.name, values[spec.name])
-    assert _rates_reason("LOOP_POS_HZ", values["LOOP_ATT_HZ"], values["LOOP_POS_HZ"]) is None
+        assert check_value(spec, values[spec.name]) is None, (spec.name, values[spec.name])
+    assert rates_reason("LOOP_POS_HZ", values["LOOP_ATT_HZ"], values["LOOP_POS_HZ"]) is None
 
 
 def assert_controls_ok(controls) -> None:

@@ -1,4 +1,5 @@
-"""Tests of mavctl.autopilot.parameters: the table, the parameter protocol, validation, files."""
+"""Tests of the parameter schema (mavctl.model.schema), the parameter protocol
+(mavctl.autopilot.param_protocol), validation, the service file and the TOML writer."""
 
 from __future__ import annotations
 
@@ -12,29 +13,31 @@ from typing import Any
 import numpy as np
 import pytest
 
-import mavctl.autopilot.parameters as parameters
-from mavctl.autopilot.parameters import (
+import mavctl.autopilot.param_protocol as param_protocol
+from mavctl.autopilot.param_protocol import (
     PARAM_CAPABILITIES,
-    PARAMS,
-    SERVICE_FILE,
-    FenceAction,
-    LinkLossAction,
-    OffboardLossAction,
     ParamEncoding,
     ParameterServer,
     ParamRejected,
-    ServiceSettings,
-    format_service_settings,
-    load_service_settings,
     param_capabilities,
-    param_index,
 )
 from mavctl.core.config import Gains
 from mavctl.link.dialect import mavlink
-from mavctl.model.loader import ParamsError, load_gains, resolve_params_path
+from mavctl.model.loader import (
+    SERVICE_FILE,
+    ParamsError,
+    load_gains,
+    load_service_settings,
+    resolve_params_path,
+)
+from mavctl.model.schema import PARAMS, gains_from, gains_values, markdown_table, param_index
+from mavctl.model.settings import FenceAction, LinkLossAction, OffboardLossAction, ServiceSettings
+from mavctl.model.writer import format_gains, format_service_settings
 
+README = Path(__file__).resolve().parents[1] / "README.md"
 GAINS_PATH = resolve_params_path("flight", "gains")
 GAINS = load_gains(GAINS_PATH)
+GAINS_VALUES = gains_values(GAINS)
 N = len(PARAMS)
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
 
@@ -106,6 +109,14 @@ def file_value(name: str) -> float:
     return getattr(obj, m[1])[int(m[2])] if m else getattr(obj, rest)
 
 
+def readme_schema_block() -> str:
+    """The README's parameter table: the text between its schema markers."""
+    text = README.read_text(encoding="utf-8")
+    begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
+    assert text.count(begin) == 1 and text.count(end) == 1
+    return text[text.index(begin) + len(begin) : text.index(end)]
+
+
 # --------------------------------------------------------------------------- the table
 
 
@@ -116,7 +127,7 @@ def test_table_names_unique_short_and_documented() -> None:
         assert name.isascii() and 0 < len(name) <= 16, name
         assert re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
     assert max(len(n) for n in names) == 16  # COM_DISARM_PRFLT: no NUL on the wire
-    doc = parameters.__doc__
+    doc = readme_schema_block()
     for name in names:
         generic = re.sub(r"_[XYZ]$", "_{X,Y,Z}", name)
         assert name in doc or generic in doc, name
@@ -202,7 +213,7 @@ def test_list_all_at_once_burst_cap_and_restart() -> None:
     srv = server()
     srv.handle(GCS.param_request_list(1, 1), 0.0)
     late = srv.tick(100.0)  # a stalled loop: no burst of the whole table
-    assert len(late) == parameters.MAX_BURST
+    assert len(late) == param_protocol.MAX_BURST
     assert srv.tick(100.0) == []  # and it goes on at the pace from now
     assert [m.param_index for m in srv.handle(GCS.param_request_list(1, 0), 100.0)] == [0]
     assert [m.param_index for m in srv.tick(100.005)] == [1]  # restarted from 0
@@ -532,3 +543,64 @@ def test_gains_property_is_a_gains() -> None:
     srv = server()
     assert isinstance(srv.gains, Gains) and srv.gains == GAINS
     assert srv.gains.source == str(GAINS_PATH)
+
+
+# --------------------------------------------------------------------------- one check
+
+
+def test_readme_table_is_the_schema() -> None:
+    block = readme_schema_block()
+    stale = "README parameter table is stale: put python -m mavctl.model.schema's output there"
+    assert block == markdown_table(), stale
+    rows = [ln for ln in block.splitlines() if ln.startswith("| `")]
+    assert len(rows) == 58 - 2 * 12  # the three axes of the 12 gain vectors share a row
+    (g1,) = [ln for ln in rows if ln.startswith("| `ATT_G1_{X,Y,Z}` |")]
+    assert "| `attitude.G1` | - | (1, 5] | > 1 (28) |" in g1
+    (cruise,) = [ln for ln in rows if ln.startswith("| `MPC_XY_CRUISE` |")]
+    assert "| m/s | [0.1, 20] |  | `MPC_XY_CRUISE` |" in cruise
+
+
+def test_written_gains_file_comments_come_from_the_schema() -> None:
+    lines = format_gains(GAINS).splitlines()
+    (g1,) = [ln for ln in lines if ln.startswith("G1 = ")]
+    assert g1.split("#", 1)[1].startswith(" ATT_G1_{X,Y,Z} [-] (1, 5]: Gamma_1 (28)")
+    (rate,) = [ln for ln in lines if ln.startswith("position_rate_hz = ")]
+    assert rate.split("#", 1)[1] == " LOOP_POS_HZ [Hz] (0, 10000]: position loop rate"
+    (rho,) = [ln for ln in lines if ln.startswith("rho_F_N = ")]
+    assert "# POS_RHO_F [N] (0, 1e6]: rho_F, force disturbance bound (8)" in rho
+
+
+# A value beyond a cap (the paper has no upper bound; these would overflow the laws) or
+# against the paper's condition, and the reason both the gains file and PARAM_SET give.
+REFUSED_BOTH_WAYS = [
+    ("ATT_G1_Y", 1e30, "must be <= 5 (got 1e+30)"),
+    ("POS_G3_X", 6.0, "must be <= 5 (got 6.0)"),
+    ("ATT_C1_Z", 2e6, "must be <= 1e+06 (got 2000000.0)"),
+    ("POS_RHO_F", 1e7, "must be <= 1e+06 (got 10000000.0)"),
+    ("LOOP_ATT_HZ", 20000.0, "must be <= 10000 (got 20000.0)"),
+    ("ATT_G2_X", 2.0, "must be in (1, 2) (got 2.0)"),  # 2I - Gamma_2 > 0 in (32)
+    ("POS_G4_Z", 1.0, "must be in (1, 2) (got 1.0)"),
+    ("POS_G3_Y", 0.5, "must be > 1 (got 0.5)"),
+    ("ATT_L2_Y", -1.0, "must be > 0 (got -1.0)"),
+]
+
+
+@pytest.mark.parametrize(("name", "value", "reason"), REFUSED_BOTH_WAYS)
+def test_gains_file_refuses_with_file_key_and_reason(
+    tmp_path: Path, name: str, value: float, reason: str
+) -> None:
+    key = PARAMS[param_index(name)].where
+    path = tmp_path / "gains.toml"
+    path.write_text(format_gains(gains_from({**GAINS_VALUES, name: value}, GAINS)))
+    with pytest.raises(ParamsError) as info:
+        load_gains(path)
+    assert str(info.value) == f"{path}: {key}: {reason}"
+
+
+@pytest.mark.parametrize(("name", "value", "reason"), REFUSED_BOTH_WAYS)
+def test_param_set_refuses_with_the_same_reason(name: str, value: float, reason: str) -> None:
+    srv = server()
+    pv, st = decoded(srv.handle(param_set(name, value), 0.0))
+    assert pv.param_id == name and pv.param_value == f32(GAINS_VALUES[name])  # the old value
+    assert st.get_type() == "STATUSTEXT" and st.text == f"{name}: {reason}"
+    assert srv.gains == GAINS

@@ -499,6 +499,32 @@ BAD_GAINS = {
         "must be <= attitude_rate_hz",
     ),
     "string for a rate": (_set("position_rate_hz", "100"), "position_rate_hz", "must be a number"),
+    # the caps (mavctl.model.schema): finite but absurd gains would overflow the laws
+    "G1 = 1e30": (
+        _set("attitude", "G1", [1.01, 1e30, 1.01]),
+        "attitude.G1[1]",
+        re.escape("must be <= 5 (got 1e+30)"),
+    ),
+    "G3 above its cap": (
+        _set("position", "G3", [1.01, 1.01, 5.5]),
+        "position.G3[2]",
+        re.escape("must be <= 5 (got 5.5)"),
+    ),
+    "C4 above the gain cap": (
+        _set("position", "C4", [1.0, 1e7, 1.0]),
+        "position.C4[1]",
+        re.escape("must be <= 1e+06 (got 10000000.0)"),
+    ),
+    "rho_T above the gain cap": (
+        _set("attitude", "rho_T_Nm", 2e6),
+        "attitude.rho_T_Nm",
+        re.escape("must be <= 1e+06 (got 2000000.0)"),
+    ),
+    "rate above 10 kHz": (
+        _set("attitude_rate_hz", 20000.0),
+        "attitude_rate_hz",
+        re.escape("must be <= 10000 (got 20000.0)"),
+    ),
 }
 
 

@@ -26,14 +26,7 @@ from typing import NamedTuple
 
 from mavctl.autopilot.mission import MissionServer
 from mavctl.autopilot.navigator import Landed, Navigator, TakeoffComplete
-from mavctl.autopilot.parameters import (
-    FenceAction,
-    LinkLossAction,
-    OffboardLossAction,
-    ParamEncoding,
-    ParameterServer,
-    param_capabilities,
-)
+from mavctl.autopilot.param_protocol import ParamEncoding, ParameterServer, param_capabilities
 from mavctl.autopilot.px4_modes import Mode, base_mode
 from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint, Vec3, VehicleState
@@ -48,6 +41,7 @@ from mavctl.link.frames import (
     yaw_ned_from_heading_g,
 )
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
+from mavctl.model.settings import FenceAction, LinkLossAction, OffboardLossAction
 
 FORCE_DISARM_MAGIC = 21196
 _SENSORS = (
@@ -74,7 +68,7 @@ DEFAULT_INTERVALS = {
     "POSITION_TARGET_LOCAL_NED": 0.05,
 }
 # messages acted on only when addressed to this system/component (or broadcast); missions
-# and parameters check their own addressing (mavctl.autopilot.mission, mavctl.autopilot.parameters)
+# and parameters check their own addressing (mavctl.autopilot.mission, .param_protocol)
 _TARGETED = (
     "COMMAND_LONG",
     "COMMAND_INT",
@@ -542,8 +536,7 @@ class Autopilot:
             if int(p[0]) == 1:
                 self.params.save(gains_path, service_path)
                 return A.MAV_RESULT_ACCEPTED, [self.text(A.MAV_SEVERITY_INFO, "Parameters saved")]
-            from mavctl.autopilot.parameters import load_service_settings
-            from mavctl.model.loader import load_gains
+            from mavctl.model.loader import load_gains, load_service_settings
 
             loaded = ParameterServer(load_gains(gains_path), load_service_settings(service_path))
         except (OSError, ValueError) as exc:

@@ -1,9 +1,14 @@
-"""Load and validate the parameter files in ``params/`` into :mod:`mavctl.core.config` dataclasses.
+"""Load and validate the parameter files in ``params/``: airframes and gains into
+:mod:`mavctl.core.config` dataclasses, the service file into
+:class:`mavctl.model.settings.ServiceSettings`.
 
-Each file is read once with :mod:`tomllib`, checked strictly and turned into a frozen
-dataclass. Any problem raises :class:`ParamsError` whose message names the file, the key
-(dotted, with list indices: ``actuator.f_max_N``, ``rotors[3].spin``, ``attitude.G2[1]``;
-indices are 0-based, so ``rotors[0]`` is the paper's rotor 1) and the rule that was broken.
+Each file is read once with :mod:`tomllib` (:class:`mavctl.model.tomlfile.TomlFile`), checked
+strictly and turned into a frozen dataclass. Every gains and service value is judged by the
+schema's one check, :func:`mavctl.model.schema.check_value` (the paper's condition and the
+cap), the same check PARAM_SET passes. Any problem raises :class:`ParamsError` whose
+message names the file, the key (dotted, with list indices: ``actuator.f_max_N``,
+``rotors[3].spin``, ``attitude.G2[1]``; indices are 0-based, so ``rotors[0]`` is the paper's
+rotor 1) and the rule that was broken.
 Every key is required (except the tables marked OPTIONAL), unknown keys are rejected at
 every level, ints are accepted where a float is expected, bools never count as numbers, and
 every number must be finite.
@@ -72,15 +77,18 @@ Gains file (``params/gains/<name>.toml``)::
     [position]                         # law (53), (54), (46)
     L3, L4 (> 0), G3 (> 1), G4 (in (1, 2)), C3, C4 (> 0), rho_F_N (> 0) [N], delta (> 0) [m]
 
+    Caps (the paper has no upper bounds): G1, G3 <= 5, the rates <= 10 kHz, every other
+    gain <= 1e6 (the table: ``python -m mavctl.model.schema``).
+
+Service file (``params/service.toml``): one key per service parameter, its MAVLink name
+(``MPC_XY_CRUISE = 2.0``); every key required; enums are integers (schema: mavctl.model.schema).
+
 The dataclasses' ``source`` field is set to the path of the file that was loaded.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
-import tomllib
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -100,14 +108,26 @@ from mavctl.core.config import (
     Vec3,
 )
 from mavctl.core.effectiveness import gamma_matrix
+from mavctl.model.schema import (
+    GAINS_BY_KEY,
+    SERVICE_SPECS,
+    Value,
+    check_value,
+    rates_file_reason,
+    service_from,
+)
+from mavctl.model.settings import ServiceSettings
+from mavctl.model.tomlfile import ParamsError, TomlFile, describe
 
 __all__ = [
     "PARAMS_DIR",
     "PARAMS_KINDS",
+    "SERVICE_FILE",
     "ParamsError",
     "available_params",
     "load_airframe",
     "load_gains",
+    "load_service_settings",
     "resolve_params_path",
 ]
 
@@ -116,9 +136,11 @@ PARAMS_DIR: Path = Path(__file__).resolve().parents[2] / "params"
 
 PARAMS_KINDS = ("airframes", "gains")
 
+SERVICE_FILE: Path = PARAMS_DIR / "service.toml"
+"""The default service settings file."""
+
 _SPINS = {"cw": -1, "ccw": +1}
 _THRUST_REACH_TOL = 0.01  # thrust at u_max must reach f_max_N within 1 %
-_RATE_RATIO_TOL = 1e-9
 
 _AIRFRAME_KEYS = ("name", "mass_kg", "inertia_kg_m2", "gravity_m_s2", "actuator", "rotors")
 _ACTUATOR_KEYS = (
@@ -152,139 +174,12 @@ _ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
 _POSITION_KEYS = ("L3", "L4", "G3", "G4", "C3", "C4", "rho_F_N", "delta")
 
 
-class ParamsError(ValueError):
-    """A parameter file is missing, unreadable or breaks a rule; the message says which."""
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-class _File:
-    """Error reporting and typed access for one file being loaded."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-
-    def error(self, key: str, rule: str) -> ParamsError:
-        return ParamsError(f"{self.path}: {key}: {rule}")
-
-    def read(self) -> dict[str, Any]:
-        try:
-            raw = self.path.read_bytes()
-        except FileNotFoundError:
-            raise ParamsError(f"{self.path}: cannot read file: no such file") from None
-        except IsADirectoryError:
-            raise ParamsError(f"{self.path}: cannot read file: is a directory") from None
-        except OSError as exc:
-            raise ParamsError(f"{self.path}: cannot read file: {exc.strerror or exc}") from None
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ParamsError(f"{self.path}: cannot read file: not UTF-8 ({exc})") from None
-        try:
-            return tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParamsError(f"{self.path}: TOML syntax error: {exc}") from None
-
-    # -- structure
-
-    def keys(
-        self,
-        table: dict[str, Any],
-        prefix: str,
-        expected: Iterable[str],
-        optional: Iterable[str] = (),
-    ) -> None:
-        """Reject unknown keys (first, so a typo is named as such), then missing ones
-        (keys in ``optional`` may be absent)."""
-        required = tuple(expected)
-        expected = required + tuple(optional)
-        for key in table:
-            if key not in expected:
-                hint = difflib.get_close_matches(key, expected, n=1)
-                did_you_mean = f"; did you mean {hint[0]!r}?" if hint else ""
-                raise self.error(
-                    _join(prefix, key),
-                    f"unknown key (expected one of: {', '.join(expected)}){did_you_mean}",
-                )
-        for key in required:
-            if key not in table:
-                raise self.error(_join(prefix, key), "missing key")
-
-    def table(self, key: str, value: Any) -> dict[str, Any]:
-        if not isinstance(value, dict):
-            raise self.error(key, f"must be a table (got {_describe(value)})")
-        return value
-
-    def array_of_tables(self, key: str, value: Any) -> list[dict[str, Any]]:
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise self.error(key, f"must be an array of tables [[{key}]] (got {_describe(value)})")
-        return value
-
-    # -- scalars
-
-    def string(self, key: str, value: Any) -> str:
-        if not isinstance(value, str):
-            raise self.error(key, f"must be a string (got {_describe(value)})")
-        if not value.strip():
-            raise self.error(key, "must be a non-empty string")
-        return value
-
-    def number(self, key: str, value: Any) -> float:
-        if isinstance(value, bool):
-            raise self.error(key, f"must be a number, not a bool (got {value!r})")
-        if not isinstance(value, (int, float)):
-            raise self.error(key, f"must be a number (got {_describe(value)})")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.error(key, f"must be finite (got {x})")
-        return x
-
-    def vec3(self, key: str, value: Any) -> Vec3:
-        if not isinstance(value, list) or len(value) != 3:
-            raise self.error(key, f"must be a list of exactly 3 numbers (got {_describe(value)})")
-        x, y, z = (self.number(f"{key}[{i}]", v) for i, v in enumerate(value))
-        return (x, y, z)
-
-    # -- rules
-
-    def positive(self, key: str, x: float) -> float:
-        if not x > 0.0:
-            raise self.error(key, f"must be > 0 (got {x})")
-        return x
-
-    def nonnegative(self, key: str, x: float) -> float:
-        if not x >= 0.0:
-            raise self.error(key, f"must be >= 0 (got {x})")
-        return x
-
-    def vec3_rule(self, key: str, v: Vec3, lo: float, hi: float | None = None) -> Vec3:
-        """Each component in (lo, hi) (open), or > lo if hi is None."""
-        for i, x in enumerate(v):
-            if hi is None and not x > lo:
-                raise self.error(f"{key}[{i}]", f"must be > {lo:g} (got {x})")
-            if hi is not None and not lo < x < hi:
-                raise self.error(f"{key}[{i}]", f"must be in ({lo:g}, {hi:g}) (got {x})")
-        return v
-
-
-def _join(prefix: str, key: str) -> str:
-    return f"{prefix}.{key}" if prefix else key
-
-
-def _describe(value: Any) -> str:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(value).__name__} {text}"
-
-
 # --------------------------------------------------------------------------- airframes
 
 
 def load_airframe(path: str | Path) -> Airframe:
     """Read, validate and return the airframe in the TOML file ``path`` (schema above)."""
-    f = _File(Path(path))
+    f = TomlFile(Path(path))
     data = f.read()
     f.keys(data, "", _AIRFRAME_KEYS, _AIRFRAME_OPTIONAL)
 
@@ -319,7 +214,7 @@ def load_airframe(path: str | Path) -> Airframe:
     return airframe
 
 
-def _actuator(f: _File, t: dict[str, Any]) -> Actuator:
+def _actuator(f: TomlFile, t: dict[str, Any]) -> Actuator:
     p = "actuator"
     f.keys(t, p, _ACTUATOR_KEYS)
 
@@ -353,7 +248,7 @@ def _actuator(f: _File, t: dict[str, Any]) -> Actuator:
     return actuator
 
 
-def _rotors(f: _File, tables: list[dict[str, Any]]) -> tuple[Rotor, ...]:
+def _rotors(f: TomlFile, tables: list[dict[str, Any]]) -> tuple[Rotor, ...]:
     nr = len(tables)
     if nr < 4:
         raise f.error("rotors", f"rotor count must be >= 4 (got {nr})")
@@ -371,7 +266,7 @@ def _rotors(f: _File, tables: list[dict[str, Any]]) -> tuple[Rotor, ...]:
     return tuple(rotors)
 
 
-def _sensors(f: _File, t: dict[str, Any]) -> Sensors:
+def _sensors(f: TomlFile, t: dict[str, Any]) -> Sensors:
     p = "sensors"
     f.keys(t, p, _SENSORS_KEYS)
     text = f.string(f"{p}.rate_source", t["rate_source"])
@@ -390,7 +285,7 @@ def _sensors(f: _File, t: dict[str, Any]) -> Sensors:
     return Sensors(source, cutoff, damping)
 
 
-def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
+def _rig(f: TomlFile, t: dict[str, Any], actuator: Actuator) -> RigParams:
     p = "rig"
     f.keys(t, p, _RIG_KEYS)
     if actuator.model is not ActuatorModel.VOLTAGE:
@@ -405,7 +300,7 @@ def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
     for k in ("spring_stiffness_Nm_per_rad", "spring_damping_Nms_per_rad"):
         v = t[k]
         if not isinstance(v, list) or len(v) != 2:
-            raise f.error(f"{p}.{k}", f"must be [roll, pitch], 2 numbers (got {_describe(v)})")
+            raise f.error(f"{p}.{k}", f"must be [roll, pitch], 2 numbers (got {describe(v)})")
         pair[k] = tuple(
             f.nonnegative(f"{p}.{k}[{i}]", f.number(f"{p}.{k}[{i}]", x)) for i, x in enumerate(v)
         )
@@ -416,7 +311,7 @@ def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
     for k in ("encoder_counts_per_rev", "glitch_size_counts"):
         v = t[k]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise f.error(f"{p}.{k}", f"must be an integer >= 1 (got {_describe(v)})")
+            raise f.error(f"{p}.{k}", f"must be an integer >= 1 (got {describe(v)})")
         ints[k] = v
     rate = f.positive(
         f"{p}.measurement_rate_hz", f.number(f"{p}.measurement_rate_hz", t["measurement_rate_hz"])
@@ -445,51 +340,26 @@ def _rig(f: _File, t: dict[str, Any], actuator: Actuator) -> RigParams:
 
 
 def load_gains(path: str | Path) -> Gains:
-    """Read, validate and return the controller gains in the TOML file ``path``."""
-    f = _File(Path(path))
+    """Read, validate and return the controller gains in the TOML file ``path``. Every value
+    is judged by :func:`mavctl.model.schema.check_value` (the paper's condition and the cap)
+    under its file key, the loop rates also by :func:`mavctl.model.schema.rates_fault`."""
+    f = TomlFile(Path(path))
     data = f.read()
     f.keys(data, "", _GAINS_KEYS)
 
     name = f.string("name", data["name"])
-    att_hz = f.positive("attitude_rate_hz", f.number("attitude_rate_hz", data["attitude_rate_hz"]))
-    pos_hz = f.positive("position_rate_hz", f.number("position_rate_hz", data["position_rate_hz"]))
-    if pos_hz > att_hz:
-        raise f.error("position_rate_hz", f"must be <= attitude_rate_hz (got {pos_hz} > {att_hz})")
-    ratio = att_hz / pos_hz
-    if abs(ratio - round(ratio)) > _RATE_RATIO_TOL:
-        raise f.error(
-            "position_rate_hz",
-            f"attitude_rate_hz / position_rate_hz must be an integer "
-            f"(got {att_hz} / {pos_hz} = {ratio:.9g})",
-        )
+    att_hz = _checked(f, "attitude_rate_hz", f.number("attitude_rate_hz", data["attitude_rate_hz"]))
+    pos_hz = _checked(f, "position_rate_hz", f.number("position_rate_hz", data["position_rate_hz"]))
+    reason = rates_file_reason(att_hz, pos_hz)
+    if reason is not None:
+        raise f.error("position_rate_hz", reason)
 
     a = f.table("attitude", data["attitude"])
     f.keys(a, "attitude", _ATTITUDE_KEYS)
-    L1, L2, G1, G2, C1, C2 = _law_vectors(f, "attitude", a, ("L1", "L2", "G1", "G2", "C1", "C2"))
-    attitude = AttitudeGains(
-        L1=L1,
-        L2=L2,
-        G1=G1,
-        G2=G2,
-        C1=C1,
-        C2=C2,
-        rho_T_Nm=f.positive("attitude.rho_T_Nm", f.number("attitude.rho_T_Nm", a["rho_T_Nm"])),
-        delta=f.positive("attitude.delta", f.number("attitude.delta", a["delta"])),
-    )
-
+    attitude = AttitudeGains(**_law(f, "attitude", a, _ATTITUDE_KEYS))
     q = f.table("position", data["position"])
     f.keys(q, "position", _POSITION_KEYS)
-    L3, L4, G3, G4, C3, C4 = _law_vectors(f, "position", q, ("L3", "L4", "G3", "G4", "C3", "C4"))
-    position = PositionGains(
-        L3=L3,
-        L4=L4,
-        G3=G3,
-        G4=G4,
-        C3=C3,
-        C4=C4,
-        rho_F_N=f.positive("position.rho_F_N", f.number("position.rho_F_N", q["rho_F_N"])),
-        delta=f.positive("position.delta", f.number("position.delta", q["delta"])),
-    )
+    position = PositionGains(**_law(f, "position", q, _POSITION_KEYS))
 
     return Gains(
         name=name,
@@ -501,24 +371,48 @@ def load_gains(path: str | Path) -> Gains:
     )
 
 
-def _law_vectors(
-    f: _File, prefix: str, t: dict[str, Any], names: tuple[str, str, str, str, str, str]
-) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3, Vec3]:
-    """(Lambda_a, Lambda_b, Gamma_a, Gamma_b, C_a, C_b) of one law, checked.
+def _checked(f: TomlFile, key: str, x: float) -> float:
+    """x, if the schema accepts it as the value of the gain at file key ``key``."""
+    reason = check_value(GAINS_BY_KEY[key], x)
+    if reason is not None:
+        raise f.error(key, reason)
+    return x
 
-    Lambda > 0, Gamma_a > 1 (exponent of the position-like term), Gamma_b in (1, 2)
-    (exponent of the rate term, so that 2I - Gamma_b > 0 in (32), (54)), C > 0.
-    """
-    la, lb, ga, gb, ca, cb = (f.vec3(f"{prefix}.{n}", t[n]) for n in names)
-    keys = [f"{prefix}.{n}" for n in names]
-    return (
-        f.vec3_rule(keys[0], la, 0.0),
-        f.vec3_rule(keys[1], lb, 0.0),
-        f.vec3_rule(keys[2], ga, 1.0),
-        f.vec3_rule(keys[3], gb, 1.0, 2.0),
-        f.vec3_rule(keys[4], ca, 0.0),
-        f.vec3_rule(keys[5], cb, 0.0),
-    )
+
+def _law(
+    f: TomlFile, prefix: str, t: dict[str, Any], names: tuple[str, ...]
+) -> dict[str, Vec3 | float]:
+    """The gains of one law, ``names`` in file order: the 3-vectors (diagonals) first read
+    (so a malformed vector is named before a value breaks a rule), then every entry checked."""
+    keys = {n: f"{prefix}.{n}" for n in names}
+    vectors = {n: f.vec3(k, t[n]) for n, k in keys.items() if f"{k}[0]" in GAINS_BY_KEY}
+    out: dict[str, Vec3 | float] = {}
+    for n, key in keys.items():
+        if n in vectors:
+            for i, x in enumerate(vectors[n]):
+                _checked(f, f"{key}[{i}]", x)
+            out[n] = vectors[n]
+        else:
+            out[n] = _checked(f, key, f.number(key, t[n]))
+    return out
+
+
+def load_service_settings(path: str | Path = SERVICE_FILE) -> ServiceSettings:
+    """Read and validate a service file (keys: the service parameters' names, all required,
+    no others; values judged by :func:`mavctl.model.schema.check_value`). Raises ParamsError
+    "path: KEY: rule"."""
+    f = TomlFile(Path(path))
+    data = f.read()
+    f.keys(data, "", [spec.name for spec in SERVICE_SPECS])
+    values: dict[str, Value] = {}
+    for spec in SERVICE_SPECS:
+        raw = data[spec.name]
+        x: Value = f.integer(spec.name, raw) if spec.type is int else f.number(spec.name, raw)
+        reason = check_value(spec, x)
+        if reason is not None:
+            raise f.error(spec.name, reason)
+        values[spec.name] = x
+    return service_from(values)
 
 
 # --------------------------------------------------------------------------- names

@@ -93,7 +93,7 @@ class ControllerService:
         self.home = home
         self.link_timeout_s = link_timeout_s
         from mavctl.autopilot.commander import Autopilot
-        from mavctl.autopilot.parameters import ParameterServer
+        from mavctl.autopilot.param_protocol import ParameterServer
 
         self.law = law
         from mavctl.autopilot.commander import PARAM_ENCODING
@@ -371,7 +371,7 @@ class ControllerService:
 
     def _param_changed(self, name: str, value) -> None:
         """A parameter was set live: rebuild the controller with the new gains/rates."""
-        from mavctl.autopilot.parameters import ParamRejected
+        from mavctl.autopilot.param_protocol import ParamRejected
 
         if name.startswith("LOOP_") and self.autopilot.armed:
             raise ParamRejected("disarm first")

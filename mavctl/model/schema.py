@@ -1,0 +1,549 @@
+"""The parameter schema: one table of every value a user sets in a gains or service file or
+over MAVLink, and the one check of its value.
+
+Each :class:`ParamSpec` has the MAVLink name, the key in its file, type, unit, description,
+the rule (for a gain the paper's condition, for a service setting our range), the cap (a
+gain's largest magnitude) and PX4's name where PX4 has the same parameter. The gains file
+loader and the service file loader (:mod:`mavctl.model.loader`), PARAM_SET validation
+(:mod:`mavctl.autopilot.param_protocol`), the TOML writer (:mod:`mavctl.model.writer`) and
+the README's parameter table (``python -m mavctl.model.schema`` prints it) all read this
+table, and :func:`check_value` and :func:`rates_fault` are the only places where a value is
+judged, for files and PARAM_SET alike.
+
+Names (at most 16 ASCII characters, the MAVLink ``param_id`` limit)
+    Gains ``<LAW>_<SYMBOL>_<AXIS>``: LAW is ATT (attitude law (28), (32)) or POS (position
+    law (53), (54)); SYMBOL is the paper's L1 L2 G1 G2 C1 C2 (ATT) or L3 L4 G3 G4 C3 C4 (POS),
+    i.e. Lambda, Gamma and C; AXIS X, Y, Z is the diagonal entry 0, 1, 2 of that matrix, in
+    the paper's frames: ATT axes are body B (FLU: X roll/forward, Y pitch/left, Z yaw/up),
+    POS axes are ground G (NWU: X north, Y west, Z up; *not* NED). Scalars of a law:
+    ``ATT_RHO_T``, ``ATT_DELTA``, ``POS_RHO_F``, ``POS_DELTA``. Loop rates ``LOOP_ATT_HZ``,
+    ``LOOP_POS_HZ``. Service settings use PX4's parameter name *and PX4's value encoding*
+    where PX4 has one (``MPC_*``, ``MIS_*``, ``RTL_*``, ``NAV_*``, ``COM_*``, ``GF_*``,
+    ``MAV_*``), so a user who knows PX4 reads and sets them the same way.
+
+Conditions and caps
+    The paper's conditions on the gains: Lambda > 0, Gamma_1, Gamma_3 > 1, Gamma_2, Gamma_4
+    in (1, 2) (so that 2I - Gamma > 0 in (32), (54)), C > 0 (28), (53); rho_T, rho_F > 0 (3),
+    (8); delta > 0 (46). The paper bounds the gains only from below; a finite but absurd
+    value (1e30) would make the laws overflow (|e| ** Gamma raises OverflowError once it
+    passes 1.8e308), so every gain also has a cap on its magnitude: the exponents Gamma_1,
+    Gamma_3 at 5, the loop rates at 10 kHz, every other gain at 1e6.
+    Loop rates: LOOP_POS_HZ <= LOOP_ATT_HZ and LOOP_ATT_HZ / LOOP_POS_HZ an integer
+    (:func:`rates_fault`). Over MAVLink a rate change that breaks this is refused, so going
+    from 1000/200 to 300/100 Hz means setting LOOP_POS_HZ first (1000/100, then 300/100; the
+    other order passes through 300/200 and is refused). Both are flagged ``restart``.
+
+Enum values are PX4's: COM_OBL_ACT 0 land, 1 hold, 2 return (PX4 also has -1 disabled,
+3 terminate, 4 lockdown: not offered); NAV_DLL_ACT 0 disabled, 1 hold, 2 return, 3 land
+(PX4's 5 terminate, 6 lockdown not offered); GF_ACTION 0 none, 1 warning, 2 hold, 3 return,
+5 land (PX4's 4 terminate not offered). Defaults differ from PX4 where a small simulated or
+lab vehicle needs it (speeds, altitudes, radius, fence on) and COM_OBL_ACT defaults to RTL
+(PX4: land): home, the local origin, is always known here, and every failsafe of this service
+defaults to a return so one rule covers them all.
+
+Where values live: gains in a gains file (params/gains/*.toml; the key is ``ParamSpec.where``,
+e.g. ``attitude.L1[0]``); service settings in a service file (``params/service.toml`` is the
+default; its keys are the parameter names); MAV_SYS_ID in the parameter server (the
+service's --sysid).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, fields, replace
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from mavctl.core.config import AttitudeGains, Gains, PositionGains
+from mavctl.model.settings import (
+    FenceAction,
+    LinkLossAction,
+    OffboardLossAction,
+    ServiceSettings,
+)
+from mavctl.model.tomlfile import describe
+
+__all__ = [
+    "GAIN_SPECS",
+    "GAINS_BY_KEY",
+    "PARAMS",
+    "SERVICE_SPECS",
+    "ParamSpec",
+    "Rule",
+    "check_value",
+    "entries",
+    "entry",
+    "gains_from",
+    "gains_values",
+    "markdown_table",
+    "param_index",
+    "range_text",
+    "rates_fault",
+    "rates_file_reason",
+    "rates_reason",
+    "service_from",
+    "service_values",
+]
+
+Value = float | int
+
+PARAM_ID_LEN = 16
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+RATE_RATIO_TOL = 1e-9  # attitude/position rate ratio: an integer within this
+CAP_EXPONENT = 5.0  # Gamma_1, Gamma_3
+CAP_RATE_HZ = 1e4  # the loop rates
+CAP_GAIN = 1e6  # every other gain
+
+
+# --------------------------------------------------------------------------- types
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A value rule: the interval lo..hi (either end open or absent), or a set of choices.
+    Its wording is the loader's: "must be > 0 (got 0.0)", "must be in (1, 2) (got 2.0)"."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[int, ...] = ()
+
+    @property
+    def text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(str(c) for c in self.choices)
+        if self.hi is None:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        if self.lo is None:
+            return f"{'<' if self.hi_open else '<='} {self.hi:g}"
+        left, right = "(" if self.lo_open else "[", ")" if self.hi_open else "]"
+        return f"in {left}{self.lo:g}, {self.hi:g}{right}"
+
+    def ok(self, x: Value) -> bool:
+        if self.choices:
+            return x in self.choices
+        if self.lo is not None and not (x > self.lo if self.lo_open else x >= self.lo):
+            return False
+        return self.hi is None or (x < self.hi if self.hi_open else x <= self.hi)
+
+    def check(self, x: Value) -> str | None:
+        """None if x obeys the rule, else the reason ("must be ... (got x)")."""
+        return None if self.ok(x) else f"must be {self.text} (got {x!r})"
+
+
+def _gt(lo: float) -> Rule:
+    return Rule(lo=lo, lo_open=True)
+
+
+def _in(lo: float, hi: float) -> Rule:
+    return Rule(lo=lo, hi=hi)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter.
+
+    name: the MAVLink param_id (<= 16 chars). unit: SI unit, "-" dimensionless, "enum".
+    type: float (MAV_PARAM_TYPE_REAL32) or int (MAV_PARAM_TYPE_INT32).
+    default: the built-in default; None for the gains (their default is the gains file).
+    rule: what a value must obey: for a gain the paper's condition, else our range
+        (cross-parameter rule: the loop rates, :func:`rates_fault`).
+    store: "gains", "service" or "system" (read-only, owned by the parameter server).
+    where: the key in the file it lives in ("attitude.L1[0]" in a gains file, the name itself
+        in a service file) or, for "system", what sets it.
+    field: the attribute: "attitude.L1[0]" of Gains, "cruise_speed_m_s" of ServiceSettings.
+    restart: the running loop must be rebuilt to apply it (the loop rates).
+    enum: the IntEnum of an enum parameter (its members are the choices).
+    cap: the largest magnitude (gains only; None: the rule bounds it).
+    paper: the equations the rule comes from ("" if the rule is ours, not the paper's).
+    px4: PX4's name of the same parameter (same meaning, same encoding), or None.
+    """
+
+    name: str
+    unit: str
+    description: str
+    type: type
+    default: Value | None
+    rule: Rule
+    store: str
+    where: str
+    field: str
+    restart: bool = False
+    enum: type[IntEnum] | None = None
+    cap: float | None = None
+    paper: str = ""
+    px4: str | None = None
+
+    @property
+    def read_only(self) -> bool:
+        return self.store == "system"
+
+
+# --------------------------------------------------------------------------- the table
+
+_ATT_AXES = {"X": "x_B (roll)", "Y": "y_B (pitch)", "Z": "z_B (yaw)"}
+_POS_AXES = {"X": "x_G (north)", "Y": "y_G (west)", "Z": "z_G (up)"}
+_EXPONENT = Rule(1.0, 2.0, True, True)
+# symbol -> (unit, description, the paper's condition, its equation, cap)
+_LAW_SYMBOLS: dict[str, tuple[str, str, Rule, str, float]] = {
+    "L1": ("-", "Lambda_1 (28)", _gt(0.0), "(28)", CAP_GAIN),
+    "L2": ("s^G2", "Lambda_2 (28)", _gt(0.0), "(28)", CAP_GAIN),
+    "G1": ("-", "Gamma_1 (28), exponent of p", _gt(1.0), "(28)", CAP_EXPONENT),
+    "G2": ("-", "Gamma_2 (28), exponent of pdot", _EXPONENT, "(28), (32)", CAP_GAIN),
+    "C1": ("1/s^2", "C1 (32), weight of Psi", _gt(0.0), "(32)", CAP_GAIN),
+    "C2": ("1/s^2", "C2 (32), weight of Sa", _gt(0.0), "(32)", CAP_GAIN),
+    "L3": ("-", "Lambda_3 (53)", _gt(0.0), "(53)", CAP_GAIN),
+    "L4": ("s^G4", "Lambda_4 (53)", _gt(0.0), "(53)", CAP_GAIN),
+    "G3": ("-", "Gamma_3 (53), exponent of rtilde", _gt(1.0), "(53)", CAP_EXPONENT),
+    "G4": ("-", "Gamma_4 (53), exponent of vtilde", _EXPONENT, "(53), (54)", CAP_GAIN),
+    "C3": ("m/s^2", "C3 (54), weight of Psi", _gt(0.0), "(54)", CAP_GAIN),
+    "C4": ("1/s^2", "C4 (54), weight of Sp", _gt(0.0), "(54)", CAP_GAIN),
+}
+# law -> (file section, symbols, axes, scalars: (suffix, attribute, unit, description, eq.))
+_LAWS = (
+    (
+        "ATT",
+        "attitude",
+        ("L1", "L2", "G1", "G2", "C1", "C2"),
+        _ATT_AXES,
+        (
+            ("RHO_T", "rho_T_Nm", "N m", "rho_T, torque disturbance bound (3)", "(3)"),
+            ("DELTA", "delta", "-", "delta, chattering attenuation (46)", "(46)"),
+        ),
+    ),
+    (
+        "POS",
+        "position",
+        ("L3", "L4", "G3", "G4", "C3", "C4"),
+        _POS_AXES,
+        (
+            ("RHO_F", "rho_F_N", "N", "rho_F, force disturbance bound (8)", "(8)"),
+            ("DELTA", "delta", "m", "delta, chattering attenuation (46)", "(46)"),
+        ),
+    ),
+)
+
+
+def _gain(name: str, key: str, unit: str, text: str, rule: Rule, paper: str, cap: float):
+    return ParamSpec(name, unit, text, float, None, rule, "gains", key, key, cap=cap, paper=paper)
+
+
+def _gain_specs() -> list[ParamSpec]:
+    specs: list[ParamSpec] = []
+    for prefix, section, symbols, axes, scalars in _LAWS:
+        for sym in symbols:
+            unit, text, rule, paper, cap = _LAW_SYMBOLS[sym]
+            for i, (axis, axis_text) in enumerate(axes.items()):
+                key = f"{section}.{sym}[{i}]"
+                specs.append(
+                    _gain(
+                        f"{prefix}_{sym}_{axis}",
+                        key,
+                        unit,
+                        f"{text}, {axis_text}",
+                        rule,
+                        paper,
+                        cap,
+                    )
+                )
+        for suffix, attr, unit, text, paper in scalars:
+            specs.append(
+                _gain(
+                    f"{prefix}_{suffix}", f"{section}.{attr}", unit, text, _gt(0.0), paper, CAP_GAIN
+                )
+            )
+    for name, attr, text in (
+        ("LOOP_ATT_HZ", "attitude_rate_hz", "attitude + allocation loop rate"),
+        ("LOOP_POS_HZ", "position_rate_hz", "position loop rate"),
+    ):
+        spec = _gain(name, attr, "Hz", text, _gt(0.0), "", CAP_RATE_HZ)
+        specs.append(replace(spec, restart=True))
+    return specs
+
+
+_DEFAULTS = ServiceSettings()
+
+
+def _service(
+    name: str,
+    field_name: str,
+    unit: str,
+    text: str,
+    rule: Rule | None = None,
+    enum: type[IntEnum] | None = None,
+) -> ParamSpec:
+    """A service setting under PX4's name (px4 = name)."""
+    default = getattr(_DEFAULTS, field_name)
+    if enum is not None:
+        rule = Rule(choices=tuple(int(m) for m in enum))
+        labels = ", ".join(
+            f"{int(m)} {m.name if m.name == 'RTL' else m.name.lower()}" for m in enum
+        )
+        text = f"{text}: {labels}"
+        default = int(default)
+    assert rule is not None
+    kind = int if enum is not None else float
+    return ParamSpec(
+        name, unit, text, kind, default, rule, "service", name, field_name, enum=enum, px4=name
+    )
+
+
+def _service_specs() -> list[ParamSpec]:
+    s = _service
+    return [
+        s("MPC_XY_CRUISE", "cruise_speed_m_s", "m/s", "horizontal cruise speed (missions, "
+          "go-to, RTL)", _in(0.1, 20)),
+        s("MPC_TKO_SPEED", "takeoff_speed_m_s", "m/s", "takeoff climb speed", _in(0.1, 5)),
+        s("MPC_LAND_SPEED", "land_speed_m_s", "m/s", "landing descent speed", _in(0.1, 5)),
+        s("MIS_TAKEOFF_ALT", "takeoff_alt_m", "m", "takeoff height above home", _in(0.1, 80)),
+        s("RTL_RETURN_ALT", "rtl_return_alt_m", "m", "minimum return (RTL) height above home",
+          _in(0, 150)),
+        s("NAV_ACC_RAD", "acceptance_radius_m", "m", "waypoint acceptance radius",
+          _in(0.05, 200)),
+        s("COM_DISARM_LAND", "disarm_land_delay_s", "s",
+          "auto-disarm delay after landing, < 0 off", _in(-1, 20)),
+        s("COM_DISARM_PRFLT", "disarm_preflight_s", "s",
+          "auto-disarm if no takeoff after arming, < 0 off", _in(-1, 60)),
+        s("COM_OF_LOSS_T", "offboard_loss_timeout_s", "s", "offboard setpoint loss timeout",
+          _in(0.1, 60)),
+        s("COM_OBL_ACT", "offboard_loss_action", "enum", "offboard loss action",
+          enum=OffboardLossAction),
+        s("COM_DL_LOSS_T", "gcs_loss_timeout_s", "s", "GCS link loss timeout (no HEARTBEAT)",
+          _in(1, 300)),
+        s("NAV_DLL_ACT", "gcs_loss_action", "enum", "GCS link loss action",
+          enum=LinkLossAction),
+        s("GF_MAX_HOR_DIST", "fence_max_hor_dist_m", "m",
+          "fence: max horizontal distance from home, 0 off", _in(0, 10000)),
+        s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
+          _in(0, 10000)),
+        s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+    ]  # fmt: skip
+
+
+_SYSTEM_SPECS = (
+    ParamSpec(
+        "MAV_SYS_ID",
+        "-",
+        "MAVLink system id (read-only: the service's --sysid)",
+        int,
+        1,
+        _in(1, 255),
+        "system",
+        "--sysid",
+        "sysid",
+        px4="MAV_SYS_ID",
+    ),
+)
+
+PARAMS: tuple[ParamSpec, ...] = tuple(_gain_specs() + _service_specs()) + _SYSTEM_SPECS
+"""Every parameter, in param_index order."""
+
+_INDEX: dict[str, int] = {spec.name: i for i, spec in enumerate(PARAMS)}
+GAIN_SPECS = tuple(s for s in PARAMS if s.store == "gains")
+SERVICE_SPECS = tuple(s for s in PARAMS if s.store == "service")
+GAINS_BY_KEY: dict[str, ParamSpec] = {s.where: s for s in GAIN_SPECS}
+"""The gain parameters by their gains-file key ("attitude.L1[0]", "attitude_rate_hz")."""
+
+for _spec in PARAMS:  # the 16-char rule, checked once at import
+    assert _spec.name.isascii() and 0 < len(_spec.name) <= PARAM_ID_LEN, _spec.name
+assert len(_INDEX) == len(PARAMS), "duplicate parameter names"
+assert {s.field for s in SERVICE_SPECS} == {f.name for f in fields(ServiceSettings)}
+
+
+def param_index(name: str) -> int | None:
+    """param_index of a parameter name, None if there is no such parameter."""
+    return _INDEX.get(name)
+
+
+# --------------------------------------------------------------------------- the checks
+
+
+def check_value(spec: ParamSpec, x: Any) -> str | None:
+    """Why x cannot be the value of ``spec``, or None: a finite number (integral for an int
+    parameter, within float32 for a float one), the rule (the paper's condition), the cap.
+    The one check of a value, for a file key and a PARAM_SET alike."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return f"must be a number (got {describe(x)})"
+    if not math.isfinite(x):
+        return f"must be finite (got {x})"
+    if spec.type is int:
+        if x != int(x):
+            return f"must be an integer (got {x!r})"
+    elif abs(x) > FLOAT32_MAX:
+        return f"must fit a float32 (got {x!r})"
+    reason = spec.rule.check(int(x) if spec.type is int else x)
+    if reason is None and spec.cap is not None and abs(x) > spec.cap:
+        return f"must be <= {spec.cap:g} (got {x!r})"
+    return reason
+
+
+def rates_fault(att_hz: float, pos_hz: float) -> str | None:
+    """The cross rule of the loop rates: "order" if the position loop is faster than the
+    attitude loop, "ratio" if attitude/position is not an integer, else None."""
+    if pos_hz > att_hz:
+        return "order"
+    ratio = att_hz / pos_hz
+    return "ratio" if abs(ratio - round(ratio)) > RATE_RATIO_TOL else None
+
+
+def rates_reason(changed: str, att_hz: float, pos_hz: float) -> str | None:
+    """:func:`rates_fault` worded for a PARAM_SET of ``changed`` (short: a STATUSTEXT)."""
+    fault = rates_fault(att_hz, pos_hz)
+    if fault == "order":
+        if changed == "LOOP_ATT_HZ":
+            return f"must be >= LOOP_POS_HZ = {pos_hz:g}"
+        return f"must be <= LOOP_ATT_HZ = {att_hz:g}"
+    if fault == "ratio":
+        return f"rate ratio {att_hz / pos_hz:.4g} must be an integer"
+    return None
+
+
+def rates_file_reason(att_hz: float, pos_hz: float) -> str | None:
+    """:func:`rates_fault` worded for the key ``position_rate_hz`` of a gains file."""
+    fault = rates_fault(att_hz, pos_hz)
+    if fault == "order":
+        return f"must be <= attitude_rate_hz (got {pos_hz} > {att_hz})"
+    if fault == "ratio":
+        return (
+            f"attitude_rate_hz / position_rate_hz must be an integer "
+            f"(got {att_hz} / {pos_hz} = {att_hz / pos_hz:.9g})"
+        )
+    return None
+
+
+# --------------------------------------------------------------------------- values
+
+
+def _attr_path(field_path: str) -> tuple[str, str, int | None]:
+    """ "attitude.L1[0]" -> ("attitude", "L1", 0); "attitude_rate_hz" -> ("", ..., None)."""
+    section, _, rest = field_path.rpartition(".")
+    if rest.endswith("]"):
+        attr, _, idx = rest[:-1].partition("[")
+        return section, attr, int(idx)
+    return section, rest, None
+
+
+def gains_values(gains: Gains) -> dict[str, Value]:
+    """The gain parameters' values of ``gains``, by name."""
+    out: dict[str, Value] = {}
+    for spec in GAIN_SPECS:
+        section, attr, idx = _attr_path(spec.field)
+        value = getattr(getattr(gains, section) if section else gains, attr)
+        out[spec.name] = value[idx] if idx is not None else value
+    return out
+
+
+def gains_from(values: dict[str, Value], base: Gains) -> Gains:
+    """``base`` (its name and source) with the gain parameters' ``values``."""
+    parts: dict[str, dict[str, Any]] = {"attitude": {}, "position": {}, "": {}}
+    for spec in GAIN_SPECS:
+        section, attr, idx = _attr_path(spec.field)
+        x = float(values[spec.name])
+        if idx is None:
+            parts[section][attr] = x
+        else:
+            parts[section].setdefault(attr, [0.0, 0.0, 0.0])[idx] = x
+    att = {k: tuple(v) if isinstance(v, list) else v for k, v in parts["attitude"].items()}
+    pos = {k: tuple(v) if isinstance(v, list) else v for k, v in parts["position"].items()}
+    return replace(base, attitude=AttitudeGains(**att), position=PositionGains(**pos), **parts[""])
+
+
+def service_values(settings: ServiceSettings) -> dict[str, Value]:
+    """The service parameters' values of ``settings`` (enums as ints), by name."""
+    out: dict[str, Value] = {}
+    for spec in SERVICE_SPECS:
+        x = getattr(settings, spec.field)
+        out[spec.name] = int(x) if spec.type is int else x
+    return out
+
+
+def service_from(values: dict[str, Value]) -> ServiceSettings:
+    """The ServiceSettings of the service parameters' ``values`` (by name)."""
+    kwargs: dict[str, Any] = {}
+    for spec in SERVICE_SPECS:
+        x = values[spec.name]
+        kwargs[spec.field] = spec.enum(int(x)) if spec.enum is not None else float(x)
+    return ServiceSettings(**kwargs)
+
+
+# --------------------------------------------------------------------------- the README table
+
+
+RATES_CONDITION = "LOOP_POS_HZ <= LOOP_ATT_HZ, LOOP_ATT_HZ / LOOP_POS_HZ an integer"
+
+
+def _num(x: float) -> str:
+    return f"{x:g}".replace("e+0", "e")  # 1e+06 -> 1e6
+
+
+def range_text(spec: ParamSpec) -> str:
+    """The accepted values: the rule cut by the cap ("(1, 5]", "[0.1, 20]", "0, 1, 2")."""
+    r = spec.rule
+    if r.choices:
+        return ", ".join(str(c) for c in r.choices)
+    hi, hi_open = r.hi, r.hi_open
+    if spec.cap is not None and (hi is None or spec.cap < hi):
+        hi, hi_open = spec.cap, False
+    left = "(" if r.lo_open else "["
+    right = ")" if hi_open else "]"
+    return f"{left}{_num(r.lo)}, {_num(hi)}{right}"
+
+
+def _row(spec: ParamSpec, name: str, key: str, description: str) -> str:
+    condition = f"{spec.rule.text} {spec.paper}" if spec.paper else ""
+    if spec.restart:
+        condition = RATES_CONDITION
+    cells = (
+        f"`{name}`",
+        f"`{key}`" if spec.store != "system" else spec.where,
+        spec.unit,
+        range_text(spec),
+        condition,
+        f"`{spec.px4}`" if spec.px4 else "",
+        description,
+    )
+    return "| " + " | ".join(cells) + " |"
+
+
+def entry(spec: ParamSpec) -> tuple[str, str, str]:
+    """(name, file key, description) of the table entry of ``spec``: the three axes of a gain
+    vector are one entry (``ATT_L1_{X,Y,Z}``, ``attitude.L1``, the description with the axes
+    listed)."""
+    section, attr, idx = _attr_path(spec.where)
+    if idx is None:
+        return spec.name, spec.where, spec.description
+    axes = _ATT_AXES if section == "attitude" else _POS_AXES
+    text = spec.description.rsplit(", ", 1)[0]
+    return spec.name[:-1] + "{X,Y,Z}", f"{section}.{attr}", f"{text}; {', '.join(axes.values())}"
+
+
+def entries() -> list[tuple[ParamSpec, str, str, str]]:
+    """Every table entry in param_index order: (first spec, name, file key, description)."""
+    out: dict[str, tuple[ParamSpec, str, str, str]] = {}
+    for spec in PARAMS:
+        name, key, text = entry(spec)
+        out.setdefault(name, (spec, name, key, text))
+    return list(out.values())
+
+
+def markdown_table() -> str:
+    """The README's parameter table: one row per entry (:func:`entries`)."""
+    lines = [
+        "| name | file key | unit | range | condition | PX4 | description |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [_row(spec, name, key, text) for spec, name, key, text in entries()]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    """``python -m mavctl.model.schema``: print the README's parameter table."""
+    sys.stdout.write(markdown_table())
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""The service settings: what the autopilot does besides the two laws (speeds, heights,
+failsafes, the fence), as a typed record.
+
+Each field is one MAVLink parameter under PX4's name and in PX4's encoding (the schema,
+:mod:`mavctl.model.schema`, has the table: unit, range, description); the enums carry PX4's
+integer values. Read from a service file by :func:`mavctl.model.loader.load_service_settings`,
+written by :func:`mavctl.model.writer.save_service_settings`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+__all__ = ["FenceAction", "LinkLossAction", "OffboardLossAction", "ServiceSettings"]
+
+
+class OffboardLossAction(IntEnum):
+    """COM_OBL_ACT, PX4's values (PX4's -1 disabled, 3 terminate, 4 lockdown not offered)."""
+
+    LAND = 0
+    HOLD = 1
+    RTL = 2
+
+
+class LinkLossAction(IntEnum):
+    """NAV_DLL_ACT, PX4's values (PX4's 5 terminate, 6 lockdown not offered)."""
+
+    DISABLED = 0
+    HOLD = 1
+    RTL = 2
+    LAND = 3
+
+
+class FenceAction(IntEnum):
+    """GF_ACTION, PX4's values (PX4's 4 terminate not offered)."""
+
+    NONE = 0
+    WARN = 1
+    HOLD = 2
+    RTL = 3
+    LAND = 5
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """The service's settings (the defaults are the schema's). Units are in the field names;
+    heights are above home, distances from home; a negative disarm delay turns it off; a
+    zero fence distance turns that fence off."""
+
+    cruise_speed_m_s: float = 2.0  # MPC_XY_CRUISE
+    takeoff_speed_m_s: float = 1.0  # MPC_TKO_SPEED
+    land_speed_m_s: float = 0.5  # MPC_LAND_SPEED
+    takeoff_alt_m: float = 2.5  # MIS_TAKEOFF_ALT
+    rtl_return_alt_m: float = 5.0  # RTL_RETURN_ALT
+    acceptance_radius_m: float = 0.5  # NAV_ACC_RAD
+    disarm_land_delay_s: float = 2.0  # COM_DISARM_LAND
+    disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT
+    offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
+    offboard_loss_action: OffboardLossAction = OffboardLossAction.RTL  # COM_OBL_ACT
+    gcs_loss_timeout_s: float = 10.0  # COM_DL_LOSS_T
+    gcs_loss_action: LinkLossAction = LinkLossAction.RTL  # NAV_DLL_ACT
+    fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
+    fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
+    fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
