@@ -555,9 +555,13 @@ def test_readme_table_is_the_schema() -> None:
     rows = [ln for ln in block.splitlines() if ln.startswith("| `")]
     assert len(rows) == 58 - 2 * 12  # the three axes of the 12 gain vectors share a row
     (g1,) = [ln for ln in rows if ln.startswith("| `ATT_G1_{X,Y,Z}` |")]
-    assert "| `attitude.G1` | - | (1, 5] | > 1 (28) |" in g1
+    assert "| gains | `attitude.G1` | - | (1, 5] | > 1 (28) |" in g1
     (cruise,) = [ln for ln in rows if ln.startswith("| `MPC_XY_CRUISE` |")]
-    assert "| m/s | [0.1, 20] |  | `MPC_XY_CRUISE` |" in cruise
+    assert "| service | `MPC_XY_CRUISE` | m/s | [0.1, 20] |  | `MPC_XY_CRUISE` |" in cruise
+    airframe = [ln for ln in block.splitlines() if ln.startswith("|  | airframe | ")]
+    assert len(airframe) == 23  # inertia, the two spring pairs and friction: one row each
+    (stop,) = [ln for ln in airframe if "`rig.roll_limit_deg`" in ln]
+    assert "| deg | (0, 90) |" in stop
 
 
 def test_written_gains_file_comments_come_from_the_schema() -> None:

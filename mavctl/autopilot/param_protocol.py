@@ -27,7 +27,10 @@ Protocol (https://mavlink.io/en/services/parameter.html)
         (rule broken, non-finite, non-integral value for an int, read-only, or vetoed by
         ``on_change``): PARAM_VALUE with the OLD value and a STATUSTEXT WARNING
         "NAME: reason" (<= 50 chars). Unknown name: STATUSTEXT only. ``param_type`` of the
-        request is not trusted (ArduPilot-like): the table's type decides.
+        request is not trusted (ArduPilot-like): the table's type decides. A loop-rate
+        change that breaks the rates rule is refused, so going from 1000/200 to 300/100 Hz
+        means setting LOOP_POS_HZ first (1000/100, then 300/100; the other order passes
+        through 300/200 and is refused).
 Encoding (``encoding=``, :class:`ParamEncoding`): floats are MAV_PARAM_TYPE_REAL32; enums and
 ids MAV_PARAM_TYPE_INT32. C_CAST (the default) puts the integer's value in the float field
 (2 -> 2.0, ArduPilot's way); a PARAM_SET of an int parameter must then carry an integral

@@ -109,8 +109,10 @@ from mavctl.core.config import (
 )
 from mavctl.core.effectiveness import gamma_matrix
 from mavctl.model.schema import (
+    AIRFRAME_BY_KEY,
     GAINS_BY_KEY,
     SERVICE_SPECS,
+    ParamSpec,
     Value,
     check_value,
     rates_file_reason,
@@ -184,9 +186,13 @@ def load_airframe(path: str | Path) -> Airframe:
     f.keys(data, "", _AIRFRAME_KEYS, _AIRFRAME_OPTIONAL)
 
     name = f.string("name", data["name"])
-    mass = f.positive("mass_kg", f.number("mass_kg", data["mass_kg"]))
-    inertia = f.vec3_rule("inertia_kg_m2", f.vec3("inertia_kg_m2", data["inertia_kg_m2"]), 0.0)
-    gravity = f.positive("gravity_m_s2", f.number("gravity_m_s2", data["gravity_m_s2"]))
+    mass = _checked(f, AIRFRAME_BY_KEY, "mass_kg", f.number("mass_kg", data["mass_kg"]))
+    inertia = f.vec3("inertia_kg_m2", data["inertia_kg_m2"])
+    for i, x in enumerate(inertia):
+        _checked(f, AIRFRAME_BY_KEY, f"inertia_kg_m2[{i}]", x)
+    gravity = _checked(
+        f, AIRFRAME_BY_KEY, "gravity_m_s2", f.number("gravity_m_s2", data["gravity_m_s2"])
+    )
     actuator = _actuator(f, f.table("actuator", data["actuator"]))
     rotors = _rotors(f, f.array_of_tables("rotors", data["rotors"]))
 
@@ -226,13 +232,12 @@ def _actuator(f: TomlFile, t: dict[str, Any]) -> Actuator:
         raise f.error(f"{p}.model", f"must be {choices} (got {model_text!r})") from None
 
     num = {k: f.number(f"{p}.{k}", t[k]) for k in _ACTUATOR_KEYS if k != "model"}
-    for k in ("kf", "ktau", "kw", "Tw_s", "df_max_N_per_s", "u_max"):
-        f.positive(f"{p}.{k}", num[k])
-    f.nonnegative(f"{p}.Jr_kg_m2", num["Jr_kg_m2"])
+    for k in ("kf", "ktau", "kw", "Tw_s", "df_max_N_per_s", "u_max", "Jr_kg_m2", "f_min_N"):
+        _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", num[k])
     f_min, f_max = num["f_min_N"], num["f_max_N"]
-    f.nonnegative(f"{p}.f_min_N", f_min)
     if not f_max > f_min:
         raise f.error(f"{p}.f_max_N", f"must be > f_min_N (got {f_max} <= {f_min})")
+    _checked(f, AIRFRAME_BY_KEY, f"{p}.f_max_N", f_max)  # > 0: implied by f_min_N >= 0
 
     actuator = Actuator(model=model, **num)
     reach = actuator.thrust_from_command(actuator.u_max * actuator.kw)
@@ -275,12 +280,9 @@ def _sensors(f: TomlFile, t: dict[str, Any]) -> Sensors:
     except ValueError:
         choices = " or ".join(f'"{s.value}"' for s in RateSource)
         raise f.error(f"{p}.rate_source", f"must be {choices} (got {text!r})") from None
-    cutoff = f.positive(
-        f"{p}.rate_filter_cutoff_hz",
-        f.number(f"{p}.rate_filter_cutoff_hz", t["rate_filter_cutoff_hz"]),
-    )
-    damping = f.positive(
-        f"{p}.rate_filter_damping", f.number(f"{p}.rate_filter_damping", t["rate_filter_damping"])
+    cutoff, damping = (
+        _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", f.number(f"{p}.{k}", t[k]))
+        for k in ("rate_filter_cutoff_hz", "rate_filter_damping")
     )
     return Sensors(source, cutoff, damping)
 
@@ -292,9 +294,7 @@ def _rig(f: TomlFile, t: dict[str, Any], actuator: Actuator) -> RigParams:
         raise f.error(p, 'the emulated Quanser rig needs actuator.model = "voltage"')
     limits = {}
     for k in ("roll_limit_deg", "pitch_limit_deg"):
-        x = f.number(f"{p}.{k}", t[k])
-        if not 0.0 < x < 90.0:
-            raise f.error(f"{p}.{k}", f"must be in (0, 90) deg (got {x})")
+        x = _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", f.number(f"{p}.{k}", t[k]))
         limits[k] = math.radians(x)
     pair = {}
     for k in ("spring_stiffness_Nm_per_rad", "spring_damping_Nms_per_rad"):
@@ -302,22 +302,21 @@ def _rig(f: TomlFile, t: dict[str, Any], actuator: Actuator) -> RigParams:
         if not isinstance(v, list) or len(v) != 2:
             raise f.error(f"{p}.{k}", f"must be [roll, pitch], 2 numbers (got {describe(v)})")
         pair[k] = tuple(
-            f.nonnegative(f"{p}.{k}[{i}]", f.number(f"{p}.{k}[{i}]", x)) for i, x in enumerate(v)
+            _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}[{i}]", f.number(f"{p}.{k}[{i}]", x))
+            for i, x in enumerate(v)
         )
     friction = f.vec3(f"{p}.friction_Nms_per_rad", t["friction_Nms_per_rad"])
     for i, x in enumerate(friction):
-        f.nonnegative(f"{p}.friction_Nms_per_rad[{i}]", x)
+        _checked(f, AIRFRAME_BY_KEY, f"{p}.friction_Nms_per_rad[{i}]", x)
     ints = {}
     for k in ("encoder_counts_per_rev", "glitch_size_counts"):
-        v = t[k]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise f.error(f"{p}.{k}", f"must be an integer >= 1 (got {describe(v)})")
+        v, spec = t[k], AIRFRAME_BY_KEY[f"{p}.{k}"]
+        if isinstance(v, bool) or not isinstance(v, int) or check_value(spec, v) is not None:
+            raise f.error(f"{p}.{k}", f"must be an integer {spec.rule.text} (got {describe(v)})")
         ints[k] = v
-    rate = f.positive(
-        f"{p}.measurement_rate_hz", f.number(f"{p}.measurement_rate_hz", t["measurement_rate_hz"])
-    )
-    glitches = f.nonnegative(
-        f"{p}.glitch_rate_per_s", f.number(f"{p}.glitch_rate_per_s", t["glitch_rate_per_s"])
+    rate, glitches = (
+        _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", f.number(f"{p}.{k}", t[k]))
+        for k in ("measurement_rate_hz", "glitch_rate_per_s")
     )
     if glitches > rate:
         raise f.error(
@@ -348,8 +347,12 @@ def load_gains(path: str | Path) -> Gains:
     f.keys(data, "", _GAINS_KEYS)
 
     name = f.string("name", data["name"])
-    att_hz = _checked(f, "attitude_rate_hz", f.number("attitude_rate_hz", data["attitude_rate_hz"]))
-    pos_hz = _checked(f, "position_rate_hz", f.number("position_rate_hz", data["position_rate_hz"]))
+    att_hz = _checked(
+        f, GAINS_BY_KEY, "attitude_rate_hz", f.number("attitude_rate_hz", data["attitude_rate_hz"])
+    )
+    pos_hz = _checked(
+        f, GAINS_BY_KEY, "position_rate_hz", f.number("position_rate_hz", data["position_rate_hz"])
+    )
     reason = rates_file_reason(att_hz, pos_hz)
     if reason is not None:
         raise f.error("position_rate_hz", reason)
@@ -371,9 +374,10 @@ def load_gains(path: str | Path) -> Gains:
     )
 
 
-def _checked(f: TomlFile, key: str, x: float) -> float:
-    """x, if the schema accepts it as the value of the gain at file key ``key``."""
-    reason = check_value(GAINS_BY_KEY[key], x)
+def _checked(f: TomlFile, by_key: dict[str, ParamSpec], key: str, x: float) -> float:
+    """x, if the schema accepts it as the value at file key ``key`` (``by_key``: the
+    schema's entries of that kind of file, GAINS_BY_KEY or AIRFRAME_BY_KEY)."""
+    reason = check_value(by_key[key], x)
     if reason is not None:
         raise f.error(key, reason)
     return x
@@ -390,10 +394,10 @@ def _law(
     for n, key in keys.items():
         if n in vectors:
             for i, x in enumerate(vectors[n]):
-                _checked(f, f"{key}[{i}]", x)
+                _checked(f, GAINS_BY_KEY, f"{key}[{i}]", x)
             out[n] = vectors[n]
         else:
-            out[n] = _checked(f, key, f.number(key, t[n]))
+            out[n] = _checked(f, GAINS_BY_KEY, key, f.number(key, t[n]))
     return out
 
 

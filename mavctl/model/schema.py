@@ -1,14 +1,17 @@
-"""The parameter schema: one table of every value a user sets in a gains or service file or
-over MAVLink, and the one check of its value.
+"""The parameter schema: one table of every value a user sets (in an airframe, gains or
+service file, or over MAVLink), and the one check of its value.
 
-Each :class:`ParamSpec` has the MAVLink name, the key in its file, type, unit, description,
-the rule (for a gain the paper's condition, for a service setting our range), the cap (a
-gain's largest magnitude) and PX4's name where PX4 has the same parameter. The gains file
-loader and the service file loader (:mod:`mavctl.model.loader`), PARAM_SET validation
-(:mod:`mavctl.autopilot.param_protocol`), the TOML writer (:mod:`mavctl.model.writer`) and
-the README's parameter table (``python -m mavctl.model.schema`` prints it) all read this
-table, and :func:`check_value` and :func:`rates_fault` are the only places where a value is
-judged, for files and PARAM_SET alike.
+Each :class:`ParamSpec` has the MAVLink name (where it is one), the key in its file, type,
+unit, description, the rule (for a gain the paper's condition, else our range), the cap (a
+gain's largest magnitude) and PX4's name where PX4 has the same parameter. The file loaders
+(:mod:`mavctl.model.loader`), PARAM_SET validation (:mod:`mavctl.autopilot.param_protocol`),
+the TOML writer (:mod:`mavctl.model.writer`) and the README's parameter table
+(``python -m mavctl.model.schema`` prints it) all read this table, and :func:`check_value`
+and :func:`rates_fault` are the only places where a value is judged, for files and
+PARAM_SET alike. Gains live in a gains file (params/gains/*.toml; the key is
+``ParamSpec.where``, e.g. ``attitude.L1[0]``), service settings in a service file (default
+``params/service.toml``; its keys are the parameter names), MAV_SYS_ID in the parameter
+server (the service's --sysid), the airframe keys in an airframe file.
 
 Names (at most 16 ASCII characters, the MAVLink ``param_id`` limit)
     Gains ``<LAW>_<SYMBOL>_<AXIS>``: LAW is ATT (attitude law (28), (32)) or POS (position
@@ -29,22 +32,8 @@ Conditions and caps
     passes 1.8e308), so every gain also has a cap on its magnitude: the exponents Gamma_1,
     Gamma_3 at 5, the loop rates at 10 kHz, every other gain at 1e6.
     Loop rates: LOOP_POS_HZ <= LOOP_ATT_HZ and LOOP_ATT_HZ / LOOP_POS_HZ an integer
-    (:func:`rates_fault`). Over MAVLink a rate change that breaks this is refused, so going
-    from 1000/200 to 300/100 Hz means setting LOOP_POS_HZ first (1000/100, then 300/100; the
-    other order passes through 300/200 and is refused). Both are flagged ``restart``.
-
-Enum values are PX4's: COM_OBL_ACT 0 land, 1 hold, 2 return (PX4 also has -1 disabled,
-3 terminate, 4 lockdown: not offered); NAV_DLL_ACT 0 disabled, 1 hold, 2 return, 3 land
-(PX4's 5 terminate, 6 lockdown not offered); GF_ACTION 0 none, 1 warning, 2 hold, 3 return,
-5 land (PX4's 4 terminate not offered). Defaults differ from PX4 where a small simulated or
-lab vehicle needs it (speeds, altitudes, radius, fence on) and COM_OBL_ACT defaults to RTL
-(PX4: land): home, the local origin, is always known here, and every failsafe of this service
-defaults to a return so one rule covers them all.
-
-Where values live: gains in a gains file (params/gains/*.toml; the key is ``ParamSpec.where``,
-e.g. ``attitude.L1[0]``); service settings in a service file (``params/service.toml`` is the
-default; its keys are the parameter names); MAV_SYS_ID in the parameter server (the
-service's --sysid).
+    (:func:`rates_fault`); both are flagged ``restart``. Enum values and the service
+    defaults are PX4's, with the exceptions :mod:`mavctl.model.settings` lists.
 """
 
 from __future__ import annotations
@@ -67,6 +56,8 @@ from mavctl.model.settings import (
 from mavctl.model.tomlfile import describe
 
 __all__ = [
+    "AIRFRAME_BY_KEY",
+    "AIRFRAME_SPECS",
     "GAIN_SPECS",
     "GAINS_BY_KEY",
     "PARAMS",
@@ -96,6 +87,7 @@ RATE_RATIO_TOL = 1e-9  # attitude/position rate ratio: an integer within this
 CAP_EXPONENT = 5.0  # Gamma_1, Gamma_3
 CAP_RATE_HZ = 1e4  # the loop rates
 CAP_GAIN = 1e6  # every other gain
+RATES_CONDITION = "LOOP_POS_HZ <= LOOP_ATT_HZ, LOOP_ATT_HZ / LOOP_POS_HZ an integer"
 
 
 # --------------------------------------------------------------------------- types
@@ -130,9 +122,12 @@ class Rule:
             return False
         return self.hi is None or (x < self.hi if self.hi_open else x <= self.hi)
 
-    def check(self, x: Value) -> str | None:
-        """None if x obeys the rule, else the reason ("must be ... (got x)")."""
-        return None if self.ok(x) else f"must be {self.text} (got {x!r})"
+    def check(self, x: Value, unit: str = "") -> str | None:
+        """None if x obeys the rule, else the reason ("must be ... (got x)"; with ``unit``
+        "must be in (0, 90) deg (got 90.0)")."""
+        if self.ok(x):
+            return None
+        return f"must be {self.text}{' ' + unit if unit else ''} (got {x!r})"
 
 
 def _gt(lo: float) -> Rule:
@@ -147,20 +142,24 @@ def _in(lo: float, hi: float) -> Rule:
 class ParamSpec:
     """One parameter.
 
-    name: the MAVLink param_id (<= 16 chars). unit: SI unit, "-" dimensionless, "enum".
+    name: the MAVLink param_id (<= 16 chars), "" for an airframe key (not a MAVLink
+        parameter). unit: SI unit, "-" dimensionless, "enum".
     type: float (MAV_PARAM_TYPE_REAL32) or int (MAV_PARAM_TYPE_INT32).
     default: the built-in default; None for the gains (their default is the gains file).
     rule: what a value must obey: for a gain the paper's condition, else our range
         (cross-parameter rule: the loop rates, :func:`rates_fault`).
-    store: "gains", "service" or "system" (read-only, owned by the parameter server).
+    store: "gains", "service", "system" (read-only, owned by the parameter server) or
+        "airframe" (a file key only: the airframe is fixed while the service runs).
     where: the key in the file it lives in ("attitude.L1[0]" in a gains file, the name itself
         in a service file) or, for "system", what sets it.
-    field: the attribute: "attitude.L1[0]" of Gains, "cruise_speed_m_s" of ServiceSettings.
+    field: the attribute: "attitude.L1[0]" of Gains, "cruise_speed_m_s" of ServiceSettings;
+        the file key for an airframe entry.
     restart: the running loop must be rebuilt to apply it (the loop rates).
     enum: the IntEnum of an enum parameter (its members are the choices).
     cap: the largest magnitude (gains only; None: the rule bounds it).
     paper: the equations the rule comes from ("" if the rule is ours, not the paper's).
     px4: PX4's name of the same parameter (same meaning, same encoding), or None.
+    cross: a rule that involves other keys, checked by the loader (or :func:`rates_fault`).
     """
 
     name: str
@@ -177,6 +176,7 @@ class ParamSpec:
     cap: float | None = None
     paper: str = ""
     px4: str | None = None
+    cross: str = ""
 
     @property
     def read_only(self) -> bool:
@@ -261,7 +261,7 @@ def _gain_specs() -> list[ParamSpec]:
         ("LOOP_POS_HZ", "position_rate_hz", "position loop rate"),
     ):
         spec = _gain(name, attr, "Hz", text, _gt(0.0), "", CAP_RATE_HZ)
-        specs.append(replace(spec, restart=True))
+        specs.append(replace(spec, restart=True, cross=RATES_CONDITION))
     return specs
 
 
@@ -325,22 +325,67 @@ def _service_specs() -> list[ParamSpec]:
 
 
 _SYSTEM_SPECS = (
-    ParamSpec(
-        "MAV_SYS_ID",
-        "-",
-        "MAVLink system id (read-only: the service's --sysid)",
-        int,
-        1,
-        _in(1, 255),
-        "system",
-        "--sysid",
-        "sysid",
-        px4="MAV_SYS_ID",
-    ),
-)
+    ParamSpec("MAV_SYS_ID", "-", "MAVLink system id (read-only: the service's --sysid)", int, 1,
+              _in(1, 255), "system", "--sysid", "sysid", px4="MAV_SYS_ID"),
+)  # fmt: skip
 
 PARAMS: tuple[ParamSpec, ...] = tuple(_gain_specs() + _service_specs()) + _SYSTEM_SPECS
 """Every parameter, in param_index order."""
+
+
+def _airframe(key: str, unit: str, text: str, rule: Rule, kind: type = float, cross: str = ""):
+    return ParamSpec("", unit, text, kind, None, rule, "airframe", key, key, cross=cross)
+
+
+def _airframe_vector(key: str, n: int, unit: str, text: str, rule: Rule) -> list[ParamSpec]:
+    return [_airframe(f"{key}[{i}]", unit, text, rule) for i in range(n)]
+
+
+_GE0 = Rule(lo=0.0)
+AIRFRAME_SPECS: tuple[ParamSpec, ...] = tuple(
+    [_airframe("mass_kg", "kg", "m, vehicle mass", _gt(0.0))]
+    + _airframe_vector("inertia_kg_m2", 3, "kg m^2", "diag(J_B), J_B = Ja + nr Jr", _gt(0.0))
+    + [
+        _airframe("gravity_m_s2", "m/s^2", "g", _gt(0.0)),
+        _airframe("actuator.kf", "N/(rad/s)^2 or N/V", "thrust f = kf w^2 or kf V", _gt(0.0)),
+        _airframe("actuator.ktau", "N m/(rad/s)^2 or N m/V", "rotor drag torque", _gt(0.0)),
+        _airframe("actuator.kw", "-", "motor DC gain (13)", _gt(0.0)),
+        _airframe("actuator.Tw_s", "s", "motor time constant (13)", _gt(0.0)),
+        _airframe("actuator.Jr_kg_m2", "kg m^2", "rotor inertia", _GE0),
+        _airframe("actuator.f_min_N", "N", "least rotor thrust (11)", _GE0),
+        _airframe("actuator.f_max_N", "N", "largest rotor thrust (11)", _gt(0.0),
+                  cross="> f_min_N"),
+        _airframe("actuator.df_max_N_per_s", "N/s", "thrust rate bound (12)", _gt(0.0)),
+        _airframe("actuator.u_max", "rad/s or V", "largest motor command", _gt(0.0),
+                  cross="thrust at u_max kw reaches f_max_N within 1 %"),
+        _airframe("sensors.rate_filter_cutoff_hz", "Hz", "rate estimator low-pass cut-off",
+                  _gt(0.0)),
+        _airframe("sensors.rate_filter_damping", "-", "its damping ratio", _gt(0.0)),
+        _airframe("rig.roll_limit_deg", "deg", "rig: mechanical roll stop",
+                  Rule(0.0, 90.0, True, True)),
+        _airframe("rig.pitch_limit_deg", "deg", "rig: mechanical pitch stop",
+                  Rule(0.0, 90.0, True, True)),
+    ]
+    + _airframe_vector("rig.spring_stiffness_Nm_per_rad", 2, "N m/rad",
+                       "rig: restoring spring [roll, pitch]", _GE0)
+    + _airframe_vector("rig.spring_damping_Nms_per_rad", 2, "N m s/rad",
+                       "rig: spring damping [roll, pitch]", _GE0)
+    + _airframe_vector("rig.friction_Nms_per_rad", 3, "N m s/rad",
+                       "rig: viscous pivot friction", _GE0)
+    + [
+        _airframe("rig.encoder_counts_per_rev", "counts/rev", "rig: encoder resolution",
+                  Rule(lo=1), int),
+        _airframe("rig.glitch_rate_per_s", "1/s", "rig: encoder glitches per channel", _GE0,
+                  cross="<= measurement_rate_hz"),
+        _airframe("rig.glitch_size_counts", "counts", "rig: largest glitch", Rule(lo=1), int),
+        _airframe("rig.measurement_rate_hz", "Hz", "rig: encoder sample rate", _gt(0.0)),
+    ]
+)  # fmt: skip
+"""The airframe file's numeric keys (no MAVLink parameters), in file order. The rotor list,
+the strings (``model``, ``spin``, ``rate_source``) and the rank of Gamma (18) are the
+loader's (:func:`mavctl.model.loader.load_airframe`)."""
+
+AIRFRAME_BY_KEY: dict[str, ParamSpec] = {s.where: s for s in AIRFRAME_SPECS}
 
 _INDEX: dict[str, int] = {spec.name: i for i, spec in enumerate(PARAMS)}
 GAIN_SPECS = tuple(s for s in PARAMS if s.store == "gains")
@@ -373,9 +418,10 @@ def check_value(spec: ParamSpec, x: Any) -> str | None:
     if spec.type is int:
         if x != int(x):
             return f"must be an integer (got {x!r})"
-    elif abs(x) > FLOAT32_MAX:
+    elif spec.name and abs(x) > FLOAT32_MAX:  # a MAVLink parameter travels as a float32
         return f"must fit a float32 (got {x!r})"
-    reason = spec.rule.check(int(x) if spec.type is int else x)
+    unit = "deg" if spec.unit == "deg" else ""  # an angle's rule is read in degrees
+    reason = spec.rule.check(int(x) if spec.type is int else x, unit)
     if reason is None and spec.cap is not None and abs(x) > spec.cap:
         return f"must be <= {spec.cap:g} (got {x!r})"
     return reason
@@ -473,32 +519,33 @@ def service_from(values: dict[str, Value]) -> ServiceSettings:
 # --------------------------------------------------------------------------- the README table
 
 
-RATES_CONDITION = "LOOP_POS_HZ <= LOOP_ATT_HZ, LOOP_ATT_HZ / LOOP_POS_HZ an integer"
-
-
 def _num(x: float) -> str:
     return f"{x:g}".replace("e+0", "e")  # 1e+06 -> 1e6
 
 
 def range_text(spec: ParamSpec) -> str:
-    """The accepted values: the rule cut by the cap ("(1, 5]", "[0.1, 20]", "0, 1, 2")."""
+    """The accepted values: the rule cut by the cap ("(1, 5]", "[0.1, 20]", "0, 1, 2", "> 0")."""
     r = spec.rule
     if r.choices:
         return ", ".join(str(c) for c in r.choices)
     hi, hi_open = r.hi, r.hi_open
     if spec.cap is not None and (hi is None or spec.cap < hi):
         hi, hi_open = spec.cap, False
+    if hi is None or r.lo is None:
+        return r.text
     left = "(" if r.lo_open else "["
     right = ")" if hi_open else "]"
     return f"{left}{_num(r.lo)}, {_num(hi)}{right}"
 
 
+_FILES = {"gains": "gains", "service": "service", "system": "", "airframe": "airframe"}
+
+
 def _row(spec: ParamSpec, name: str, key: str, description: str) -> str:
-    condition = f"{spec.rule.text} {spec.paper}" if spec.paper else ""
-    if spec.restart:
-        condition = RATES_CONDITION
+    condition = f"{spec.rule.text} {spec.paper}" if spec.paper else spec.cross
     cells = (
-        f"`{name}`",
+        f"`{name}`" if name else "",
+        _FILES[spec.store],
         f"`{key}`" if spec.store != "system" else spec.where,
         spec.unit,
         range_text(spec),
@@ -510,31 +557,35 @@ def _row(spec: ParamSpec, name: str, key: str, description: str) -> str:
 
 
 def entry(spec: ParamSpec) -> tuple[str, str, str]:
-    """(name, file key, description) of the table entry of ``spec``: the three axes of a gain
-    vector are one entry (``ATT_L1_{X,Y,Z}``, ``attitude.L1``, the description with the axes
-    listed)."""
+    """(name, file key, description) of the table entry of ``spec``: the entries of a vector
+    are one (``ATT_L1_{X,Y,Z}``, ``attitude.L1``, the description with the axes listed;
+    ``inertia_kg_m2``)."""
     section, attr, idx = _attr_path(spec.where)
     if idx is None:
         return spec.name, spec.where, spec.description
+    key = f"{section}.{attr}" if section else attr
+    if spec.store == "airframe":
+        return "", key, spec.description
     axes = _ATT_AXES if section == "attitude" else _POS_AXES
     text = spec.description.rsplit(", ", 1)[0]
-    return spec.name[:-1] + "{X,Y,Z}", f"{section}.{attr}", f"{text}; {', '.join(axes.values())}"
+    return spec.name[:-1] + "{X,Y,Z}", key, f"{text}; {', '.join(axes.values())}"
 
 
 def entries() -> list[tuple[ParamSpec, str, str, str]]:
-    """Every table entry in param_index order: (first spec, name, file key, description)."""
-    out: dict[str, tuple[ParamSpec, str, str, str]] = {}
-    for spec in PARAMS:
+    """Every table entry: the MAVLink parameters in param_index order, then the airframe
+    keys in file order, each (first spec, name, file key, description)."""
+    out: dict[tuple[str, str], tuple[ParamSpec, str, str, str]] = {}
+    for spec in PARAMS + AIRFRAME_SPECS:
         name, key, text = entry(spec)
-        out.setdefault(name, (spec, name, key, text))
+        out.setdefault((spec.store, key), (spec, name, key, text))
     return list(out.values())
 
 
 def markdown_table() -> str:
     """The README's parameter table: one row per entry (:func:`entries`)."""
     lines = [
-        "| name | file key | unit | range | condition | PX4 | description |",
-        "|---|---|---|---|---|---|---|",
+        "| MAVLink name | file | key | unit | range | condition | PX4 | description |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     lines += [_row(spec, name, key, text) for spec, name, key, text in entries()]
     return "\n".join(lines) + "\n"

@@ -5,6 +5,14 @@ Each field is one MAVLink parameter under PX4's name and in PX4's encoding (the 
 :mod:`mavctl.model.schema`, has the table: unit, range, description); the enums carry PX4's
 integer values. Read from a service file by :func:`mavctl.model.loader.load_service_settings`,
 written by :func:`mavctl.model.writer.save_service_settings`.
+
+Enum values are PX4's: COM_OBL_ACT 0 land, 1 hold, 2 return (PX4 also has -1 disabled,
+3 terminate, 4 lockdown: not offered); NAV_DLL_ACT 0 disabled, 1 hold, 2 return, 3 land
+(PX4's 5 terminate, 6 lockdown not offered); GF_ACTION 0 none, 1 warning, 2 hold, 3 return,
+5 land (PX4's 4 terminate not offered). Defaults differ from PX4 where a small simulated or
+lab vehicle needs it (speeds, altitudes, radius, fence on) and COM_OBL_ACT defaults to RTL
+(PX4: land): home, the local origin, is always known here, and every failsafe of this service
+defaults to a return so one rule covers them all.
 """
 
 from __future__ import annotations

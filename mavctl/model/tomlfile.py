@@ -5,8 +5,8 @@
 missing keys (with a "did you mean" hint for a typo), checks the TOML types (a bool is never
 a number, every number is finite) and builds :class:`ParamsError` messages of the one form
 ``"path: key: rule"``. Keys are dotted, with 0-based list indices: ``actuator.f_max_N``,
-``rotors[3].spin``, ``attitude.G2[1]``. The value rules themselves (the paper's conditions
-and the caps) are :mod:`mavctl.model.schema`'s.
+``rotors[3].spin``, ``attitude.G2[1]``. The value rules themselves (the paper's conditions,
+the caps, the airframe's ranges) are :mod:`mavctl.model.schema`'s.
 """
 
 from __future__ import annotations
@@ -132,22 +132,3 @@ class TomlFile:
             raise self.error(key, f"must be a list of exactly 3 numbers (got {describe(value)})")
         x, y, z = (self.number(f"{key}[{i}]", v) for i, v in enumerate(value))
         return (x, y, z)
-
-    # -- rules (the airframe's; the gains and service rules are the schema's)
-
-    def positive(self, key: str, x: float) -> float:
-        if not x > 0.0:
-            raise self.error(key, f"must be > 0 (got {x})")
-        return x
-
-    def nonnegative(self, key: str, x: float) -> float:
-        if not x >= 0.0:
-            raise self.error(key, f"must be >= 0 (got {x})")
-        return x
-
-    def vec3_rule(self, key: str, v: Vec3, lo: float) -> Vec3:
-        """Each component > lo."""
-        for i, x in enumerate(v):
-            if not x > lo:
-                raise self.error(f"{key}[{i}]", f"must be > {lo:g} (got {x})")
-        return v
