@@ -1,1 +1,2 @@
-"""The user-settable model: airframe and gains files, the parameter schema, the loader."""
+"""The user-settable model: the parameter schema (schema), the service settings record
+(settings), the file loaders (loader, on tomlfile's plumbing) and the TOML writer (writer)."""
