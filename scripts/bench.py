@@ -235,9 +235,10 @@ def mark(ok: bool, formal: bool) -> str:
 
 def status_mix(counts: Counter) -> str:
     short = {
-        AllocationStatus.OPTIMAL_UNBOUNDED: "unbounded",
+        AllocationStatus.INTERIOR_MIN_NORM: "interior",
         AllocationStatus.OPTIMAL_QP: "qp",
         AllocationStatus.FALLBACK: "fallback",
+        AllocationStatus.SOLVER_FAILED: "solver failed",
         AllocationStatus.INVALID_DEMAND: "invalid",
     }
     return ", ".join(f"{short[s]} {counts[s]}" for s in AllocationStatus if counts[s])

@@ -7,10 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mavctl.core import so3
 from mavctl.core.allocator1 import allocate_attitude
 from mavctl.core.allocator2 import AllocationStatus, ThrustAllocator
+from mavctl.core.controller import FlightController
 from mavctl.core.effectiveness import gamma_matrix
-from mavctl.model.loader import load_airframe
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 
 AIRFRAMES = sorted((Path(__file__).parent.parent / "params" / "airframes").glob("*.toml"))
 MULTI = {p.stem: load_airframe(p) for p in AIRFRAMES}
@@ -107,7 +110,7 @@ def test_ca2_random_feasible_problems_are_solved_optimally(name):
         res = alloc.allocate(float(tau[0]), tuple(tau[1:]))
         f = np.array(res.f)
         statuses.add(res.status)
-        assert res.status in (AllocationStatus.OPTIMAL_UNBOUNDED, AllocationStatus.OPTIMAL_QP)
+        assert res.status in (AllocationStatus.INTERIOR_MIN_NORM, AllocationStatus.OPTIMAL_QP)
         assert np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12)
         np.testing.assert_allclose(G @ f, tau, atol=1e-6)
         np.testing.assert_allclose(res.achieved, G @ f, atol=1e-12)
@@ -128,7 +131,7 @@ def test_ca2_min_norm_solution_at_hover(name):
     W = af.mass_kg * af.gravity_m_s2
     alloc.reset((W / af.nr,) * af.nr)
     res = alloc.allocate(W, (0.0, 0.0, 0.0))
-    assert res.status is AllocationStatus.OPTIMAL_UNBOUNDED
+    assert res.status is AllocationStatus.INTERIOR_MIN_NORM
     np.testing.assert_allclose(res.f, W / af.nr, rtol=1e-12)
 
 
@@ -149,24 +152,70 @@ def test_ca2_infeasible_demand_falls_back_finite_bounded_and_reported(name, dema
     f = np.array(res.f)
     assert res.status is AllocationStatus.FALLBACK
     assert np.all(np.isfinite(f)) and np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12)
+    G = gamma_matrix(af)
+    np.testing.assert_allclose(res.achieved, G @ f, atol=1e-12)  # reported = Gamma f
+    ref = lexicographic_reference(G, np.array(demand), lb, ub)
+    if ref is not None:  # roll/pitch attainable: priorities met as the LPs say
+        assert res.achieved[1:3] == pytest.approx(demand[1:3], abs=1e-6)  # [N m]
+        assert res.achieved[3] == pytest.approx(ref[3], abs=1e-5)  # [N m]
+        assert res.achieved[0] == pytest.approx(ref[0], abs=2e-3)  # [N]
+    else:  # (8, 5, 5, 1): roll/pitch out of reach; the closest attainable is given, the
+        # projection of the demand on that set (box-bounded least squares, SciPy), up to
+        # the stages' 1e-6 regularisation
+        from scipy.optimize import lsq_linear
+
+        assert demand == (8.0, 5.0, 5.0, 1.0)
+        ls = lsq_linear(G[1:3], np.array(demand[1:3]), bounds=(lb, ub), tol=1e-12)
+        assert res.achieved[1:3] == pytest.approx(tuple(G[1:3] @ ls.x), abs=1e-5)  # [N m]
 
 
-def test_ca2_fallback_keeps_roll_pitch_before_yaw_before_thrust():
-    af = MULTI["hexa_x"]
-    alloc = ThrustAllocator(af, 1.0)  # wide rate bound: only the range (64) binds
+def lexicographic_reference(G, tau, lb, ub, order=((1, 2), (3,), (0,))):
+    """The fallback's wrench by SciPy's HiGHS LPs, independent of CA2's code: the first
+    rows at the demand (None if that is not attainable in the box), then each later row
+    clipped to the interval [min, max] of Gamma_j f attainable with the earlier rows fixed."""
+    from scipy.optimize import linprog
+
+    bounds = list(zip(lb, ub, strict=True))
+    first = list(order[0])
+    fixed = dict(zip(first, np.asarray(tau)[first], strict=True))
+    lp = linprog(np.zeros(G.shape[1]), A_eq=G[first], b_eq=tau[first], bounds=bounds)
+    if lp.status != 0:
+        return None
+    for (j,) in order[1:]:
+        rows = list(fixed)
+        A, b = G[rows], np.array([fixed[r] for r in rows])
+        lo = linprog(G[j], A_eq=A, b_eq=b, bounds=bounds).fun
+        hi = -linprog(-G[j], A_eq=A, b_eq=b, bounds=bounds).fun
+        fixed[j] = min(max(tau[j], lo), hi)
+    return np.array([fixed[r] for r in range(4)])
+
+
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x", "octo_x", "x8"])
+def test_ca2_fallback_keeps_roll_pitch_before_yaw_before_thrust(name):
+    """Only the range (64) binds (rate bound wide): with a thrust beyond reach the torques
+    are met exactly and the thrust is the largest attainable with them; with a yaw beyond
+    reach roll/pitch are met, the yaw is the largest attainable at that roll/pitch and the
+    thrust then the closest to the demand (values from independent LPs)."""
+    af = MULTI[name]
+    alloc = ThrustAllocator(af, 1.0)
     act = af.actuator
-    # thrust beyond reach with a small roll/pitch torque: the torque must be met exactly
-    res = alloc.allocate(af.nr * act.f_max_N * 1.2, (0.1, -0.05, 0.0))
-    assert res.status is AllocationStatus.FALLBACK
-    assert res.achieved[1] == pytest.approx(0.1, abs=1e-4)
-    assert res.achieved[2] == pytest.approx(-0.05, abs=1e-4)
-    assert res.achieved[0] < af.nr * act.f_max_N + 1e-9
-    # yaw beyond reach with roll: roll kept exactly, yaw as large as possible in its sign
-    alloc.reset()
-    res = alloc.allocate(6.9, (0.2, 0.0, 5.0))
-    assert res.status is AllocationStatus.FALLBACK
-    assert res.achieved[1] == pytest.approx(0.2, abs=1e-4)
-    assert res.achieved[3] > 0.05
+    G = gamma_matrix(af)
+    lb, ub = np.full(af.nr, act.f_min_N), np.full(af.nr, act.f_max_N)
+    hover = af.mass_kg * af.gravity_m_s2
+    for tau in ([af.nr * act.f_max_N * 1.2, 0.1, -0.05, 0.0], [hover, 0.2, 0.0, 5.0]):
+        tau = np.array(tau)
+        alloc.reset()
+        res = alloc.allocate(tau[0], tuple(tau[1:]))
+        assert res.status is AllocationStatus.FALLBACK
+        np.testing.assert_allclose(res.achieved, G @ np.array(res.f), atol=1e-12)
+        ref = lexicographic_reference(G, tau, lb, ub)
+        assert res.achieved[1:3] == pytest.approx(tuple(tau[1:3]), abs=1e-6)  # 1st: [N m]
+        assert res.achieved[3] == pytest.approx(ref[3], abs=1e-5)  # 2nd: yaw [N m]
+        assert res.achieved[0] == pytest.approx(ref[0], abs=2e-3)  # 3rd: thrust [N]
+        # and the demand really was out of reach in the row that gave way
+        assert max(abs(ref - tau)) > 0.1
+    # the second demand: yaw is what gave way (well short of 5 N m), thrust then met
+    assert 0.05 < res.achieved[3] < 4.0
 
 
 def test_ca2_nan_demand_holds_previous_thrusts():
@@ -278,7 +327,7 @@ def test_closed_form_fallback_is_the_lexicographic_optimum_of_the_piqp_stages(na
         stages.reset(tuple(f_prev))
         stages._lb[:], stages._ub[:] = lb, ub
         f_star = np.clip(np.linalg.pinv(stages.Gamma) @ tau, lb, ub)
-        fb = np.array(stages._fallback_stages(tau, f_star))
+        fb = np.array(stages._fallback_stages(tau, f_star)[0])
         achieved_b = stages.Gamma @ fb
         used += 1
         f = np.array(a.f)
@@ -295,3 +344,128 @@ def test_closed_form_fallback_is_the_lexicographic_optimum_of_the_piqp_stages(na
             f_ref = independent_qp(stages.Gamma, np.array(a.achieved), lb, ub, fb)
             assert f @ f <= f_ref @ f_ref + 1e-6
     assert used >= 50
+
+
+# ---------------------------------------------------------------- CA2 solver failure
+def _in_box(f, lb, ub) -> bool:
+    f = np.asarray(f)
+    return bool(np.all(np.isfinite(f)) and np.all(f >= lb - 1e-12) and np.all(f <= ub + 1e-12))
+
+
+@pytest.mark.parametrize("name", ["hexa_x", "octo_x", "x8"])
+def test_ca2_feasible_qp_whose_solve_fails_is_solver_failed(name):
+    """A feasible QP with active bounds (OPTIMAL_QP with PIQP's defaults) whose PIQP solve
+    stops at an iteration cap of 1: SOLVER_FAILED, never OPTIMAL_QP or FALLBACK, with
+    finite thrusts inside the box and the achieved wrench Gamma f reported."""
+    af = MULTI[name]
+    act = af.actuator
+    G = gamma_matrix(af)
+    normal, capped = ThrustAllocator(af, 0.001), ThrustAllocator(af, 0.001, max_iter=1)
+    rng = np.random.default_rng(7)
+    seen = 0
+    for _ in range(200):
+        f_prev = rng.uniform(act.f_min_N, act.f_max_N, af.nr)
+        lb, ub = box_of(normal, f_prev)
+        tau = G @ rng.uniform(lb, ub)
+        normal.reset(tuple(f_prev))
+        if normal.allocate(tau[0], tuple(tau[1:])).status is not AllocationStatus.OPTIMAL_QP:
+            continue
+        seen += 1
+        capped.reset(tuple(f_prev))
+        res = capped.allocate(tau[0], tuple(tau[1:]))
+        assert res.status is AllocationStatus.SOLVER_FAILED
+        assert _in_box(res.f, lb, ub)
+        np.testing.assert_allclose(res.achieved, G @ np.array(res.f), atol=1e-12)
+        # documented answer: the stages' chain stops at stage 1, leaving f* clipped
+        f_star = np.clip(np.linalg.pinv(G) @ tau, lb, ub)
+        np.testing.assert_allclose(res.f, f_star, atol=1e-12)
+    assert seen >= 20
+
+
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x"])
+def test_ca2_failed_fallback_stage_is_solver_failed(name):
+    """Roll/pitch out of reach (the PIQP stages run): a stage that does not solve makes
+    the status SOLVER_FAILED (not a silent FALLBACK), thrusts finite and in the box."""
+    af = MULTI[name]
+    capped, normal = ThrustAllocator(af, 0.001, max_iter=1), ThrustAllocator(af, 0.001)
+    W = af.mass_kg * af.gravity_m_s2
+    for alloc in (normal, capped):
+        alloc.reset((W / af.nr,) * af.nr)
+    lb, ub = box_of(capped, capped.f_prev)
+    assert normal.allocate(8.0, (5.0, 5.0, 1.0)).status is AllocationStatus.FALLBACK
+    res = capped.allocate(8.0, (5.0, 5.0, 1.0))
+    assert res.status is AllocationStatus.SOLVER_FAILED
+    assert _in_box(res.f, lb, ub)
+    # the next step starts from these thrusts (the rate bound is kept across a failure)
+    assert capped.f_prev == res.f
+
+
+def test_ca2_max_iter_must_be_positive():
+    with pytest.raises(ValueError, match="max_iter"):
+        ThrustAllocator(MULTI["hexa_x"], 0.001, max_iter=0)
+
+
+# ---------------------------------------------------------------- CA2 reset with failures
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x"])
+def test_reset_keeps_healthy_rotors_below_fmin_during_a_failure(name):
+    """With rotor 0 failed at 0 N the healthy rotors may be commanded down to
+    failure_f_min_N = 0 < fmin; reset(f_prev) with the current commands must not lift
+    them back to fmin (that would move the rate box (65) of the next step)."""
+    af = MULTI[name]
+    period = 0.0005  # dfmax below fmin, so a lifted f^- would change the next box
+    alloc, twin = ThrustAllocator(af, period), ThrustAllocator(af, period)
+    W = af.mass_kg * af.gravity_m_s2
+    for a in (alloc, twin):
+        a.reset((W / af.nr,) * af.nr)
+        a.set_rotor_failed(0, 0.0)
+        for _ in range(400):
+            a.allocate(W, (0.0, 0.0, 0.0))
+    f = alloc.f_prev
+    assert min(f[1:]) < af.actuator.f_min_N - 0.05  # a healthy rotor went below fmin
+    alloc.reset(f)
+    assert alloc.f_prev == f
+    assert alloc.allocate(W, (0.01, 0.0, 0.0)) == twin.allocate(W, (0.01, 0.0, 0.0))
+    # the failed rotor's f^- is its declared thrust, whatever is passed
+    alloc.reset((1.0,) * af.nr)
+    assert alloc.f_prev[0] == 0.0 and alloc.f_prev[1:] == (1.0,) * (af.nr - 1)
+
+
+# ---------------------------------------------------------------- headings
+@pytest.mark.parametrize("seed", range(10))
+def test_heading_of_is_ca1s_euler_123_psi(seed):
+    """heading_of(q) is the psi of (58): for q built from (phi, theta, psi) it returns psi,
+    and CA1 with that psi and q's own thrust direction gives back q's attitude matrix."""
+    rng = np.random.default_rng(seed)
+    phi, theta = rng.uniform(-0.6, 0.6, 2)
+    psi = rng.uniform(-math.pi, math.pi)
+    q = so3.quat_from_euler123(phi, theta, psi)
+    assert so3.heading_of(q) == pytest.approx(psi, abs=1e-12)
+    D = np.array(so3.attitude_matrix(q))
+    np.testing.assert_allclose(
+        allocate_attitude(tuple(D[2]), so3.heading_of(q)).Dbar, D, atol=1e-12
+    )
+
+
+def test_heading_of_differs_from_zyx_yaw_when_tilted():
+    q = so3.quat_from_euler123(0.5, -0.4, 1.0)
+    assert abs(so3.euler_zyx_from_quat(q)[2] - so3.heading_of(q)) > 0.05  # [rad]
+    level = so3.quat_from_euler123(0.0, 0.0, 1.0)
+    assert so3.euler_zyx_from_quat(level)[2] == pytest.approx(so3.heading_of(level), abs=1e-15)
+    # and the ZYX pair round-trips
+    angles = (0.3, -0.2, 2.5)
+    assert so3.euler_zyx_from_quat(so3.quat_from_euler_zyx(*angles)) == pytest.approx(angles)
+
+
+def test_degraded_quad_heading_is_the_vehicles_123_psi():
+    """Quad with a failed rotor (yaw lost): CA1's heading command follows the vehicle's
+    own Euler 1-2-3 psi (not its ZYX yaw), so the attitude command keeps its heading."""
+    af = MULTI["quad_x"]
+    gains = load_gains(resolve_params_path("flight", "gains"))
+    ctl = FlightController(af, gains)
+    ctl.declare_rotor_failure(0, 0.0)
+    assert not ctl.flight_can_continue
+    q = so3.quat_from_euler123(0.5, -0.4, 1.0)
+    state = VehicleState(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), q, (0.0, 0.0, 0.0))
+    out = ctl.step(state, Setpoint(r_G=(0.0, 0.0, 1.0), psi_rad=-2.0))
+    assert out.attitude_command.psi == pytest.approx(1.0, abs=1e-12)
+    assert abs(so3.euler_zyx_from_quat(q)[2] - 1.0) > 0.05  # the two conventions differ here

@@ -13,7 +13,7 @@ How a step is solved:
    Gamma^+ = Gamma^-1 and f* is the whole feasible set: the paper's "exact inverse"). If f*
    lies inside the box it satisfies the KKT conditions of (62)-(65) with zero bound
    multipliers, so it *is* the QP's unique optimum and the solver is not called
-   (status OPTIMAL_UNBOUNDED: no bound active).
+   (status INTERIOR_MIN_NORM: the minimum-norm solution, strictly inside the box).
 2. Otherwise (nr > 4) the QP's feasibility is decided exactly on the attainable set
    {Gamma f : f in the box}, a zonotope given by its facet slabs (AttainableSet; one
    mat-vec per test). A feasible QP goes to a PIQP dense solver that was set up once in
@@ -33,8 +33,14 @@ How a step is solved:
    that keeps what the earlier ones achieved (within 1e-6), plus a tiny |f|^2 term (1e-6)
    so that each has a unique answer (_fallback_stages); the closed forms give the same
    answer up to that term (tested). The result is clipped to the box; status FALLBACK
-   with the achieved wrench reported. If a stage's solver fails numerically, the
-   previous stage's answer is kept (the clipped f* if stage 1 fails).
+   with the achieved wrench reported.
+   Solver failure: whenever a PIQP solve of the step does not report solved (iteration
+   cap, numerics) or gives non-finite thrusts, the status is SOLVER_FAILED, never
+   OPTIMAL_QP or FALLBACK. The thrusts are then the rest of the chain's: a failed QP
+   (feasible, or of the nearest attainable wrench) goes on to the fallback stages, and a
+   failed stage stops them with the previous stage's answer (the minimum-norm f* clipped
+   to the box if stage 1 fails). They are finite and inside the box, but they may not
+   meet the demand, nor its priorities; `achieved` says what they give.
 4. A non-finite demand (NaN/inf) never reaches the rotors: the previous thrusts, clipped to
    the box, are held and the status is INVALID_DEMAND.
 5. Declared rotor failures (set_rotor_failed(i, f)): rotor i's box is [f, f], the
@@ -62,9 +68,10 @@ from mavctl.core.effectiveness import gamma_matrix
 
 
 class AllocationStatus(StrEnum):
-    OPTIMAL_UNBOUNDED = "optimal_unbounded"  # min-norm solution, no bound active
+    INTERIOR_MIN_NORM = "interior_min_norm"  # min-norm Gamma^+ taubar, inside the box (step 1)
     OPTIMAL_QP = "optimal_qp"  # PIQP optimum with active bounds
     FALLBACK = "fallback"  # QP infeasible: prioritised fallback (roll/pitch > yaw > thrust)
+    SOLVER_FAILED = "solver_failed"  # a PIQP solve failed: the chain's answer, in the box
     INVALID_DEMAND = "invalid_demand"  # non-finite demand: previous thrusts held
 
 
@@ -84,10 +91,12 @@ _ATTAIN_TOL = 1e-9  # slack of the attainable-set tests [N, N m along unit norma
 _STAGE_REG = 1e-6
 
 
-def _dense_solver() -> piqp.DenseSolver:
+def _dense_solver(max_iter: int | None) -> piqp.DenseSolver:
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
     solver.settings.compute_timings = False
+    if max_iter is not None:
+        solver.settings.max_iter = max_iter
     # P, A and G never change after setup (only b, c, h and the box do), so the Ruiz
     # scaling computed at setup stays valid: reusing it saves about 8 us per solve and
     # changes the solution by < 1e-9 N (measured on the bench's bound-active demands).
@@ -157,9 +166,14 @@ class ThrustAllocator:
     """CA2 for one airframe; keeps f^- (previous commands) for the rate bound (65).
 
     period_s: allocation period [s] (the attitude loop's), which scales df_max_N_per_s.
+    max_iter: PIQP's iteration cap per solve (None: PIQP's default); a solve that reaches
+    it is a solver failure (status SOLVER_FAILED, module docstring).
     """
 
-    def __init__(self, airframe: Airframe, period_s: float) -> None:
+    def __init__(self, airframe: Airframe, period_s: float, max_iter: int | None = None) -> None:
+        if max_iter is not None and max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1 (got {max_iter})")
+        self._max_iter = max_iter
         act = airframe.actuator
         self.nr = airframe.nr
         self.f_min = act.f_min_N
@@ -172,7 +186,7 @@ class ThrustAllocator:
         self._lb = np.empty(n)
         self._ub = np.empty(n)
         # The QP (62)-(65), set up once; b and the box are updated each step.
-        self._qp = _dense_solver()
+        self._qp = _dense_solver(self._max_iter)
         self._qp_b = np.zeros(4)
         self._qp.setup(
             np.asfortranarray(2.0 * np.eye(n)),
@@ -213,14 +227,22 @@ class ThrustAllocator:
         self.reset()
 
     def reset(self, f_prev: tuple[float, ...] | None = None) -> None:
-        """Forget the previous commands; f^- defaults to fmin on every rotor (motors idle)."""
+        """Forget the previous commands; f^- [N] defaults to fmin on every rotor (motors idle).
+
+        f_prev is clipped to the range a command can have: [fmin, fmax] nominally; with
+        declared failures, [failure_f_min_N, fmax] for the healthy rotors (they may have
+        been commanded below fmin) and the declared thrust for the failed ones.
+        """
         if f_prev is None:
             f_prev = (self.f_min,) * self.nr
         if len(f_prev) != self.nr:
             raise ValueError(f"f_prev has {len(f_prev)} rotors, airframe has {self.nr}")
-        self.f_prev = tuple(min(max(float(x), self.f_min), self.f_max) for x in f_prev)
-        if self._failed:
-            self._update_failures()
+        lo, hi, failed = self.f_min, self.f_max, self._failed
+        if failed:
+            lo = self.failure_f_min_N
+        self.f_prev = tuple(
+            failed[i] if i in failed else min(max(float(x), lo), hi) for i, x in enumerate(f_prev)
+        )
 
     def allocate(self, Fbar: float, Tbar_B: tuple[float, float, float]) -> AllocationResult:
         """Thrusts [N] for the demand taubar = [Fbar [N]; Tbar_B [N m]] (63), bounds (64)-(65)."""
@@ -241,7 +263,7 @@ class ThrustAllocator:
                 inside = False
                 break
         if inside:
-            return self._finish(tuple(f_star), AllocationStatus.OPTIMAL_UNBOUNDED)
+            return self._finish(tuple(f_star), AllocationStatus.INTERIOR_MIN_NORM)
         self._lb[:] = lb
         self._ub[:] = ub
         if self.nr > 4:
@@ -250,8 +272,7 @@ class ThrustAllocator:
             f = self._fallback_quad(tau, lb, ub)
             if f is not None:
                 return self._finish(f, AllocationStatus.FALLBACK)
-        f = self._fallback_stages(np.asarray(tau), f_star)
-        return self._finish(f, AllocationStatus.FALLBACK)
+        return self._finish(*self._fallback_stages(np.asarray(tau), f_star))
 
     def _fallback_quad(
         self, tau: tuple[float, float, float, float], lb: list[float], ub: list[float]
@@ -368,10 +389,10 @@ class ThrustAllocator:
         f[self._free] = self._free_pinv @ rest
         exact = np.max(np.abs(self.Gamma @ f - t)) <= 1e-9 * (1.0 + np.max(np.abs(t)))
         if exact and np.all(f >= self._lb) and np.all(f <= self._ub):
-            return self._finish(tuple(map(float, f)), AllocationStatus.OPTIMAL_UNBOUNDED)
+            return self._finish(tuple(map(float, f)), AllocationStatus.INTERIOR_MIN_NORM)
         if not self._degraded:
             return self._allocate_qp(t, list(f))
-        return self._finish(self._fallback_stages(t, list(f)), AllocationStatus.FALLBACK)
+        return self._finish(*self._fallback_stages(t, list(f)))
 
     def _allocate_qp(self, tau: np.ndarray, f_star: list[float]) -> AllocationResult:
         """Steps 2-3 for nr > 4 (Gamma of rank 4), with the box in self._lb, self._ub.
@@ -383,18 +404,20 @@ class ThrustAllocator:
         (roll/pitch fixed), then the thrust clipped to its interval (roll/pitch/yaw
         fixed); this nearest attainable demand taubar* is the lexicographic optimum's
         wrench, and the QP (62)-(65) for taubar* (PIQP) gives its minimum-norm thrusts.
-        Only when roll/pitch are not attainable (or PIQP fails on the boundary of the set)
-        do the PIQP stages run.
+        Only when roll/pitch are not attainable, or PIQP fails, do the PIQP stages run (a
+        failed QP makes the status SOLVER_FAILED whatever the stages give).
         """
         lb, ub, z, n = self._lb, self._ub, self._z, self.nr
         z[:4] = tau
         z[4 : 4 + n] = lb
         z[4 + n :] = ub
         (_, rp_set), *later = self._attainable
+        qp_failed = False
         if later[-1][1].contains(z, _ATTAIN_TOL):
             f = self._solve_qp(tau)
             if f is not None:
                 return self._finish(f, AllocationStatus.OPTIMAL_QP)
+            qp_failed = True
         elif rp_set.contains(z, _ATTAIN_TOL):
             for rows, aset in later:
                 lo, hi = aset.interval(z)
@@ -405,7 +428,9 @@ class ThrustAllocator:
             f = self._solve_qp(z[:4])
             if f is not None:
                 return self._finish(f, AllocationStatus.FALLBACK)
-        return self._finish(self._fallback_stages(tau, f_star), AllocationStatus.FALLBACK)
+            qp_failed = True
+        f, status = self._fallback_stages(tau, f_star)
+        return self._finish(f, AllocationStatus.SOLVER_FAILED if qp_failed else status)
 
     def _solve_qp(self, taubar: np.ndarray) -> tuple[float, ...] | None:
         """The QP (62)-(65) for the wrench taubar in PIQP, box self._lb / self._ub: the
@@ -433,7 +458,7 @@ class ThrustAllocator:
             S_k = np.eye(4)[list(rows), :]
             C_k = -2.0 * A_k.T @ S_k  # c = C_k taubar  [n x 4]
             kept = [r for prev in priority[:k] for r in prev]
-            solver = _dense_solver()
+            solver = _dense_solver(self._max_iter)
             if kept:
                 z = np.zeros(len(kept))
                 G = np.asfortranarray(self.Gamma[kept, :])
@@ -444,9 +469,15 @@ class ThrustAllocator:
             stages.append((kept, C_k, G, solver))
         return stages
 
-    def _fallback_stages(self, tau: np.ndarray, f_star) -> tuple[float, ...]:
+    def _fallback_stages(
+        self, tau: np.ndarray, f_star
+    ) -> tuple[tuple[float, ...], AllocationStatus]:
         """The prioritised fallback stage by stage in PIQP (module docstring, step 3),
-        starting from the minimum-norm thrusts f_star [N] clipped to the box."""
+        starting from the minimum-norm thrusts f_star [N] clipped to the box.
+
+        Returns the thrusts [N] and FALLBACK, or SOLVER_FAILED with the last solved stage's
+        thrusts (the clipped f_star if the first stage fails) when a stage's PIQP solve
+        does not report solved or gives non-finite thrusts."""
         lb, ub = self._lb, self._ub
         f = np.minimum(np.maximum(np.asarray(f_star, dtype=float), lb), ub)
         for kept, C_k, G, solver in self._stages:
@@ -457,12 +488,12 @@ class ThrustAllocator:
             else:
                 solver.update(c=c, x_l=lb, x_u=ub)
             if solver.solve() != piqp.PIQP_SOLVED:
-                break
+                return tuple(f.tolist()), AllocationStatus.SOLVER_FAILED
             x = solver.result.x
             if not np.all(np.isfinite(x)):
-                break
+                return tuple(f.tolist()), AllocationStatus.SOLVER_FAILED
             f = np.minimum(np.maximum(x, lb), ub)
-        return tuple(f.tolist())
+        return tuple(f.tolist()), AllocationStatus.FALLBACK
 
     def _clip(self, x: np.ndarray) -> tuple[float, ...]:
         """x clipped to the box (64)-(65) of this step."""

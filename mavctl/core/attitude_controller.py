@@ -28,7 +28,7 @@ from math import copysign, sqrt
 from typing import NamedTuple
 
 from mavctl.core.config import AttitudeGains
-from mavctl.core.so3 import Mat3, Quat, Vec3, attitude_matrix, cross, dot, mat_mul_transpose
+from mavctl.core.so3 import Mat3, Vec3, cross, dot, mat_mul_transpose
 from mavctl.core.so3 import mrp_from_attitude_matrix as mrp
 
 
@@ -140,10 +140,3 @@ def attitude_law(
         -Jz * w[2] - rho * Psi[2] - (hx * wy - hy * wx),
     )
     return AttitudeOutput(Tbar, p, pdot, Sa)
-
-
-def attitude_law_q(
-    gains: AttitudeGains, J: Vec3, q_GB: Quat, Dbar: Mat3, Omega_B: Vec3
-) -> AttitudeOutput:
-    """attitude_law with the attitude given as the quaternion q_GB."""
-    return attitude_law(gains, J, attitude_matrix(q_GB), Dbar, Omega_B)

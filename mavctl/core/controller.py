@@ -21,8 +21,8 @@ from mavctl.core.allocator2 import AllocationResult, AllocationStatus, ThrustAll
 from mavctl.core.attitude_controller import AttitudeOutput, attitude_law
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.position_controller import PositionOutput, position_law
-from mavctl.core.reference_governor import GovernorSettings, ReferenceGovernor, heading
-from mavctl.core.so3 import attitude_matrix
+from mavctl.core.reference_governor import GovernorSettings, ReferenceGovernor
+from mavctl.core.so3 import attitude_matrix, heading_of
 from mavctl.core.state import Setpoint, VehicleState
 
 
@@ -46,7 +46,7 @@ class ControlOutput(NamedTuple):
     governed: Setpoint | None = None  # the governed setpoint PC flew (None: governor off)
 
 
-_EXACT = (AllocationStatus.OPTIMAL_UNBOUNDED, AllocationStatus.OPTIMAL_QP)
+_EXACT = (AllocationStatus.INTERIOR_MIN_NORM, AllocationStatus.OPTIMAL_QP)
 
 
 def _finite_setpoint(sp: Setpoint) -> bool:
@@ -150,7 +150,7 @@ class FlightController:
             self._cmd = allocate_attitude(self._pos.Fbar_G, sp.psi_rad)
         cmd = self._cmd
         if self.allocator.degraded:  # yaw lost (declare_rotor_failure): heading follows
-            cmd = allocate_attitude(self._pos.Fbar_G, heading(state.q_GB))
+            cmd = allocate_attitude(self._pos.Fbar_G, heading_of(state.q_GB))  # 1-2-3 psi (58)
         att = attitude_law(
             self.gains.attitude, self.J, attitude_matrix(state.q_GB), cmd.Dbar, state.Omega_B
         )

@@ -22,13 +22,13 @@ which the paper does not model; the governor here combines two cheap, conservati
    kappa vmax, with acceleration kappa amax and braking sqrt(2 amax |r_cmd - r_g|) (plus
    the command's own speed, so a moving command is caught), and psi_g turns towards psibar
    at most at kappa yaw_rate_max (shortest way). kappa in [0, 1] is fed back from CA2:
-   every attitude step whose allocation was not exact (FALLBACK, INVALID_DEMAND) lowers it
-   by kappa_drop once the run of consecutive non-exact steps is longer than
-   fallback_tolerance_s, every exact one (OPTIMAL_UNBOUNDED, OPTIMAL_QP) raises it by
-   period / kappa_recovery_s. kappa = 0 freezes the reference until CA2 is exact again.
-   The tolerance ignores the isolated one- or two-step fallbacks of the rate bound (65)
-   when the 100 Hz position loop steps Fbar (seen on quad_x while yawing): they are not
-   caused by the size of the command, and slowing the command does not remove them.
+   every attitude step whose allocation was not exact (FALLBACK, SOLVER_FAILED,
+   INVALID_DEMAND) lowers it by kappa_drop once the run of consecutive non-exact steps is
+   longer than fallback_tolerance_s, every exact one (INTERIOR_MIN_NORM, OPTIMAL_QP)
+   raises it by period / kappa_recovery_s. kappa = 0 freezes the reference until CA2 is
+   exact again. The tolerance ignores the isolated one- or two-step fallbacks of the rate
+   bound (65) when the 100 Hz position loop steps Fbar (seen on quad_x while yawing): they
+   are not caused by the size of the command, and slowing the command does not remove them.
 
 Properties: r_g is always a convex combination of its previous value and the (valid)
 command, so it moves continuously (at most (kappa vmax + |vbar|) T per update, T the
@@ -49,6 +49,7 @@ from typing import NamedTuple
 
 from mavctl.core.config import Airframe, PositionGains
 from mavctl.core.position_controller import position_law
+from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint, Vec3, VehicleState
 
 
@@ -120,12 +121,6 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def heading(q_GB: tuple[float, float, float, float]) -> float:
-    """Azimuth of the body x axis on the ground [rad] (psibar of a level attitude)."""
-    q0, q1, q2, q3 = q_GB
-    return math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-
-
 def _finite(sp: Setpoint) -> bool:
     r, v, a = sp.r_G, sp.v_G, sp.a_G
     return math.isfinite(r[0] + r[1] + r[2] + v[0] + v[1] + v[2] + a[0] + a[1] + a[2] + sp.psi_rad)
@@ -180,7 +175,7 @@ class ReferenceGovernor:
         s, T, kap = self.settings, self.T, self.kappa
         if self.r_g is None:
             self.r_g = state.r_G
-            self.psi_g = heading(state.q_GB)
+            self.psi_g = heading_of(state.q_GB)
         r_g = self.r_g
         if not _finite(sp):
             self.speed, self.locked = 0.0, False

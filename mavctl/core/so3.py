@@ -11,6 +11,7 @@ the paper's attitude matrix D = D^{B/G} = R(q_GB)^T, stored as a tuple of three 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -31,15 +32,6 @@ def cross(a: Vec3, b: Vec3) -> Vec3:
 
 def norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-def sig(x: Vec3, g: Vec3) -> Vec3:
-    """sig^G(x) = [sign(x_i) |x_i|^g_i]_i (EQUATIONS.md notation)."""
-    return (
-        math.copysign(abs(x[0]) ** g[0], x[0]),
-        math.copysign(abs(x[1]) ** g[1], x[1]),
-        math.copysign(abs(x[2]) ** g[2], x[2]),
-    )
 
 
 def matvec(M: Mat3, v: Vec3) -> Vec3:
@@ -122,6 +114,39 @@ def quat_from_euler123(phi: float, theta: float, psi: float) -> Quat:
 
 
 def heading_of(q_GB: Quat) -> float:
-    """Heading [rad] of the body x axis about z_G (from x_G), as the CA1 psi of a level pose."""
-    x_axis = attitude_matrix(q_GB)[0]
-    return math.atan2(x_axis[1], x_axis[0])
+    """Heading psi [rad] of the attitude q_GB in CA1's convention: the last angle of the
+    Euler 1-2-3 sequence (58), psi = atan2(-D21, D11), about the body z axis.
+
+    This is the psibar that CA1 would need to command the vehicle's own attitude with the
+    vehicle's own thrust direction (its roll and pitch are irrelevant to it). For a level
+    attitude it is the azimuth of the body x axis from x_G towards y_G; tilted, it differs
+    from the ZYX yaw (euler_zyx_from_quat) by a term of second order in the tilt. Every
+    heading the controller, the autopilot and the experiments take from a state is this one.
+    """
+    q0, q1, q2, q3 = q_GB
+    # (58): D21 = 2 (q1 q2 - q0 q3) = -sps cth, D11 = 1 - 2 (q2^2 + q3^2) = cps cth
+    return math.atan2(2.0 * (q0 * q3 - q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+
+
+def euler_zyx_from_quat(q_GB: Sequence[float]) -> Vec3:
+    """ZYX Euler angles (phi, theta, psi) [rad] of q_GB = Rz(psi) Ry(theta) Rx(phi);
+    theta in [-pi/2, pi/2]. (The rig's gimbal angles; not CA1's 1-2-3 sequence.)"""
+    q0, q1, q2, q3 = q_GB
+    phi = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    s = 2.0 * (q0 * q2 - q3 * q1)
+    theta = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
+    psi = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    return (phi, theta, psi)
+
+
+def quat_from_euler_zyx(phi: float, theta: float, psi: float) -> Quat:
+    """q_GB = Rz(psi) Ry(theta) Rx(phi), scalar first, with q0 >= 0 for |angles| < pi/2."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )

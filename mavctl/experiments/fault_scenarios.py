@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.controller import FlightController, Law
-from mavctl.core.reference_governor import GovernorSettings, heading, wrap_pi
+from mavctl.core.reference_governor import GovernorSettings, wrap_pi
+from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint
 from mavctl.core.trajectory import Trajectory
 from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
@@ -132,7 +133,7 @@ def aggressive_steps(
                 fallback_step[j] += out.allocation.status.value == "fallback"
                 if reach[j] is None:
                     if j == 3:
-                        ok = abs(wrap_pi(heading(s.q_GB) - sp.psi_rad)) <= REACH_HEADING_RAD
+                        ok = abs(wrap_pi(heading_of(s.q_GB) - sp.psi_rad)) <= REACH_HEADING_RAD
                     else:
                         ok = err <= REACH_BAND_M
                     if ok:

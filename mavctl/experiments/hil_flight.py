@@ -58,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from mavctl.core.effectiveness import gamma_matrix
+from mavctl.core.so3 import euler_zyx_from_quat
 from mavctl.experiments.demo import DemoError, _spawn, _stop, free_udp_port
 from mavctl.experiments.hil import (
     HIL_HOLD_S,
@@ -73,7 +74,6 @@ from mavctl.experiments.hil import (
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.model.loader import load_airframe, resolve_params_path
-from sim.plant.quanser_rig import euler_zyx_from_quat
 
 AIRFRAME = "quanser_hover"
 GAINS = "hil"

@@ -158,6 +158,8 @@ class StateAssembler:
         return state
 
     def _from_hil_state(self, m) -> VehicleState | None:
+        rates = (m.rollspeed, m.pitchspeed, m.yawspeed)
+        self.rates_measured = all(math.isfinite(x) for x in rates)
         north, east, down = ned_from_global(self.home, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
         q = tuple(m.attitude_quaternion)
         n = math.sqrt(sum(c * c for c in q))
@@ -169,9 +171,7 @@ class StateAssembler:
             r_G=vec_g_from_ned((north, east, down)),
             v_G=vec_g_from_ned((m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)),
             q_GB=quat_gb_from_ned_frd(tuple(c / n for c in q)),
-            Omega_B=vec_flu_from_frd(
-                tuple(_finite_or_zero(x) for x in (m.rollspeed, m.pitchspeed, m.yawspeed))
-            ),
+            Omega_B=vec_flu_from_frd(tuple(_finite_or_zero(x) for x in rates)),
         )
         if not all(math.isfinite(x) for x in state.r_G + state.v_G):
             self.rejected = (state.t_s, "position or velocity not finite")

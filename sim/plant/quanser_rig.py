@@ -80,6 +80,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavctl.core.config import ActuatorModel, Airframe, RigParams
+from mavctl.core.so3 import euler_zyx_from_quat, quat_from_euler_zyx
 from mavctl.core.state import VehicleState
 from sim.plant.disturbances import Disturbance, SinusoidalDisturbance
 from sim.plant.multirotor import RigidBodyState, rk4_combine, substeps
@@ -97,29 +98,6 @@ __all__ = [
 ]
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
-
-
-def euler_zyx_from_quat(q: Sequence[float]) -> Vec3:
-    """(phi, theta, psi) [rad] of q_GB = Rz(psi) Ry(theta) Rx(phi); theta in [-pi/2, pi/2]."""
-    q0, q1, q2, q3 = q
-    phi = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-    s = 2.0 * (q0 * q2 - q3 * q1)
-    theta = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
-    psi = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-    return (phi, theta, psi)
-
-
-def quat_from_euler_zyx(phi: float, theta: float, psi: float) -> Quat:
-    """q_GB = Rz(psi) Ry(theta) Rx(phi), scalar first, with q0 >= 0 for |angles| < pi/2."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 @dataclass(frozen=True)
