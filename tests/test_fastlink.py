@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import random
+import struct
 
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavctl.link import fastlink
@@ -51,6 +54,16 @@ def _random_hot(mav: mavlink.MAVLink, rng: random.Random):
             rng.randrange(2**64), rng.randrange(2**32), controls + controls
         ),
     ]
+
+
+_HOT_INDEX = {  # index of each hot class in _random_hot's list
+    mavlink.MAVLink_attitude_quaternion_message: 0,
+    mavlink.MAVLink_local_position_ned_message: 1,
+    mavlink.MAVLink_hil_actuator_controls_message: 2,
+    mavlink.MAVLink_highres_imu_message: 3,
+    mavlink.MAVLink_attitude_message: 4,
+    mavlink.MAVLink_actuator_output_status_message: 5,
+}
 
 
 def _same(a, b) -> bool:
@@ -124,3 +137,115 @@ def test_signing_link_uses_pymavlink():
     aq = mav.attitude_quaternion_encode(1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     frame = fastlink.pack(aq, mav)
     assert frame[2] & mavlink.MAVLINK_IFLAG_SIGNED and len(frame) == 10 + frame[1] + 2 + 13
+
+
+# ---------------------------------------------------------------- pymavlink internals
+# fastlink.py and security.py use these parts of pymavlink that are not its documented
+# API (pyproject pins a tested range). When a pymavlink release changes one of them, the
+# tests below fail naming it, before a flight does.
+_MAV = mavlink.MAVLink(None)
+_INTERNALS = [
+    # (what, object, attribute) -- "what" names the user and the internal
+    ("fastlink: dialect constant", mavlink, "PROTOCOL_MARKER_V2"),
+    ("fastlink: dialect constant", mavlink, "HEADER_LEN_V1"),
+    ("fastlink: decode error type", mavlink, "MAVError"),
+    ("fastlink: MAVLink.seq", _MAV, "seq"),
+    ("fastlink: MAVLink.srcSystem", _MAV, "srcSystem"),
+    ("fastlink: MAVLink.srcComponent", _MAV, "srcComponent"),
+    ("fastlink: parser buffer MAVLink.buf", _MAV, "buf"),
+    ("fastlink: parser buffer MAVLink.buf_index", _MAV, "buf_index"),
+    ("fastlink: parser state MAVLink.expected_length", _MAV, "expected_length"),
+    ("fastlink: MAVLink.total_packets_received", _MAV, "total_packets_received"),
+    ("fastlink: MAVLink.total_packets_sent", _MAV, "total_packets_sent"),
+    ("fastlink: MAVLink.total_bytes_sent", _MAV, "total_bytes_sent"),
+    ("fastlink: MAVLink.send_callback", _MAV, "send_callback"),
+    ("fastlink: MAVLink.send_callback_args", _MAV, "send_callback_args"),
+    ("fastlink: MAVLink.send_callback_kwargs", _MAV, "send_callback_kwargs"),
+    ("fastlink: MAVLink.file", _MAV, "file"),
+    ("security: MAVLinkSigning.secret_key", _MAV.signing, "secret_key"),
+    ("security: MAVLinkSigning.timestamp", _MAV.signing, "timestamp"),
+    ("security: MAVLinkSigning.stream_timestamps", _MAV.signing, "stream_timestamps"),
+    ("security/fastlink: MAVLinkSigning.sign_outgoing", _MAV.signing, "sign_outgoing"),
+]
+
+
+@pytest.mark.parametrize(("what", "obj", "name"), _INTERNALS, ids=[w for w, _, _ in _INTERNALS])
+def test_pymavlink_internal_exists(what, obj, name):
+    assert hasattr(obj, name), f"pymavlink changed: {what} ({name}) is gone"
+
+
+def _params(fn) -> list[str]:
+    return list(inspect.signature(fn).parameters)
+
+
+def test_pymavlink_internal_signatures():
+    """The internal call signatures fastlink and security rely on."""
+    assert _params(mavlink.MAVLink.check_signature) == [
+        "self",
+        "msgbuf",
+        "srcSystem",
+        "srcComponent",
+    ], "pymavlink changed: MAVLink.check_signature (replaced by security.enable_signing)"
+    assert _params(mavlink.MAVLink_header.__init__) == [
+        "self",
+        "msgId",
+        "incompat_flags",
+        "compat_flags",
+        "mlen",
+        "seq",
+        "srcSystem",
+        "srcComponent",
+    ], "pymavlink changed: MAVLink_header(...) (built by fastlink._fast)"
+    assert _params(mavutil.mavfile.setup_signing)[:6] == [
+        "self",
+        "secret_key",
+        "sign_outgoing",
+        "allow_unsigned_callback",
+        "initial_timestamp",
+        "link_id",
+    ], "pymavlink changed: mavfile.setup_signing (security.enable_signing)"
+    assert isinstance(mavlink.MAVLinkSigning().timestamp, int), (
+        "pymavlink changed: MAVLinkSigning.__init__ no longer sets .timestamp "
+        "(security._WallClockSigning overrides it as a property)"
+    )
+
+
+def test_the_hot_messages_are_the_ones_checked_here():
+    assert {cls.id for cls in _HOT_INDEX} == fastlink.HOT_MESSAGE_IDS
+
+
+@pytest.mark.parametrize("cls", list(_HOT_INDEX), ids=lambda c: c.__name__)
+def test_pymavlink_message_class_internals(cls):
+    """fastlink._Layout reads these class attributes; the instance ones are set on decode."""
+    for name in ("id", "crc_extra", "unpacker", "fieldnames", "ordered_fieldnames"):
+        assert hasattr(cls, name), f"pymavlink changed: {cls.__name__}.{name} is gone"
+    assert len(cls.array_lengths) == len(cls.ordered_fieldnames), (
+        f"pymavlink changed: {cls.__name__}.array_lengths no longer matches ordered_fieldnames"
+    )
+    assert isinstance(cls.unpacker, struct.Struct), f"pymavlink changed: {cls.__name__}.unpacker"
+    mav = mavlink.MAVLink(None, 1, 1)
+    frame = fastlink.pack(_random_hot(mav, random.Random(1))[_HOT_INDEX[cls]], mav)
+    (parsed,) = mavlink.MAVLink(None).parse_buffer(frame)
+    for name in ("_signed", "_msgbuf", "_payload", "_crc", "_header"):
+        assert hasattr(parsed, name), f"pymavlink changed: decoded message's {name} is gone"
+
+
+def test_pymavlink_decode_calls_check_signature_and_the_unsigned_callback():
+    """security.enable_signing replaces MAVLink.check_signature on the instance and sets
+    allow_unsigned_callback(mav, msg_id): pymavlink's decode must call both, so."""
+    key = bytes(range(32))
+    tx = mavlink.MAVLink(None, 7, 1)
+    tx.signing.secret_key, tx.signing.sign_outgoing, tx.signing.timestamp = key, True, 1
+    signed = tx.heartbeat_encode(6, 8, 0, 0, 4, 3).pack(tx)
+    rx = mavlink.MAVLink(None)
+    rx.robust_parsing = True  # as on a mavutil connection: BAD_DATA, not an exception
+    rx.signing.secret_key = key
+    seen: list = []
+    rx.check_signature = lambda msgbuf, s, c: seen.append((bytes(msgbuf), s, c)) or False
+    rx.signing.allow_unsigned_callback = lambda mav, msg_id: seen.append(msg_id) or False
+    (out,) = rx.parse_buffer(signed)
+    assert seen[:1] == [(signed, 7, 1)], "pymavlink changed: decode no longer calls check_signature"
+    assert seen[1:] == [mavlink.MAVLINK_MSG_ID_HEARTBEAT], (
+        "pymavlink changed: a failed signature no longer goes to allow_unsigned_callback"
+    )
+    assert out.get_type() == "BAD_DATA"
