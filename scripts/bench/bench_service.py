@@ -2,20 +2,19 @@
 
 Usage::
 
-    PYTHONPATH=. python scripts/bench_service.py            # ~2.5 min
-    PYTHONPATH=. python scripts/bench_service.py --quick    # ~40 s
+    PYTHONPATH=. python scripts/bench/bench_service.py            # ~2.5 min
+    PYTHONPATH=. python scripts/bench/bench_service.py --quick    # ~40 s
 
-scripts/bench.py prints these rows in its table too (this module is imported by it); run
-alone it prints just them. Both runs spawn ``mavctl sim`` and ``mavctl run`` as separate
+``python scripts/bench`` prints these rows in its table too (this module is imported by
+it); run alone it prints just them. Both runs spawn ``mavctl sim`` and ``mavctl run`` as separate
 processes (``python -m mavctl.cli``) on free loopback UDP ports, as mavctl.experiments.demo and
 mavctl.experiments.hil_flight do, and this process is the ground station:
 
 * lockstep SITL (``mavctl sim --lockstep`` + ``mavctl run --lockstep``): the paper's HIL
-  waypoint mission of mavctl.experiments.hil (w0 -> w1 -> w2 -> w3 at 0.5 m/s, then the hold at w3;
-  75 s of vehicle time, the first 20 s, the climb to w1, with --quick), uploaded and flown
-  in AUTO.MISSION with the GCS exchanges of mavctl.experiments.hil_flight (its Gcs: MPC_TKO_SPEED,
-  the
-  mission upload, the mode, arming). Flown twice:
+  waypoint mission of mavctl.experiments.hil (w0 -> w1 -> w2 -> w3 at 0.5 m/s, then the
+  hold at w3; 75 s of vehicle time, the first 20 s, the climb to w1, with --quick),
+  uploaded and flown in AUTO.MISSION with the GCS exchanges of mavctl.experiments.hil_flight
+  (its Gcs: MPC_TKO_SPEED, the mission upload, the mode, arming). Flown twice:
 
   - quad_x with the flight gains, attitude loop and simulator step at 1 kHz (the issue's
     lockstep figure, target >= 4x real time);
@@ -27,8 +26,8 @@ mavctl.experiments.hil_flight do, and this process is the ground station:
 * real time (``mavctl sim`` + ``mavctl run --duration D --stats-json F``, no lockstep):
   quad_x with the flight gains at 1 kHz, armed and hovering (NAV_TAKEOFF to
   MIS_TAKEOFF_ALT, then AUTO.LOITER) for D = 60 s of wall time (10 s with --quick). The
-  figures are the controller's own loop statistics (mavctl.service.loop_stats.LoopStats: achieved
-  rate, period jitter |period - 1 ms| p50/p99, overruns, compute time) and its memory,
+  figures are the controller's own loop statistics (mavctl.service.loop_stats.LoopStats:
+  achieved rate, period jitter |period - 1 ms| p50/p99, overruns, compute time) and its memory,
   VmRSS and VmHWM from /proc/<pid>/status, sampled every 0.5 s while it runs (the last
   VmHWM sample is the peak; Linux only). The simulator runs its default real-time
   configuration: 1 ms physics step, state pair at 250 Hz.
@@ -269,7 +268,7 @@ def hover_realtime(duration_s: float, out: Path, airframe: str = "quad_x") -> Re
 
 
 def _row(metric: str, value: str = "", **kw: str) -> dict[str, str]:
-    """A bench.py table row as a dict of its fields (airframe column: 'sitl')."""
+    """A bench table row as a dict of its fields (airframe column: 'sitl')."""
     return {"airframe": "sitl", "metric": metric, "median": value, **kw}
 
 
