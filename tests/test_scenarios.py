@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from mavctl.cli import main
+from mavctl.core.allocator2 import AllocationStatus
 from mavctl.experiments import scenarios
 from mavctl.model.loader import load_airframe, load_gains
 
@@ -176,8 +177,14 @@ def test_cli_flight_writes_plot_csv_and_allocation_counts(tmp_path):
     )
     runs = json.loads(js.read_text())
     assert [r["law"] for r in runs] == ["fntsmc", "ntsmc"]
-    counts = runs[0]["allocation_status_counts"]
-    assert sum(counts.values()) == 2001
+    for run in runs:
+        counts = run["allocation_status_counts"]
+        assert sum(counts.values()) == 2001
+        assert set(counts) <= {s.value for s in AllocationStatus}
+        # a nominal flight: PIQP never fails, no demand is non-finite
+        assert counts.get(AllocationStatus.SOLVER_FAILED.value, 0) == 0
+        assert counts.get(AllocationStatus.INVALID_DEMAND.value, 0) == 0
+        assert counts[AllocationStatus.INTERIOR_MIN_NORM.value] > 1000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     lines = csv_path.read_text().splitlines()
     assert lines[0].startswith("law,t_s,error_x") and len(lines) == 1 + 2 * 2001
