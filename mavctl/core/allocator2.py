@@ -13,7 +13,7 @@ How a step is solved:
    Gamma^+ = Gamma^-1 and f* is the whole feasible set: the paper's "exact inverse"). If f*
    lies inside the box it satisfies the KKT conditions of (62)-(65) with zero bound
    multipliers, so it *is* the QP's unique optimum and the solver is not called
-   (status INTERIOR_MIN_NORM: the minimum-norm solution, strictly inside the box).
+   (status INTERIOR_MIN_NORM: the minimum-norm solution, inside the box, no bound needed).
 2. Otherwise (nr > 4) the QP's feasibility is decided exactly on the attainable set
    {Gamma f : f in the box}, a zonotope given by its facet slabs (AttainableSet; one
    mat-vec per test). A feasible QP goes to a PIQP dense solver that was set up once in
