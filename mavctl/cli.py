@@ -1,7 +1,7 @@
 """The `mavctl` command line.
 
     mavctl run       the controller process (MAVLink: vehicle link + ground-station link)
-    mavctl sim       the simulated vehicle process (sim.service.simulator; the Quanser rig emulation
+    mavctl sim       the simulated vehicle process (sim.service; the Quanser rig emulation
                      for an airframe with [rig])
     mavctl demo      both processes on loopback flying a square (mavctl.experiments.demo)
     mavctl hil       the paper's HIL experiment over MAVLink, both laws

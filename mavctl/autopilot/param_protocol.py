@@ -2,7 +2,7 @@
 
 Pure logic (no sockets, no clocks): :class:`ParameterServer` takes received messages and an
 explicit time ``now_s`` and returns the pymavlink message objects to send, like
-:class:`sim.service.simulator.SimVehicle`. The parameters, their names, units, rules and
+:class:`sim.service.vehicle.SimVehicle`. The parameters, their names, units, rules and
 order (``param_index``) are :data:`mavctl.model.schema.PARAMS`; every value a PARAM_SET
 carries is judged by :func:`mavctl.model.schema.check_value`, the same check a gains or
 service file passes (:mod:`mavctl.model.loader`), and the loop rates by
