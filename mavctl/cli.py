@@ -5,12 +5,12 @@
                      for an airframe with [rig])
     mavctl demo      both processes on loopback flying a square (mavctl.experiments.demo)
     mavctl hil       the paper's HIL experiment over MAVLink, both laws
-    (mavctl.experiments.hil_flight)
+                     (mavctl.experiments.hil_flight)
     mavctl simulate  in-process scenarios, below
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
     mavctl simulate --scenario aggressive-steps|rotor-failure [options]
-    (mavctl.experiments.fault_scenarios)
+                     (mavctl.experiments.fault_scenarios)
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
 stdout) writes the metrics, --plot FILE.png the time histories and phase planes, --csv FILE
