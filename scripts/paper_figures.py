@@ -23,16 +23,15 @@ Writes
                                     --hil-duration shortens the 75 s mission;
     OUTDIR/summary.json             both laws' summaries (ScenarioResult.summary()) for
                                     Figs. 3-4, with the FNTSMC/NTSMC settling-time ratio,
-                                    and under "hil" both laws' mavctl.experiments.hil.hil_metrics
-                                    and
-                                    the paper's claims (mavctl.experiments.hil.paper_claims);
+                                    and under "hil" both laws'
+                                    mavctl.experiments.hil.hil_metrics and the paper's
+                                    claims (mavctl.experiments.hil.paper_claims);
 
 and prints the settling times of both laws for Figs. 3-4 and the HIL peaks, settling
 times, RMS torques and claims. The scenarios of Figs. 3-4 are
-mavctl.experiments.scenarios.attitude_step
-and position_step (disturbances uniform inside the paper's bounds, redrawn every control
-period from --seed, the same sequence for both laws); the figures are drawn by
-mavctl.experiments.plots.plot_results and plot_hil_figures.
+mavctl.experiments.scenarios.attitude_step and position_step (disturbances uniform inside
+the paper's bounds, redrawn every control period from --seed, the same sequence for both
+laws); the figures are drawn by mavctl.experiments.plots.plot_results and plot_hil_figures.
 """
 
 from __future__ import annotations
