@@ -359,7 +359,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     import logging
     from dataclasses import replace
 
-    from mavctl.service.runner import ControllerService
+    from mavctl.service.runner import ControllerService, apply_rt_priority
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -369,16 +369,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     gains = load_gains(resolve_params_path(args.gains, "gains"))
     if not 0 <= args.rt_priority <= 99:
         raise ParamsError(f"--rt-priority: must be in 0..99 (got {args.rt_priority})")
-    if args.rt_priority:
-        import os
-
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
-            logging.getLogger("mavctl.run").info("SCHED_FIFO priority %d", args.rt_priority)
-        except (AttributeError, OSError) as exc:  # not Linux, or not permitted
-            logging.getLogger("mavctl.run").warning(
-                "--rt-priority %d not applied (%s): normal scheduler", args.rt_priority, exc
-            )
+    apply_rt_priority(args.rt_priority)
     for opt, value in (("--gcs-rate", args.gcs_rate), ("--link-timeout", args.link_timeout)):
         if not value > 0:
             raise ParamsError(f"{opt}: must be > 0 (got {value})")
@@ -395,7 +386,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     from mavctl.autopilot.commander import PARAM_ENCODING
     from mavctl.autopilot.parameters import SERVICE_FILE, ParameterServer, load_service_settings
     from mavctl.link.security import load_signing_key
-    from mavctl.service.runner import COMP_ID, SYS_ID
+    from mavctl.service.app import COMP_ID, SYS_ID
 
     try:
         signing_key = load_signing_key(args.signing_key_file)

@@ -2,55 +2,30 @@
 telemetry.
 
 Messages are built with pymavlink's encoder and round-tripped through pack/decode, so they
-are wire-valid; closed-loop cases fly the FlightController on the 6-DOF simulator in-process
-at 1 kHz (the process-level flights are in test_service.py and test_mavproxy.py).
+are wire-valid; closed-loop cases fly the controller app (mavctl.service.app, the product's
+wiring at its own rates) with the simulated vehicle in lockstep, in-process over the wire
+encoding (tests/app_bench.py; the process-level flights are in test_service.py and
+test_mavproxy.py).
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
+from app_bench import HOME, AppBench
 
-from mavctl.autopilot.commander import Autopilot
-from mavctl.autopilot.parameters import ParameterServer
 from mavctl.autopilot.px4_modes import Mode
-from mavctl.core.controller import FlightController
 from mavctl.link.dialect import mavlink
-from mavctl.link.geodesy import Home, global_from_ned
-from mavctl.model.loader import load_airframe, load_gains
-from sim.plant.multirotor import Multirotor
+from mavctl.link.geodesy import global_from_ned
+from mavctl.model.loader import load_gains
 
-ROOT = Path(__file__).resolve().parent.parent
-QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
-GAINS = load_gains(ROOT / "params/gains/flight.toml")
-HOME = Home(-23.2123, -45.8739, 610.0)
 A = mavlink
 
 
-class Bench:
-    """Autopilot + FlightController + simulator, one control step per ms."""
-
-    def __init__(self) -> None:
-        self.params = ParameterServer(GAINS)
-        self.ap = Autopilot(QUAD.nr, HOME, self.params)
-        self.ctl = FlightController(QUAD, GAINS)
-        self.sim = Multirotor(QUAD, dt_s=0.001)
-        self.gcs = mavlink.MAVLink(None, 255, 190)
-        self.wall = 0.0
-        self.out: list = []
-        self._armed = False
-
-    @property
-    def state(self):
-        return self.sim.state()
-
-    def send(self, msg) -> list:
-        wire = self.gcs.decode(bytearray(msg.pack(self.gcs)))
-        replies = self.ap.handle(wire, self.state, True, self.wall)
-        self.out += replies
-        return replies
+class Bench(AppBench):
+    """The controller app (mavctl.service.app) flying the simulated vehicle in lockstep, as
+    the product wires them (tests/app_bench.py), the test as the GCS."""
 
     def command(self, cmd: int, *params: float, use_int: bool = False):
         p = list(params) + [0.0] * (7 - len(params))
@@ -65,39 +40,13 @@ class Bench:
         return acks[0].result
 
     def run(self, seconds: float, heartbeat: bool = True) -> None:
-        for _ in range(int(round(seconds * 1000))):
-            self.wall += 0.001
-            if heartbeat and int(self.wall * 1000) % 1000 == 0:
-                self.send(
-                    self.gcs.heartbeat_encode(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                )
-            state = self.state
-            sp, msgs = self.ap.update(state, self.wall)
-            self.out += msgs + self.ap.tick(self.wall)
-            if sp is None:
-                self.sim.advance([0.0] * QUAD.nr, 0.001)
-                self._armed = False
-                continue
-            if not self._armed:
-                self.ctl.reset()
-                self._armed = True
-            f = self.ctl.step(state, sp).f
-            self.sim.advance([QUAD.actuator.command_for_thrust(x) for x in f], 0.001)
-
-    def texts(self) -> list[str]:
-        return [m.text for m in self.out if m.get_type() == "STATUSTEXT"]
-
-    def of_type(self, name: str) -> list:
-        return [m for m in self.out if m.get_type() == name]
+        super().run(seconds, 1.0 if heartbeat else None)
+        assert self.errors() == {}, self.errors()
 
 
 def test_heartbeat_is_px4_with_custom_mode():
     b = Bench()
-    hb = [
-        m
-        for m in b.ap.telemetry(b.state, 0.0, False, (0.0,) * 4, True)
-        if m.get_type() == "HEARTBEAT"
-    ][0]
+    hb = b.of_type("HEARTBEAT")[0]  # the app's telemetry at start
     assert hb.autopilot == A.MAV_AUTOPILOT_PX4 and hb.type == A.MAV_TYPE_QUADROTOR
     assert hb.base_mode & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED
@@ -200,9 +149,8 @@ def test_rtl_returns_home_and_disarms():
     b.run(25.0)
     assert not b.ap.armed
     assert b.state.r_G[2] == 0.0 and math.hypot(*b.state.r_G[:2]) < 0.3
-    landed = b.ap.telemetry(b.state, b.wall + 100, False, (0,) * 4, True)
-    ext = [m for m in landed if m.get_type() == "EXTENDED_SYS_STATE"]
-    assert ext and ext[0].landed_state == A.MAV_LANDED_STATE_ON_GROUND
+    ext = b.of_type("EXTENDED_SYS_STATE")  # the app's telemetry
+    assert ext and ext[-1].landed_state == A.MAV_LANDED_STATE_ON_GROUND
 
 
 def _offboard_target(b: Bench, north: float, east: float, down: float):
@@ -256,8 +204,7 @@ def test_setting_a_gain_changes_the_flight():
     for c4 in (None, 4.0):
         b = Bench()
         if c4 is not None:
-            assert b.params.set("POS_C4_Z", c4) is None
-            b.ctl = FlightController(QUAD, b.params.gains)
+            assert b.params.set("POS_C4_Z", c4) is None  # the app rebuilds its controller
             assert b.params.gains.position.C4[2] == c4
         b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         b.send(_offboard_target(b, 0.0, 0.0, -2.0))

@@ -13,6 +13,13 @@ threshold). Residual r_i = |f_expected_i - f_actual_i| [N].
 
 Rule: rotor i is declared failed when r_i > threshold_N on every sample for window_s [s].
 The declared thrust is the mean actual thrust over that window (what CA2 should assume).
+How long "for window_s" is comes from the samples' own times when `update` gets one (the
+controller passes ACTUATOR_OUTPUT_STATUS.time_usec, vehicle time): the evidence is the
+report time spanned by the faulty run plus the interval of its first report (at most the
+interval of the run's second one), so a burst of queued reports with close timestamps adds
+only the time it really spans, and a pause in the reports adds none; the motor lag of the
+expected thrust uses the same intervals. Without times (a fixed-rate caller, the in-process
+fault scenarios) every sample is `period_s` long.
 Defaults (`DetectorSettings.for_airframe`): threshold_N = 0.2 f_max (0.86 N on quad_x,
 0.57 N on hexa_x; a rotor stuck at 0 N near hover, f ~ 0.4 f_max, exceeds it by ~2x) and
 window_s = 0.1 s (10 Tw): a single rotor stuck at 0 near hover is declared 0.1 s after its
@@ -52,41 +59,82 @@ class DetectorSettings:
 
 
 class RotorFailureDetector:
-    """Per-rotor residual monitor; call `update` once per sample period_s [s]."""
+    """Per-rotor residual monitor. `update(f_cmd, f_actual, t_s)` once per sample: with the
+    sample's time t_s [s] (any clock that goes up), or without it every period_s [s]."""
 
-    def __init__(self, nr: int, settings: DetectorSettings, period_s: float) -> None:
+    def __init__(self, nr: int, settings: DetectorSettings, period_s: float | None = None) -> None:
         if not settings.threshold_N > 0.0 or not settings.window_s > 0.0:
             raise ValueError("detector threshold_N and window_s must be > 0")
+        if period_s is not None and not period_s > 0.0:
+            raise ValueError(f"detector period_s must be > 0 (got {period_s})")
         self.nr = nr
         self.settings = settings
         self.period_s = period_s
-        self._alpha = 1.0 - math.exp(-period_s / settings.Tw_s) if settings.Tw_s > 0 else 1.0
-        self._needed = max(1, round(settings.window_s / period_s))
+        self._needed = max(1, round(settings.window_s / period_s)) if period_s else 0
         self.reset()
 
     def reset(self) -> None:
         self.expected: list[float] | None = None
-        self._count = [0] * self.nr
+        self._t_prev: float | None = None  # time of the previous sample [s]
+        self._count = [0] * self.nr  # samples in the faulty run of rotor i
         self._sum = [0.0] * self.nr
+        self._t_first = [0.0] * self.nr  # time of the run's first sample [s]
+        self._lead = [0.0] * self.nr  # the first sample's interval, capped by the second's [s]
         self.declared: dict[int, float] = {}
 
-    def update(self, f_cmd: list[float] | tuple[float, ...], f_actual) -> dict[int, float]:
-        """Feed one sample: commanded and actual thrusts [N]. Returns the rotors declared
-        failed at this sample, {index: mean actual thrust over the window [N]}."""
+    def _interval(self, t_s: float | None) -> float | None:
+        """The time the sample stands for [s]; None: a repeat of the previous one."""
+        if t_s is None:
+            if self.period_s is None:
+                raise ValueError("update without a time needs the detector's period_s")
+            return self.period_s
+        prev, self._t_prev = self._t_prev, t_s
+        if prev is None:
+            return 0.0  # the first sample: no interval yet
+        if t_s == prev:
+            return None
+        if t_s < prev:  # the clock went back (a restarted vehicle): start again
+            declared = self.declared
+            self.reset()
+            self.declared, self._t_prev = declared, t_s
+            return 0.0
+        return t_s - prev
+
+    def _evidence(self, i: int, t_s: float | None) -> bool:
+        """True once rotor i's faulty run spans window_s (module docstring)."""
+        n = self._count[i]
+        if t_s is None:
+            return n >= self._needed
+        return n >= 2 and (t_s - self._t_first[i]) + self._lead[i] >= self.settings.window_s - 1e-9
+
+    def update(
+        self, f_cmd: list[float] | tuple[float, ...], f_actual, t_s: float | None = None
+    ) -> dict[int, float]:
+        """Feed one sample: commanded and actual thrusts [N], the sample's time t_s [s]
+        (None: period_s after the last). Returns the rotors declared failed at this sample,
+        {index: mean actual thrust over the window [N]}."""
+        dt = self._interval(t_s)
+        if dt is None:
+            return {}
         if self.expected is None:
             self.expected = [float(f) for f in f_actual]
         new: dict[int, float] = {}
-        thr, a = self.settings.threshold_N, self._alpha
+        thr, Tw = self.settings.threshold_N, self.settings.Tw_s
+        a = 1.0 - math.exp(-dt / Tw) if Tw > 0 else 1.0  # the lag (13) over this interval
         for i in range(self.nr):
             fa = float(f_actual[i])
             e = self.expected[i]
             if i in self.declared or not math.isfinite(fa):
                 continue
             if abs(e - fa) > thr:
-                self._count[i] += 1
+                n = self._count[i] = self._count[i] + 1
                 self._sum[i] += fa
-                if self._count[i] >= self._needed:
-                    new[i] = self.declared[i] = self._sum[i] / self._count[i]
+                if t_s is not None and n == 1:
+                    self._t_first[i], self._lead[i] = t_s, dt
+                elif t_s is not None and n == 2:  # a pause before the run is no evidence
+                    self._lead[i] = min(self._lead[i], dt)
+                if self._evidence(i, t_s):
+                    new[i] = self.declared[i] = self._sum[i] / n
             else:
                 self._count[i], self._sum[i] = 0, 0.0
             fc = float(f_cmd[i])

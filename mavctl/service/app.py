@@ -1,0 +1,498 @@
+"""The controller process's logic without I/O: :class:`ControllerApp`, messages and a time in,
+messages out (as the simulator's ``SimVehicle``).
+
+The app decides everything; it opens no socket, reads no clock and never sleeps. Every
+entry point takes ``now`` [s], the caller's monotonic wall clock (link timeout, GCS
+failsafes, telemetry, rate limits); control instants in lockstep are vehicle time (the
+state's t_s). It returns pymavlink message objects, which the caller packs with its own
+links (mavctl.service.runner does it over pymavlink connections).
+
+Vehicle side (mavctl.link.vehicle_link): ATTITUDE_QUATERNION + LOCAL_POSITION_NED (or
+HIL_STATE_QUATERNION) are assembled into a state, checked (mavctl.service.state_check), their
+rates estimated when not measured (mavctl.service.rate_estimator); ACTUATOR_OUTPUT_STATUS feeds
+the rotor-failure detector (mavctl.service.faults), HEARTBEAT says whether the vehicle is armed,
+STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each second.
+- Lockstep: every state sample t_k is answered with a command for t_k; the hierarchy runs
+  when t_k reaches the next control instant (the attitude period), otherwise the held
+  command is sent again. A re-sent sample (same t_k) gets the same command, never a second
+  controller step. Real time: `control(now)` runs one step on the latest sample.
+- The autopilot (mavctl.autopilot.commander) runs at the position rate: the position loop
+  is the only reader of its setpoint.
+- A rejected sample (`_bad_sample`) is not flown on: in lockstep the last valid state is
+  held, and after STATE_HOLD_S of vehicle time without a valid one the flight is terminated;
+  in real time it counts as not received (after the link timeout: the link-loss reaction).
+- A controller step that raises or gives non-finite thrusts holds the last command; one
+  failing for STEP_FAIL_S of loop time (vehicle time in lockstep, `now` in real time)
+  terminates the flight, in both modes: a controller that cannot compute cannot land either,
+  and the link-loss reaction would leave the held command on the rotors until the vehicle's
+  watchdog. STATUSTEXT CRITICAL at the first failure, EMERGENCY at the termination; at most
+  one traceback logged per STEP_FAIL_LOG_S, with the count of failures since.
+- A controller started while the vehicle's HEARTBEAT says armed takes over in Hold.
+- No state for the link timeout (wall clock): STATUSTEXT, no rotor commands from stale data
+  (the vehicle's own watchdog cuts the rotors); control resumes when samples come back.
+
+GCS side: the Autopilot (modes, commands, missions, parameters, failsafes, telemetry), behind
+the injected guard (signing and the --gcs-sysid filter, mavctl.link.security.GcsGuard).
+Parameter changes (`_param_changed`): ATT_/POS_/LOOP_ rebuild the FlightController (LOOP_
+refused while armed; failed rotors stay failed; a new attitude period rebuilds the rate
+estimator), the others reach the autopilot.
+
+Counters (`counters`, all declared in COUNTERS; ERROR_COUNTERS must stay 0 in a healthy
+flight), written by ``mavctl run --stats-json``. The allocation statuses are counted by the
+enum (`allocation_<status>`), so a new status is counted without code here.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import replace
+from typing import Any, NamedTuple
+
+from mavctl.autopilot.commander import PARAM_ENCODING, Autopilot
+from mavctl.autopilot.parameters import ParameterServer, ParamRejected
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.allocator2 import AllocationStatus
+from mavctl.core.config import Airframe, Gains, RateSource
+from mavctl.core.controller import FlightController, Law
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.dialect import mavlink
+from mavctl.link.geodesy import Home
+from mavctl.link.vehicle_link import ARMED_FLAG, LOCKSTEP_FLAG, N_CONTROLS, StateAssembler
+from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
+from mavctl.service.loop_stats import LoopStats
+from mavctl.service.rate_estimator import rate_estimator_for
+from mavctl.service.state_check import StateChecker
+
+log = logging.getLogger("mavctl.run")
+
+SYS_ID = 1
+COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
+VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
+HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
+LOCKSTEP_STEP_MAX_S = 0.1  # lockstep: the largest step of the vehicle between two samples [s]
+STEP_FAIL_S = 0.05  # a controller step failing this long terminates the flight [s]
+STEP_FAIL_LOG_S = 1.0  # at most one traceback (and STATUSTEXT) per this wall time [s]
+VEHICLE_HEARTBEAT_S = 1.0  # HEARTBEAT to the vehicle every this wall time [s]
+STALL_S = 0.2  # vehicle time not moving for this wall time: telemetry says stalled [s]
+
+ALLOCATION_COUNTERS = {s: f"allocation_{s.value}" for s in AllocationStatus}
+# allocation statuses that are failures, not limits (saturation and its fallback are limits)
+_ALLOCATION_FAILURES = ("invalid_demand", "solver_failed")
+
+COUNTERS: dict[str, str] = {
+    "vehicle_msgs": "messages from the vehicle",
+    "gcs_msgs": "messages from the GCS handed to the autopilot",
+    "bad_msgs": "malformed input (BAD_DATA, receive errors), either link",
+    "bad_states": "vehicle state samples rejected (not finite, implausible)",
+    "bad_outputs": "controller steps that raised or gave non-finite thrusts (held)",
+    "step_failure_terminations": "flights terminated by a step failure lasting STEP_FAIL_S",
+    "gcs_handler_errors": "GCS messages whose handling raised",
+    "unsendable_msgs": "messages that could not be packed and sent",
+    "gcs_drain_capped": "GCS receive turns that stopped at the per-turn message bound",
+    "rotor_failures": "rotors declared failed",
+    "link_losses": "vehicle link losses",
+    # signing and --gcs-sysid (mavctl.link.security.GcsGuard / enable_signing)
+    "unsigned_rejected": "unsigned packets dropped (signing on)",
+    "badsig_rejected": "packets with a wrong signature dropped",
+    "replay_rejected": "replayed signed packets dropped",
+    "unsigned_accepted": "unsigned RADIO_STATUS accepted (signing on)",
+    "sysid_rejected": "writes from a system id not in --gcs-sysid",
+    "sysid_heartbeats_ignored": "GCS heartbeats from a system id not in --gcs-sysid",
+    **{k: f"CA2 steps with status {s.value}" for s, k in ALLOCATION_COUNTERS.items()},
+}
+ERROR_COUNTERS: tuple[str, ...] = (
+    "bad_msgs",
+    "bad_outputs",
+    "step_failure_terminations",
+    "gcs_handler_errors",
+    "unsendable_msgs",
+    *(k for s, k in ALLOCATION_COUNTERS.items() if s.value in _ALLOCATION_FAILURES),
+)
+
+
+class Out(NamedTuple):
+    """Messages to send: to the vehicle link and to the GCS link, each in order."""
+
+    vehicle: list
+    gcs: list
+
+
+GuardFactory = Callable[[Any, dict], Any]  # (encoder, counters) -> object with screen(msg)
+
+
+def rotor_command(enc, t_s: float, controls, armed: bool, lockstep: bool):
+    """HIL_ACTUATOR_CONTROLS answering the state at t_s [s]; controls in [0, 1]
+    (mavctl.link.vehicle_link's protocol)."""
+    padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
+    mode, flags = ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
+    return enc.hil_actuator_controls_encode(int(round(t_s * 1e6)), padded, mode, flags)
+
+
+class ControllerApp:
+    """The FlightController between a vehicle and a GCS, without I/O (module docstring).
+
+    Lockstep: `vehicle_messages(msgs, now)` answers every state sample. Real time:
+    `control(now)` once per attitude period (when `can_control`). Both: `gcs_messages(msgs,
+    now)` for what the GCS sent, `vehicle_heartbeat(now)` and `tick(now)` every loop turn.
+    `timer` (e.g. time.perf_counter) times the lockstep steps for `stats`; None: not timed.
+    `guard(enc, counters)` builds the GCS-side screen (None: every GCS message accepted);
+    `on_gcs_accepted(msg)` sees every GCS message that passed it (the runner's .tlog).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        gains: Gains,
+        law: Law | str,
+        lockstep: bool,
+        home: Home,
+        *,
+        gcs_rate_hz: float = 20.0,
+        link_timeout_s: float = 0.5,
+        params: ParameterServer | None = None,
+        guard: GuardFactory | None = None,
+        timer: Callable[[], float] | None = None,
+        on_gcs_accepted: Callable[[Any], None] | None = None,
+    ) -> None:
+        self.airframe = airframe
+        self.act = airframe.actuator
+        self.law = law
+        self.ctl = FlightController(airframe, gains, law)
+        self.period_s = self.ctl.attitude_period_s
+        self.lockstep = lockstep
+        self.home = home
+        self.link_timeout_s = link_timeout_s
+        self.params = params or ParameterServer(
+            gains, None, SYS_ID, COMP_ID, encoding=PARAM_ENCODING
+        )
+        self.params.on_change = self._param_changed
+        self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
+        self.autopilot.set_state_rate(gcs_rate_hz)
+        self.vehicle_enc = mavlink.MAVLink(None, SYS_ID, VEHICLE_SIDE_COMP_ID)
+        self.assembler = StateAssembler(home)
+        # the airframe's [sensors]: always (no rate sensor, an encoder rig) or only for
+        # samples without a rate (NaN fields); designed for the control period, as Quanser's
+        # 500 Hz lab controllers do
+        self.rate_estimator = rate_estimator_for(airframe, self.period_s)
+        self.rates_from_attitude = airframe.sensors.rate_source is RateSource.ATTITUDE
+        self.checker = StateChecker()
+        # evidence on the reports' own timestamps (ACTUATOR_OUTPUT_STATUS.time_usec)
+        self.detector = RotorFailureDetector(airframe.nr, DetectorSettings.for_airframe(airframe))
+        self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
+        self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
+        self.guard = guard(self.autopilot.enc, self.counters) if guard is not None else None
+        self._timer = timer
+        self._on_gcs_accepted = on_gcs_accepted
+        self._setpoint: Setpoint | None = None  # the autopilot's, at the position rate
+        self._vehicle_armed: bool | None = None  # from the vehicle's HEARTBEAT
+        self._adopted = False  # the armed state at start was looked at
+        self._first_state_wall = 0.0
+        self._bad_text_wall = 0.0  # wall time before which no new "state rejected" text
+        self.state: VehicleState | None = None
+        self._state_wall = -math.inf  # wall time of the last state sample
+        self.link_ok = False
+        self._ever_linked = False
+        self._controls: tuple[float, ...] = (0.0,) * airframe.nr
+        self._f_last: tuple[float, ...] | None = None
+        self._answered_t_us = -1
+        self._answered_armed = False
+        self._veh_hb_next = 0.0  # wall time of the next HEARTBEAT to the vehicle
+        self._t_next_ctl = -math.inf
+        self._last_t = math.nan
+        self._t_moved_wall = 0.0
+        self._fail_since: float | None = None  # loop time of the first failing step of a run
+        self._fail_log_wall = -math.inf  # wall time before which no new traceback
+        self._fails_unlogged = 0
+
+    # ------------------------------------------------------------------ entry points
+    @property
+    def can_control(self) -> bool:
+        """Real time: a step may run (the link is up and a state arrived)."""
+        return self.link_ok and self.state is not None
+
+    def vehicle_messages(self, msgs: Iterable, now: float) -> Out:
+        """Process the vehicle's messages in arrival order; in lockstep the answers."""
+        out = Out([], [])
+        for msg in msgs:
+            self._vehicle_message(msg, now, out)
+        return out
+
+    def control(self, now: float) -> Out:
+        """Real time: one step of the hierarchy on the latest state, and its command."""
+        out = Out([], [])
+        if self.can_control:
+            self._control(self.state, now, now, out.gcs)
+            out.vehicle.append(self._command(self.state.t_s))
+        return out
+
+    def gcs_messages(self, msgs: Iterable, now: float) -> list:
+        """Process what the GCS sent; returns the replies."""
+        out: list = []
+        for msg in msgs:
+            rejected = self.guard.screen(msg) if self.guard is not None else None
+            if rejected is not None:  # bad signature, or not from a --gcs-sysid
+                out += rejected
+                continue
+            if msg.get_type() == "BAD_DATA":
+                self.counters["bad_msgs"] += 1
+                continue
+            if self._on_gcs_accepted is not None:
+                self._on_gcs_accepted(msg)
+            self.counters["gcs_msgs"] += 1
+            was_armed = self.autopilot.armed
+            try:
+                out += self.autopilot.handle(msg, self.state, self.link_ok, now)
+            except Exception:  # noqa: BLE001 - one bad message must not stop the autopilot
+                log.exception("error handling %s from the GCS", msg.get_type())
+                self.counters["gcs_handler_errors"] += 1
+                continue
+            if self.autopilot.armed and not was_armed:
+                self.ctl.reset()
+                self._t_next_ctl = -math.inf
+                self._fail_since = None
+        return out
+
+    def vehicle_heartbeat(self, now: float) -> list:
+        """A HEARTBEAT to the vehicle each second: lets a udpin vehicle learn our address;
+        also keeps serial/TCP peers informed."""
+        if now < self._veh_hb_next:
+            return []
+        self._veh_hb_next = now + VEHICLE_HEARTBEAT_S
+        return [
+            self.vehicle_enc.heartbeat_encode(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
+        ]
+
+    def tick(self, now: float) -> list:
+        """Every loop turn: the link check, protocol housekeeping, the telemetry due."""
+        out: list = []
+        if self.link_ok and now - self._state_wall > self.link_timeout_s:
+            self.link_ok = False
+            self.counters["link_losses"] += 1
+            out.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, "Vehicle link lost"))
+        if self.state is not None and self.state.t_s != self._last_t:
+            self._last_t = self.state.t_s
+            self._t_moved_wall = now
+        stalled = now - self._t_moved_wall > STALL_S
+        out += self.autopilot.tick(now)
+        out += self.autopilot.telemetry(self.state, now, stalled, self._controls, self.link_ok)
+        return out
+
+    # ------------------------------------------------------------------ control
+    def _command(self, t_s: float):
+        return rotor_command(
+            self.vehicle_enc, t_s, self._controls, self.autopilot.armed, self.lockstep
+        )
+
+    def _control(self, state: VehicleState, t_loop: float, now: float, gcs: list) -> None:
+        """Run the hierarchy on `state` (if armed) and store the normalised rotor commands.
+        t_loop: the loop's clock [s] (vehicle time in lockstep, `now` in real time)."""
+        # the autopilot (modes, navigator, failsafes) runs at the position rate: the
+        # position loop is the only reader of its setpoint
+        if self.ctl.position_due or self._setpoint is None or not self.autopilot.armed:
+            self._setpoint, msgs = self.autopilot.update(state, now)
+            gcs += msgs
+        setpoint = self._setpoint
+        if setpoint is None or not self.autopilot.armed:
+            self._controls = (0.0,) * self.airframe.nr
+            self._f_last = None
+            self._fail_since = None
+            return
+        try:
+            out = self.ctl.step(state, setpoint)
+        except Exception:  # noqa: BLE001 - held, then terminated if it persists
+            self._step_failed(t_loop, now, gcs, "raised", traceback=True)
+            return
+        if not all(math.isfinite(f) for f in out.f):  # never NaN to the rotors: hold
+            self._step_failed(t_loop, now, gcs, "gave non-finite thrusts", traceback=False)
+            return
+        self.counters[ALLOCATION_COUNTERS[out.allocation.status]] += 1
+        self._fail_since = None
+        self._f_last = out.f
+        self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
+
+    def _step_failed(self, t_loop: float, now: float, gcs: list, what: str, traceback: bool):
+        """A failed step: the last command is held; STEP_FAIL_S of failures terminate."""
+        self.counters["bad_outputs"] += 1
+        self._fails_unlogged += 1
+        if self._fail_since is None:
+            self._fail_since = t_loop
+        if now >= self._fail_log_wall:  # rate-limited: one report per STEP_FAIL_LOG_S
+            self._fail_log_wall = now + STEP_FAIL_LOG_S
+            n, self._fails_unlogged = self._fails_unlogged, 0
+            text = f"controller step {what} ({n} failed steps since the last report)"
+            log.error(text, exc_info=traceback)
+            gcs.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, "Controller step failed"))
+        failing_s = t_loop - self._fail_since
+        if failing_s + 1e-9 >= STEP_FAIL_S:
+            self.autopilot.terminate()
+            self.counters["step_failure_terminations"] += 1
+            self._fail_since = None
+            self._controls = (0.0,) * self.airframe.nr
+            self._f_last = None
+            text = f"Controller failing for {failing_s:.2f} s: flight terminated"
+            gcs.append(self._text(mavlink.MAV_SEVERITY_EMERGENCY, text))
+
+    def _on_state_lockstep(self, state: VehicleState, now: float, out: Out) -> None:
+        t_us = int(round(state.t_s * 1e6))
+        # a re-sent sample gets the same answer, unless arming changed since (the vehicle
+        # waits at t = 0 for the first armed command)
+        if t_us != self._answered_t_us or self.autopilot.armed != self._answered_armed:
+            if state.t_s + 1e-9 >= self._t_next_ctl or state.t_s < self._t_next_ctl - 2 * (
+                self.period_s
+            ):  # due, or vehicle time went back (vehicle restarted): resync
+                start = self._timer() if self._timer else 0.0
+                self._control(state, state.t_s, now, out.gcs)
+                self.stats.record(state.t_s, self._timer() - start if self._timer else 0.0)
+                self._t_next_ctl = (
+                    self._t_next_ctl + self.period_s
+                    if state.t_s < self._t_next_ctl + self.period_s
+                    else state.t_s + self.period_s
+                )
+            self._answered_t_us = t_us
+            self._answered_armed = self.autopilot.armed
+        out.vehicle.append(self._command(state.t_s))
+
+    # ------------------------------------------------------------------ vehicle side
+    def _vehicle_message(self, msg, now: float, out: Out) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.counters["bad_msgs"] += 1
+            return
+        self.counters["vehicle_msgs"] += 1
+        if kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            out.gcs.append(self._text(msg.severity, f"vehicle: {text}"))
+            return
+        if kind == "ACTUATOR_OUTPUT_STATUS":
+            self._rotor_outputs(msg, now, out.gcs)
+            return
+        if kind == "HEARTBEAT":
+            if msg.type != mavlink.MAV_TYPE_GCS:
+                self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            return
+        state = self.assembler.feed(msg)
+        if state is None:
+            if self.assembler.rejected is not None:  # a complete sample, not finite
+                self._bad_sample(*self.assembler.rejected, now, out)
+                self.assembler.rejected = None
+            return
+        reason = self.checker.check(state)
+        if reason is not None:
+            self._bad_sample(state.t_s, reason, now, out)
+            return
+        if self.rates_from_attitude or not self.assembler.rates_measured:
+            state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
+        first = self.state is None
+        self.state = state
+        self._state_wall = now
+        if first:
+            self._first_state_wall = now
+        if not self.link_ok:
+            self._link_restored(out.gcs)
+        if not self._adopted:
+            # take over a vehicle that is already armed (a controller restarted
+            # mid-flight); in lockstep answer only once its HEARTBEAT said whether it
+            # is, so a restarted controller never sends a disarmed command first
+            waiting = now - self._first_state_wall < HEARTBEAT_WAIT_S
+            if self._vehicle_armed is None and waiting:
+                if self.lockstep:
+                    return
+            else:
+                self._adopted = True
+                if self._vehicle_armed and not self.autopilot.armed:
+                    out.gcs.extend(self.autopilot.adopt_flight(state))
+                    self.ctl.reset()
+        if self.lockstep:
+            self._on_state_lockstep(state, now, out)
+
+    def _rotor_outputs(self, msg, now: float, gcs: list) -> None:
+        """The vehicle's actual rotor outputs (ACTUATOR_OUTPUT_STATUS, normalised u / u_max,
+        at its time_usec) against the commanded thrusts (mavctl.service.faults). A rotor
+        declared failed is re-allocated around (its CA2 bounds become its actual thrust);
+        if the rest cannot control 4 DOF (a quad) the flight cannot continue: AUTO.LAND."""
+        if not self.autopilot.armed or self._f_last is None or self.state is None:
+            self.detector.reset()
+            return
+        actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
+        for i, f in self.detector.update(self._f_last, actual, msg.time_usec * 1e-6).items():
+            self.ctl.declare_rotor_failure(i, f)
+            self.counters["rotor_failures"] += 1
+            gcs.append(
+                self._text(mavlink.MAV_SEVERITY_CRITICAL, f"Rotor {i + 1} failed: re-allocating")
+            )
+            if not self.ctl.flight_can_continue:
+                gcs.append(
+                    self._text(mavlink.MAV_SEVERITY_EMERGENCY, "Flight cannot continue: landing")
+                )
+                self.autopilot.set_mode(Mode.AUTO_LAND, self.state, now)
+
+    def _bad_sample(self, t_s: float, reason: str, now: float, out: Out) -> None:
+        """A state sample the controller will not fly on (not finite, or implausible:
+        mavctl.service.state_check). The last valid state stays in use; in lockstep the
+        sample's time is still answered, with the hierarchy run on that held state, so
+        vehicle time goes on. If no valid sample came for STATE_HOLD_S of vehicle time while
+        armed, the flight is terminated: disarm, rotors to zero, STATUSTEXT EMERGENCY. In
+        real time a rejected sample is one not received: after the link timeout the
+        link-loss reaction applies (no rotor commands from stale data)."""
+        self.counters["bad_states"] += 1
+        if now >= self._bad_text_wall:
+            self._bad_text_wall = now + 1.0
+            out.gcs.append(
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"Vehicle state rejected: {reason}")
+            )
+        held = self.state
+        if not self.lockstep or held is None or not math.isfinite(t_s):
+            return
+        # only the vehicle's next step can be answered: a sample that is not the one the
+        # vehicle waits for (a re-send, or the step after the last answer) is garbage
+        # time (a corrupted or spoofed frame) and is neither answered nor counted
+        last = self._answered_t_us * 1e-6
+        if not last - 1e-9 <= t_s <= last + LOCKSTEP_STEP_MAX_S:
+            return
+        if self.autopilot.armed and t_s - held.t_s > STATE_HOLD_S:
+            self.autopilot.terminate()
+            text = f"No valid state for {t_s - held.t_s:.1f} s: flight terminated"
+            out.gcs.append(self._text(mavlink.MAV_SEVERITY_EMERGENCY, text))
+        self._on_state_lockstep(replace(held, t_s=t_s), now, out)
+
+    def _link_restored(self, gcs: list) -> None:
+        self.link_ok = True
+        if self._ever_linked:
+            gcs.append(self._text(mavlink.MAV_SEVERITY_NOTICE, "Vehicle link restored"))
+            self.ctl.reset(self._f_last)
+            self._t_next_ctl = -math.inf
+        else:
+            log.info("vehicle link up")
+        self._ever_linked = True
+
+    # ------------------------------------------------------------------ GCS side
+    def _param_changed(self, name: str, value) -> None:
+        """A parameter was set live: rebuild the controller with the new gains/rates."""
+        if name.startswith("LOOP_") and self.autopilot.armed:
+            raise ParamRejected("disarm first")
+        if name.startswith(("ATT_", "POS_", "LOOP_")):
+            ctl = FlightController(self.airframe, self.params.gains, self.law)
+            if ctl.attitude_period_s != self.period_s:
+                try:
+                    self.rate_estimator = rate_estimator_for(self.airframe, ctl.attitude_period_s)
+                except ValueError as exc:
+                    raise ParamRejected(str(exc)) from None
+            for i, f in self.ctl.failed_rotors.items():  # a failed rotor stays failed
+                ctl.declare_rotor_failure(i, f)
+            self.ctl = ctl
+            self.ctl.reset(self._f_last)
+            self.period_s = self.ctl.attitude_period_s
+            self.stats.period_s = self.period_s
+            self._t_next_ctl = -math.inf
+            if name.startswith("LOOP_"):
+                self.params.mark_restarted()
+        else:
+            self.autopilot.service_changed()
+
+    def _text(self, severity: int, text: str):
+        return self.autopilot.text(severity, text)
