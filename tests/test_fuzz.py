@@ -3,11 +3,12 @@
 In-process and deterministic (``derandomize=True``, no example database, no deadline),
 with bounded ``max_examples`` so the file runs in well under a minute:
 
-(a) the controller side: the PX4-like autopilot (``Autopilot.handle``/``update``/``tick``/
-    ``telemetry``) with the FlightController flying the 6-DOF simulator, fed generated
-    GCS messages (commands, modes, setpoints, mission uploads, parameter sets, every field
-    NaN / inf / huge / out of range); the vehicle link's ``StateAssembler.feed`` with
-    generated state messages, its states flown by the FlightController;
+(a) the controller side: the controller app (``ControllerApp``: the autopilot, the
+    FlightController and their wiring) flying the simulated vehicle in lockstep
+    (tests/app_bench.py), fed generated GCS messages (commands, modes, setpoints, mission
+    uploads, parameter sets, every field NaN / inf / huge / out of range); the vehicle
+    link's ``StateAssembler.feed`` with generated state messages, its states flown by the
+    FlightController;
 (b) the simulator side: ``SimVehicle.handle`` (real time and lockstep) with generated
     rotor commands, commands, SET_MESSAGE_INTERVAL and TIMESYNC;
 (c) the parsers: ``fastlink.parse_datagram`` and pymavlink's ``parse_buffer`` on random
@@ -23,8 +24,8 @@ The process-level soak of the same inputs is ``scripts/soak.py``.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
+from app_bench import GAINS, HOME, QUAD, AppBench
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -35,16 +36,9 @@ from mavctl.core.controller import FlightController
 from mavctl.core.state import Setpoint
 from mavctl.link import fastlink
 from mavctl.link.dialect import mavlink
-from mavctl.link.geodesy import Home
 from mavctl.link.vehicle_link import StateAssembler
-from mavctl.model.loader import load_airframe, load_gains
-from sim.plant.multirotor import Multirotor
 from sim.service.simulator import SimVehicle
 
-ROOT = Path(__file__).resolve().parent.parent
-QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
-GAINS = load_gains(ROOT / "params/gains/flight.toml")
-HOME = Home(-23.2123, -45.8739, 610.0)
 A = mavlink
 ACT = QUAD.actuator
 
@@ -272,19 +266,14 @@ def gcs_message() -> st.SearchStrategy:
     return st.one_of(single.map(lambda m: [m]), mission_upload())
 
 
-class Bench:
-    """Autopilot + FlightController + simulator at 1 kHz (as tests/test_autopilot.py), with
-    every message the autopilot produces and every rotor command kept for the checks."""
+class Bench(AppBench):
+    """The controller app flying the simulated vehicle in lockstep (tests/app_bench.py, the
+    product's wiring at its own rates: the autopilot at the position rate, parameter changes
+    through the app's own `_param_changed`), with every message the app sends to the GCS
+    and every rotor command kept for the checks."""
 
     def __init__(self, airborne: bool) -> None:
-        self.params = ParameterServer(GAINS, on_change=self._param_changed)
-        self.ap = Autopilot(QUAD.nr, HOME, self.params)
-        self.ctl = FlightController(QUAD, GAINS)
-        self.sim = Multirotor(QUAD, dt_s=0.001)
-        self.wall = 0.0
-        self.out: list = []
-        self.controls: list[tuple[float, ...]] = []
-        self._armed = False
+        super().__init__()
         if airborne:
             self.send(cmd_long(A.MAV_CMD_COMPONENT_ARM_DISARM, 1))
             takeoff = (math.nan, math.nan, math.nan, HOME.alt_m + 2.0)
@@ -292,56 +281,41 @@ class Bench:
             assert self.ap.armed
             self.run(0.3)
 
-    def _param_changed(self, name: str, value) -> None:
-        """As the service does: new gains rebuild the controller, service settings reach
-        the autopilot."""
-        if name.startswith(("ATT_", "POS_", "LOOP_")):
-            self.ctl = FlightController(QUAD, self.params.gains)
-            self._armed = False
-        else:
-            self.ap.service_changed()
-
-    def send(self, msg) -> None:
+    def send(self, msg) -> list:
         wire = on_wire(msg)
-        if wire is not None:
-            self.out += self.ap.handle(wire, self.sim.state(), True, self.wall)
+        if wire is None:
+            return []
+        replies = self.app.gcs_messages([wire], self.wall)
+        self.out += replies
+        return replies
 
     def run(self, seconds: float) -> None:
         for k in range(int(round(seconds * 1000))):
-            self.wall += 0.001
             if k % 500 == 0:  # the GCS heartbeat keeps the data-link failsafe quiet
                 self.send(GCS.heartbeat_encode(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-            state = self.sim.state()
-            sp, msgs = self.ap.update(state, self.wall)
-            self.out += msgs + self.ap.tick(self.wall)
-            if k % 10 == 0:
-                self.out += self.ap.telemetry(state, self.wall, False, self.last_controls, True)
-            if sp is None:
-                self.sim.advance([0.0] * QUAD.nr, 0.001)
-                self._armed = False
-                continue
-            assert all(math.isfinite(x) for x in (*sp.r_G, *sp.v_G, sp.psi_rad)), sp
-            if not self._armed:
-                self.ctl.reset()
-                self._armed = True
-            f = self.ctl.step(state, sp).f
-            c = tuple(ACT.control_for_thrust(x) for x in f)
-            self.controls.append(c)
-            self.sim.advance([ACT.command_for_control(x) for x in c], 0.001)
+            self.step()
+            sp = self.ap.setpoint
+            if sp is not None:
+                assert all(math.isfinite(x) for x in (*sp.r_G, *sp.v_G, sp.psi_rad)), sp
+
+    @property
+    def controls(self) -> list[tuple[float, ...]]:
+        return [tuple(m.controls[: QUAD.nr]) for m in self.commands]
 
     @property
     def last_controls(self) -> tuple[float, ...]:
-        return self.controls[-1] if self.controls else (0.0,) * QUAD.nr
+        return self.controls[-1] if self.commands else (0.0,) * QUAD.nr
 
     def check(self) -> None:
         for c in self.controls:
             assert_controls_ok(c)
         self.ap._next_due.clear()  # every stream once more, now
-        self.out += self.ap.telemetry(self.sim.state(), self.wall, False, self.last_controls, True)
+        self.out += self.ap.telemetry(self.state, self.wall, False, self.last_controls, True)
         assert_packs(self.out)
         assert_floats_finite(self.out)
         assert_params_in_range(self.params)
-        assert_state_finite(self.sim.state())
+        assert_state_finite(self.state)
+        assert self.errors() == {}, self.errors()
 
 
 @fuzz(40)
@@ -627,7 +601,7 @@ def test_mavlink1_state_and_rotor_commands_act():
 def test_messages_for_another_system_or_component_do_not_act(target):
     ts, tc = target
     b = Bench(airborne=False)
-    state = b.sim.state()
+    state = b.state
     arm = GCS.command_long_encode(ts, tc, A.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     assert b.ap.handle(on_wire(arm), state, True, 0.0) == []
     assert not b.ap.armed
@@ -675,7 +649,7 @@ def test_set_message_interval_extremes_are_refused_or_reported(stream, interval)
         out += v.step(k * 0.001)
     assert_packs(out)
     b = Bench(airborne=False)
-    (ack,) = b.ap.handle(on_wire(cmd_long(511, stream, interval)), b.sim.state(), True, 0.0)
+    (ack,) = b.ap.handle(on_wire(cmd_long(511, stream, interval)), b.state, True, 0.0)
     if math.isnan(interval):
         assert ack.result != A.MAV_RESULT_ACCEPTED
     b.run(0.05)

@@ -1,8 +1,9 @@
 """Security of the GCS link (mavctl.link.security): MAVLink 2 signing and the --gcs-sysid filter.
 
-In-process tests drive a real ControllerService over loopback UDP sockets and call its
-`_drain_gcs` directly, so every rejection can be counted exactly; one test runs `mavctl run`
-as processes for the command line. Every wait is bounded; no wall-clock duration is asserted.
+In-process tests drive a real ControllerService (the runner: its GCS link with signing) over
+loopback UDP sockets, one bounded GCS turn at a time (`serve_gcs`: the link's messages to the
+ControllerApp, its replies back), so every rejection can be counted exactly; one test runs
+`mavctl run` as processes for the command line. Every wait is bounded; no wall-clock duration is asserted.
 """
 
 from __future__ import annotations
@@ -174,14 +175,14 @@ class Bench:
         end = time.monotonic() + timeout_s
         while not cond():
             assert time.monotonic() < end, "timed out"
-            self.svc._drain_gcs()
+            self.svc.serve_gcs()
             time.sleep(0.002)
 
     def reply(self, client, kind: str, cond=None, timeout_s: float = 5.0):
         """Serve until `client` receives a `kind` message (with cond)."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            self.svc._drain_gcs()
+            self.svc.serve_gcs()
             m = client.recv_match(type=kind, blocking=False)
             if m is not None and (cond is None or cond(m)):
                 return m
@@ -357,7 +358,7 @@ def _landed() -> VehicleState:
 
 def test_only_the_configured_gcs_may_arm_others_may_read(bench_factory):
     b = bench_factory(sysids=frozenset({255}))
-    b.svc.state, b.svc.link_ok = _landed(), True
+    b.svc.app.state, b.svc.app.link_ok = _landed(), True
     gcs, other = b.client(sysid=255), b.client(sysid=42)
     c = b.svc.counters
     _arm(other)
@@ -392,7 +393,7 @@ def test_only_the_configured_gcs_may_arm_others_may_read(bench_factory):
     seen: set[str] = set()
     end = time.monotonic() + 10
     while len(seen) < len(b.svc.params) and time.monotonic() < end:
-        b.svc._send_gcs(b.svc.autopilot.tick(time.monotonic()))
+        b.svc.send_gcs(b.svc.autopilot.tick(time.monotonic()))
         m = b.reply(other, "PARAM_VALUE", timeout_s=0.05)
         if m is not None:
             seen.add(m.param_id)
