@@ -146,6 +146,55 @@ def test_detector_declares_within_the_window_and_not_on_lag_transients():
     assert 0.1 <= sim.t_s - t_fail <= 0.1 + 2 * af.actuator.Tw_s  # window + the spin-down
 
 
+def _reports(det, f_cmd, actual, times) -> list[dict]:
+    return [det.update(f_cmd, actual, t) for t in times]
+
+
+def test_detector_with_report_times_declares_as_with_the_fixed_period():
+    """50 Hz reports stamped with their time: declared at the same report as the fixed-period
+    rule (5 reports of 20 ms = window_s), with the same thrust."""
+    af = AF["quad_x"]
+    s = DetectorSettings.for_airframe(af)
+    f = [0.4 * af.actuator.f_max_N] * 4
+    stuck = [f[0], 0.0, f[2], f[3]]
+    timed, fixed = RotorFailureDetector(4, s), RotorFailureDetector(4, s, 0.02)
+    times = [k * 0.02 for k in range(60)]
+    for det, ts in ((timed, times), (fixed, [None] * len(times))):
+        assert all(r == {} for r in _reports(det, f, f, ts[:50]))
+    got_t = _reports(timed, f, stuck, times[50:])
+    got_f = _reports(fixed, f, stuck, [None] * 10)
+    first = [k for k, r in enumerate(got_t) if r]
+    assert first == [k for k, r in enumerate(got_f) if r] == [4]  # 5 reports: 0.1 s
+    assert got_t[4] == got_f[4] == {1: 0.0}
+
+
+def test_a_burst_of_stale_reports_is_not_a_window_of_evidence():
+    """The reports pause, then N queued ones arrive with close timestamps (1 ms apart) all
+    showing a rotor off: they span N ms of vehicle time, not N report periods, so no
+    failure is declared (with the old fixed 20 ms period they would have been 0.1 s). Once
+    regular reports show the rotor still off for window_s, it is declared."""
+    af = AF["quad_x"]
+    s = DetectorSettings.for_airframe(af)
+    f = [0.4 * af.actuator.f_max_N] * 4
+    stuck = [f[0], 0.0, f[2], f[3]]
+    det = RotorFailureDetector(4, s)
+    assert all(r == {} for r in _reports(det, f, f, [k * 0.02 for k in range(50)]))
+    t_pause = 0.98 + 1.0  # a 1 s pause after the last report
+    burst = [t_pause + j * 0.001 for j in range(8)]
+    assert all(r == {} for r in _reports(det, f, stuck, burst))
+    old = RotorFailureDetector(4, s, 0.02)  # the old rule (a fixed 20 ms), for contrast
+    old.update(f, f)
+    assert any(_reports(old, f, stuck, [None] * len(burst)))  # 8 reports = 0.16 s: declared
+    # regular reports again: declared once the faulty run spans window_s of report time
+    later = [burst[-1] + 0.02 * k for k in range(1, 10)]
+    got = _reports(det, f, stuck, later)
+    k = next(i for i, r in enumerate(got) if r)
+    assert got[k] == {1: 0.0}
+    lead = 0.001  # the run's first report stands for one interval of the burst, not the pause
+    assert later[k - 1] - burst[0] + lead < s.window_s <= later[k] - burst[0] + lead + 1e-9
+    assert det.update(f, stuck, later[k]) == {}  # a repeated report adds nothing
+
+
 # ---------------------------------------------------------------- the HIL mission
 @pytest.fixture(scope="module")
 def missions():

@@ -3,7 +3,8 @@
 In-process tests drive a real ControllerService (the runner: its GCS link with signing) over
 loopback UDP sockets, one bounded GCS turn at a time (`serve_gcs`: the link's messages to the
 ControllerApp, its replies back), so every rejection can be counted exactly; one test runs
-`mavctl run` as processes for the command line. Every wait is bounded; no wall-clock duration is asserted.
+`mavctl run` as processes for the command line. Every wait is bounded; no wall-clock
+duration is asserted.
 """
 
 from __future__ import annotations
