@@ -11,6 +11,7 @@ angles over UDP) flies like the in-process run of mavctl.experiments.hil on the 
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -25,6 +26,7 @@ from mavctl.experiments.hil import (
 )
 from mavctl.experiments.hil_flight import fly
 from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
+from mavctl.service.app import ERROR_COUNTERS
 
 FINAL_BOUND_M = 0.1  # |r - w3| at the end of the hold [m]; ~0.015 m is typical
 AIRFRAME = load_airframe(resolve_params_path("quanser_hover", "airframes"))
@@ -34,7 +36,11 @@ GAINS = load_gains(resolve_params_path("hil", "gains"))
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("hil")
-    return {law: fly(law, out / law, seed=0, timeout_s=400.0) for law in LAWS}
+    runs = {law: fly(law, out / law, seed=0, timeout_s=400.0) for law in LAWS}
+    for law in LAWS:  # the controller's --stats-json (hil_flight writes it at the end)
+        stats = out / law / f"controller_{law}.json"
+        runs[law][1]["counters"] = json.loads(stats.read_text())["counters"]
+    return runs
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -42,6 +48,8 @@ def test_hil_mission_closes_over_mavlink(runs, law):
     rec, facts = runs[law]
     m = hil_metrics(rec)
     assert facts["sim_time_s"] >= 75.0
+    errors = {k: facts["counters"][k] for k in ERROR_COUNTERS if facts["counters"][k]}
+    assert errors == {}, errors  # no failed step, handler error, unsendable message, ...
     # the command reached w1, w2, w3 at 0.5 m/s: 10 m segments, 20 s apart
     assert np.diff(np.r_[0.0, rec.waypoint_times_s]) == pytest.approx([20.0] * 3, abs=0.2)
     for name, w in m["waypoints"].items():

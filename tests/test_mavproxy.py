@@ -19,6 +19,7 @@ home and auto-disarmed, all within a bounded wall time.
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import os
 import sys
@@ -41,6 +42,7 @@ from mavctl.autopilot.px4_modes import Mode
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
+from mavctl.service.app import ERROR_COUNTERS
 
 HOME = Home(-23.2123, -45.8739, 610.0)  # the controller's default home = local origin
 ALT_M = 3.0  # mission height above home [m]
@@ -108,6 +110,8 @@ def test_mavproxy_uploads_and_flies_a_mission(procs, tmp_path):
             f"udpout:127.0.0.1:{veh}",
             "--gcs",
             f"udpin:127.0.0.1:{gcs}",
+            "--stats-json",
+            str(tmp_path / "ctl_stats.json"),
         ],
     )
     obs = Observer(obs_port)
@@ -129,6 +133,10 @@ def test_mavproxy_uploads_and_flies_a_mission(procs, tmp_path):
     finally:
         obs.close()
         procs.stop_all()
+    # the controller's error counters (--stats-json, written at SIGTERM) stayed at 0
+    counters = json.loads((tmp_path / "ctl_stats.json").read_text())["counters"]
+    errors = {k: counters[k] for k in ERROR_COUNTERS if counters[k]}
+    assert errors == {}, errors
 
 
 def _fly(mp: MavProxy, obs: Observer, procs: Processes, tmp_path: Path) -> None:

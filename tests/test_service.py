@@ -9,6 +9,7 @@ within 0.05 m in 8 s of vehicle time; a real-time hover holds its target within 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import pty
@@ -30,6 +31,7 @@ from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.vehicle_link import StateAssembler, decode_rotor_commands, send_state
 from mavctl.model.loader import load_airframe, load_gains
+from mavctl.service.app import ERROR_COUNTERS
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = [sys.executable, "-m", "mavctl.cli"]
@@ -70,6 +72,16 @@ class Procs:
     def stop_all(self) -> None:
         for name in list(self.procs):
             self.kill(name, signal.SIGTERM)
+
+
+def assert_no_errors(stats: Path, allowed: tuple[str, ...] = ()) -> dict:
+    """The controller's --stats-json: every error counter (mavctl.service.app.ERROR_COUNTERS)
+    still 0, except those `allowed` (provoked by the test); returns the counters."""
+    counters = json.loads(stats.read_text())["counters"]
+    assert set(ERROR_COUNTERS) <= set(counters), sorted(counters)
+    errors = {k: counters[k] for k in ERROR_COUNTERS if counters[k] and k not in allowed}
+    assert errors == {}, errors
+    return counters
 
 
 @pytest.fixture
@@ -136,6 +148,7 @@ class Gcs:
 
 def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") -> Path:
     trace = tmp / f"trace{name}.csv"
+    stats = tmp / f"stats{name}.json"
     gcs_port = free_udp_port()
     procs.start(
         f"sim{name}",
@@ -154,7 +167,8 @@ def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") 
     )
     procs.start(
         f"ctl{name}",
-        ["run", "--lockstep", "--vehicle", vehicle_ctl_url, "--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+        ["run", "--lockstep", "--vehicle", vehicle_ctl_url, "--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+        + ["--stats-json", str(stats)],
     )
     gcs = Gcs(gcs_port)
     try:
@@ -171,6 +185,7 @@ def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") 
         gcs.conn.close()
         procs.kill(f"ctl{name}", signal.SIGTERM)
         procs.kill(f"sim{name}", signal.SIGTERM)
+    assert_no_errors(stats)
     return trace
 
 
@@ -355,8 +370,9 @@ def test_real_time_hover_then_controller_loss_then_simulator_restart(procs, tmp_
         took_off = gcs.recv(["LOCAL_POSITION_NED"], 30, cond=lambda m: m.z < -0.5)
         assert took_off is not None  # still armed with its target: it climbs back to 1 m
 
-        # the controller dies: the simulator cuts the rotors after its timeout
-        procs.kill("ctl")
+        # the controller stops: the simulator cuts the rotors after its timeout
+        procs.kill("ctl", signal.SIGTERM)  # SIGTERM: its --stats-json is written
+        assert_no_errors(tmp_path / "stats.json")
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and "rotors cut" not in procs.output("sim"):
             time.sleep(0.2)
@@ -410,6 +426,8 @@ def test_controller_survives_bad_gcs_input(procs):
             f"udpout:127.0.0.1:{veh_port}",
             "--gcs",
             f"udpin:127.0.0.1:{gcs_port}",
+            "--stats-json",
+            str(procs.tmp / "stats.json"),
         ],
     )
     gcs = Gcs(gcs_port)
@@ -458,6 +476,8 @@ def test_controller_survives_bad_gcs_input(procs):
         assert up is not None
     finally:
         gcs.conn.close()
+    procs.stop_all()
+    assert_no_errors(procs.tmp / "stats.json", allowed=("bad_msgs",))  # the garbage: counted
 
 
 def test_vehicle_without_rate_sensor_gets_rates_estimated(procs):
@@ -513,14 +533,14 @@ def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
     EMERGENCY."""
     import math as m
 
-    from mavctl.service.runner import STATE_HOLD_S
+    from mavctl.service.app import STATE_HOLD_S
 
     veh_port, gcs_port = free_udp_port(), free_udp_port()
     vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)
     procs.start(
         "ctl",
         ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
-        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}", "--stats-json", str(procs.tmp / "stats.json")],
     )
     gcs = Gcs(gcs_port)
 
@@ -582,6 +602,8 @@ def test_bad_vehicle_state_is_held_then_the_flight_is_terminated(procs):
     finally:
         gcs.conn.close()
         vehicle.close()
+    procs.stop_all()
+    assert assert_no_errors(procs.tmp / "stats.json")["bad_states"] > 0
 
 
 def test_controller_restarted_mid_flight_in_lockstep_takes_over_and_holds(procs, tmp_path):
@@ -598,6 +620,7 @@ def test_controller_restarted_mid_flight_in_lockstep_takes_over_and_holds(procs,
     )
     ctl_args = ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
     ctl_args += ["--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+    ctl_args += ["--stats-json", str(tmp_path / "stats.json")]  # the second one's (SIGTERM)
     procs.start("ctl", ctl_args)
     gcs = Gcs(gcs_port)
     try:
@@ -620,6 +643,7 @@ def test_controller_restarted_mid_flight_in_lockstep_takes_over_and_holds(procs,
     finally:
         gcs.conn.close()
     procs.stop_all()
+    assert_no_errors(tmp_path / "stats.json")
     z = [float(r[3]) for r in _rows(trace, 1e9)[1:] if float(r[0]) > 4.0]
     assert min(z) > 2.0 - 0.2, f"dropped to {min(z):.2f} m"
 
@@ -636,7 +660,8 @@ def _hover_with_failure(procs, tmp_path, airframe: str, fail: str):
     procs.start(
         "ctl",
         ["run", "--lockstep", "--airframe", airframe, "--vehicle", f"udpout:127.0.0.1:{veh_port}"]
-        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+        + ["--stats-json", str(tmp_path / f"stats_{airframe}.json")],
     )
     gcs = Gcs(gcs_port)
     assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
@@ -659,6 +684,7 @@ def test_hexa_rotor_failure_is_detected_and_flown_around(procs, tmp_path):
     finally:
         gcs.conn.close()
     procs.stop_all()
+    assert assert_no_errors(tmp_path / "stats_hexa_x.json")["rotor_failures"] == 1
     rows = [r for r in _rows(trace, 12.0) if float(r[0]) >= 6.0]
     err = max(math.dist((float(r[1]), float(r[2]), float(r[3])), (0.0, 0.0, 2.0)) for r in rows)
     assert err < 1.0, f"hover error {err:.2f} m after the failure"
@@ -674,18 +700,63 @@ def test_quad_rotor_failure_cannot_continue_and_lands(procs, tmp_path):
         assert hb is not None  # PX4 AUTO.LAND (main 4, sub 6)
     finally:
         gcs.conn.close()
+    procs.stop_all()
+    assert assert_no_errors(tmp_path / "stats_quad_x.json")["rotor_failures"] == 1
 
 
-def test_rt_priority_is_checked_and_applied_or_reported(procs, tmp_path):
+def test_rt_priority_out_of_range_is_refused():
     from mavctl import cli
 
     assert cli.main(["run", "--rt-priority", "100"]) == 2  # out of 1..99
+    assert cli.main(["run", "--rt-priority", "-1"]) == 2
+
+
+def test_rt_priority_asks_for_sched_fifo(monkeypatch, caplog):
+    from mavctl.service.runner import apply_rt_priority
+
+    calls = []
+    monkeypatch.setattr(
+        os, "sched_setscheduler", lambda pid, policy, p: calls.append((pid, policy, p[0]))
+    )
+    with caplog.at_level("INFO", logger="mavctl.run"):
+        assert apply_rt_priority(10) and not apply_rt_priority(0)
+    assert calls == [(0, os.SCHED_FIFO, 10)]  # this process, SCHED_FIFO, priority 10
+    assert "SCHED_FIFO priority 10" in caplog.text
+
+
+def test_rt_priority_not_permitted_is_reported_not_fatal(monkeypatch, caplog):
+    from mavctl.service.runner import apply_rt_priority
+
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with caplog.at_level("INFO", logger="mavctl.run"):
+        assert not apply_rt_priority(10)
+    assert "--rt-priority 10 not applied ([Errno 1] Operation not permitted)" in caplog.text
+    assert "SCHED_FIFO priority 10" not in caplog.text
+
+
+def _sched_fifo_permitted() -> bool:
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+def test_rt_priority_puts_the_controller_under_sched_fifo(procs, tmp_path):
+    """`mavctl run --rt-priority 10`: the running process is SCHED_FIFO at priority 10
+    (where this machine permits it; the refusal path is the test above)."""
+    if not _sched_fifo_permitted():
+        pytest.skip("SCHED_FIFO not permitted here (needs CAP_SYS_NICE)")
     ctl = procs.start(
         "ctl",
-        ["run", "--rt-priority", "10", "--duration", "1", "--vehicle"]
+        ["run", "--rt-priority", "10", "--duration", "3", "--vehicle"]
         + [f"udpout:127.0.0.1:{free_udp_port()}", "--gcs", f"udpout:127.0.0.1:{free_udp_port()}"],
     )
+    end = time.monotonic() + 20
+    while "SCHED_FIFO priority 10" not in procs.output("ctl") and time.monotonic() < end:
+        assert ctl.poll() is None, procs.output("ctl")
+        time.sleep(0.05)
+    assert os.sched_getscheduler(ctl.pid) == os.SCHED_FIFO
+    assert os.sched_getparam(ctl.pid).sched_priority == 10
     assert ctl.wait(timeout=30) == 0
-    out = procs.output("ctl")
-    # applied where permitted (Linux with CAP_SYS_NICE), otherwise said so; never fatal
-    assert "SCHED_FIFO priority 10" in out or "--rt-priority 10 not applied" in out
+    assert "not applied" not in procs.output("ctl")

@@ -266,7 +266,8 @@ def fly(law: str, out: Path, seed: int = 0, timeout_s: float = 600.0) -> tuple[H
         _spawn(
             py + ["run", "--lockstep", "--airframe", AIRFRAME, "--gains", GAINS, "--law", law]
             + ["--vehicle", f"udpout:127.0.0.1:{p_vehicle}"]
-            + ["--gcs", f"udpin:127.0.0.1:{p_gcs}", "--tlog", str(out / f"hil_{law}.tlog")],
+            + ["--gcs", f"udpin:127.0.0.1:{p_gcs}", "--tlog", str(out / f"hil_{law}.tlog")]
+            + ["--stats-json", str(out / f"controller_{law}.json")],
             out / f"controller_{law}.log",
         ),
     ]  # fmt: skip
