@@ -37,6 +37,7 @@ from mavctl.core.state import Setpoint
 from mavctl.link import fastlink
 from mavctl.link.dialect import mavlink
 from mavctl.link.vehicle_link import StateAssembler
+from mavctl.service.app import ERROR_COUNTERS, ControllerApp
 from sim.service.simulator import SimVehicle
 
 A = mavlink
@@ -366,12 +367,48 @@ def state_messages(draw) -> list:
     return {"pair": [att, pos], "att": [att], "pos": [pos]}[kind]
 
 
+def _app_on_fuzzed_states(samples: list, armed: bool) -> None:
+    vehicle = mavlink.MAVLink(None, 1, 1)
+    app = ControllerApp(QUAD, GAINS, "fntsmc", True, HOME)
+    hb = vehicle.heartbeat_encode(A.MAV_TYPE_QUADROTOR, A.MAV_AUTOPILOT_GENERIC, 0, 0, 3)
+    landed = [  # a valid sample at t = 0, resting: the link is up, arming is possible
+        vehicle.attitude_quaternion_encode(0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        vehicle.local_position_ned_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    ]
+    out = app.vehicle_messages([on_wire(m, vehicle) for m in [hb, *landed]], 0.0).gcs
+    if armed:
+        out += app.gcs_messages([on_wire(cmd_long(400, 1))], 0.0)
+        assert app.autopilot.armed
+    for k, sample in enumerate(samples):
+        now = 1e-3 * (k + 1)
+        wires = [w for w in (on_wire(m, vehicle) for m in sample) if w is not None]
+        for w in wires:  # the vehicle's next lockstep step (every other field as drawn)
+            if w.get_type() == "HIL_STATE_QUATERNION":
+                w.time_usec = (k + 1) * 1000
+            else:
+                w.time_boot_ms = k + 1
+        got = app.vehicle_messages(wires, now)
+        if app.state is not None:
+            assert_state_finite(app.state)
+        for c in got.vehicle:
+            assert c.get_type() == "HIL_ACTUATOR_CONTROLS"
+            assert_controls_ok(c.controls)
+        app.autopilot._next_due.clear()  # every stream, now
+        out += got.gcs + app.tick(now)
+    assert_packs(out)
+    assert_floats_finite(out)
+    assert {k: app.counters[k] for k in ERROR_COUNTERS if app.counters[k]} == {}
+
+
 @fuzz(150)
 @given(samples=st.lists(state_messages(), min_size=1, max_size=6), armed=st.booleans())
 def test_state_from_the_vehicle_is_finite_and_flown_within_bounds(samples, armed):
     """StateAssembler.feed on fuzzed state messages: a state it returns is finite; the
     FlightController flies it with rotor commands in [0, 1]; the autopilot reports it with
-    finite floats in messages that pack."""
+    finite floats in messages that pack. The controller app (lockstep), fed the same
+    messages: its state is finite, every rotor command it answers is in [0, 1], what it
+    sends to the GCS packs with finite floats, no error counter moves."""
+    _app_on_fuzzed_states(samples, armed)
     asm = StateAssembler(HOME)
     ctl = FlightController(QUAD, GAINS)
     ap = Autopilot(QUAD.nr, HOME, ParameterServer(GAINS))
