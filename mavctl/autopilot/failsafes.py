@@ -1,0 +1,117 @@
+"""The commander's failsafes: which condition holds, and which mode it asks for.
+
+Each check is a small method of `Failsafes` that remembers only what it must (the GCS
+heartbeat time, the latched "lost" and "breached" flags) and returns a `FailsafeAction`
+(the mode to switch to, None = warn only, and why) or None when nothing is to be done.
+The commander runs them in `CHECKS` order and applies each action before the next check
+looks at the mode (an offboard loss that starts RTL exempts the geofence check).
+
+- offboard setpoint stream lost for COM_OF_LOSS_T -> COM_OBL_ACT (hold, land, RTL);
+- GCS HEARTBEAT lost for COM_DL_LOSS_T (after one was seen), while flying -> NAV_DLL_ACT;
+- geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
+  (0 = off) -> GF_ACTION, once per breach (again after the vehicle is back inside).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from mavctl.autopilot.parameters import FenceAction, LinkLossAction, OffboardLossAction
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.state import Vec3
+
+OFFBOARD_LOSS_MODE = {
+    OffboardLossAction.LAND: Mode.AUTO_LAND,
+    OffboardLossAction.HOLD: Mode.AUTO_LOITER,
+    OffboardLossAction.RTL: Mode.AUTO_RTL,
+}
+LINK_LOSS_MODE = {
+    LinkLossAction.DISABLED: None,
+    LinkLossAction.HOLD: Mode.AUTO_LOITER,
+    LinkLossAction.RTL: Mode.AUTO_RTL,
+    LinkLossAction.LAND: Mode.AUTO_LAND,
+}
+FENCE_MODE = {
+    FenceAction.NONE: None,
+    FenceAction.WARN: None,
+    FenceAction.HOLD: Mode.AUTO_LOITER,
+    FenceAction.RTL: Mode.AUTO_RTL,
+    FenceAction.LAND: Mode.AUTO_LAND,
+}
+FENCE_EXEMPT = (Mode.AUTO_RTL, Mode.AUTO_LAND)  # already on the way down or home
+
+
+class FailsafeAction(NamedTuple):
+    mode: Mode | None  # None: warn only
+    why: str  # for the STATUSTEXT
+
+
+class FailsafeInputs(NamedTuple):
+    """What the checks look at, read from the commander just before each check."""
+
+    mode: Mode
+    offboard_wall_s: float | None  # wall time of the last offboard setpoint [s]
+    r_G: Vec3  # position about home [m], G
+    on_ground: bool
+    now_wall: float  # [s]
+
+
+def fence_violated(r_G: Vec3, max_hor_m: float, max_ver_m: float) -> str:
+    """Why the geofence is violated ('' if not); a limit of 0 is off."""
+    horizontal = math.hypot(r_G[0], r_G[1])
+    if max_hor_m > 0 and horizontal > max_hor_m:
+        return f"{horizontal:.0f} m from home"
+    if max_ver_m > 0 and r_G[2] > max_ver_m:
+        return f"altitude {r_G[2]:.0f} m"
+    return ""
+
+
+@dataclass
+class Failsafes:
+    """Failsafe state of one vehicle; `s` in the checks is the service settings."""
+
+    gcs_hb_wall: float | None = None  # wall time of the last GCS HEARTBEAT [s]
+    gcs_lost: bool = False
+    fence_breached: bool = False
+
+    @property
+    def critical(self) -> bool:
+        """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL)."""
+        return self.gcs_lost or self.fence_breached
+
+    def gcs_heartbeat(self, now_wall: float) -> bool:
+        """A GCS HEARTBEAT arrived; True if it ends a link loss."""
+        self.gcs_hb_wall = now_wall
+        regained, self.gcs_lost = self.gcs_lost, False
+        return regained
+
+    def offboard(self, x: FailsafeInputs, s) -> FailsafeAction | None:
+        if x.mode is Mode.OFFBOARD and (
+            x.offboard_wall_s is None or x.now_wall - x.offboard_wall_s > s.offboard_loss_timeout_s
+        ):
+            return FailsafeAction(OFFBOARD_LOSS_MODE[s.offboard_loss_action], "offboard lost")
+        return None
+
+    def gcs_link(self, x: FailsafeInputs, s) -> FailsafeAction | None:
+        if (
+            self.gcs_hb_wall is not None
+            and not self.gcs_lost
+            and x.now_wall - self.gcs_hb_wall > s.gcs_loss_timeout_s
+        ):
+            self.gcs_lost = True
+            if not x.on_ground:
+                return FailsafeAction(LINK_LOSS_MODE[s.gcs_loss_action], "GCS lost")
+        return None
+
+    def fence(self, x: FailsafeInputs, s) -> FailsafeAction | None:
+        why = fence_violated(x.r_G, s.fence_max_hor_dist_m, s.fence_max_ver_dist_m)
+        if why and not self.fence_breached and x.mode not in FENCE_EXEMPT:
+            self.fence_breached = True
+            return FailsafeAction(FENCE_MODE[s.fence_action], f"geofence {why}")
+        if not why:
+            self.fence_breached = False
+        return None
+
+    CHECKS = (offboard, gcs_link, fence)  # in this order

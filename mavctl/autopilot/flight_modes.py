@@ -1,0 +1,127 @@
+"""The commander's flight modes as objects, one per PX4 mode, chosen from `FLIGHT_MODES`.
+
+Every mode answers the same small questions (PX4's navigator keeps one object per mode in
+the same way):
+    refusal(ap, now_wall)    why the mode cannot be entered now ('' = it can);
+    enter(ap, state)         start its activity in the navigator (on a mode change);
+    on_arm(ap, state)        start its activity when the vehicle arms in this mode;
+    setpoint(ap, state)      the position setpoint to fly and the navigator events;
+and carries two flags the commander reads instead of listing modes:
+    lands                    the mode ends on the ground: disarm COM_DISARM_LAND after it;
+    landed_state(ap, state)  MAV_LANDED_STATE while airborne in this mode.
+
+`ap` is the commander (mavctl.autopilot.commander.Autopilot): its navigator `nav`, its
+mission store `missions`, `armed` and the offboard target.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mavctl.autopilot.navigator import NavEvent
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.dialect import mavlink
+
+if TYPE_CHECKING:
+    from mavctl.autopilot.commander import Autopilot
+
+
+class FlightMode:
+    """A mode flown by the navigator; subclasses override what differs."""
+
+    lands = False
+
+    def refusal(self, ap: Autopilot, now_wall: float) -> str:
+        return ""
+
+    def enter(self, ap: Autopilot, state: VehicleState) -> None:
+        ap.nav.hold(state)
+
+    def on_arm(self, ap: Autopilot, state: VehicleState) -> None:
+        ap.nav.hold(state)
+
+    def setpoint(self, ap: Autopilot, state: VehicleState) -> tuple[Setpoint, tuple[NavEvent, ...]]:
+        nav = ap.nav.update(state)
+        return nav.setpoint, nav.events
+
+    def landed_state(self, ap: Autopilot, state: VehicleState) -> int:
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
+
+class Hold(FlightMode):
+    """AUTO_LOITER and POSCTL (no sticks here): hold the position and heading."""
+
+
+class Takeoff(FlightMode):
+    def enter(self, ap, state):
+        ap.nav.takeoff(state)
+
+    def landed_state(self, ap, state):
+        return mavlink.MAV_LANDED_STATE_TAKEOFF
+
+
+class Land(FlightMode):
+    lands = True
+
+    def enter(self, ap, state):
+        ap.nav.land(state)
+
+    def landed_state(self, ap, state):
+        return mavlink.MAV_LANDED_STATE_LANDING
+
+
+class ReturnToLaunch(FlightMode):
+    lands = True
+
+    def enter(self, ap, state):
+        ap.nav.rtl(state)
+
+    def landed_state(self, ap, state):
+        descending = state.v_G[2] < -0.2  # [m/s], z_G up
+        return mavlink.MAV_LANDED_STATE_LANDING if descending else mavlink.MAV_LANDED_STATE_IN_AIR
+
+
+class Mission(FlightMode):
+    lands = True
+
+    def refusal(self, ap, now_wall):
+        return "" if ap.missions.items else "Mission refused: no mission uploaded"
+
+    def enter(self, ap, state):
+        if ap.armed:
+            ap.start_mission(state)
+
+    def on_arm(self, ap, state):
+        ap.start_mission(state)
+
+
+class Offboard(FlightMode):
+    """The setpoint stream of SET_POSITION_TARGET_* (mavctl.autopilot.offboard)."""
+
+    def refusal(self, ap, now_wall):
+        if not ap.offboard_alive(now_wall):
+            return "Offboard refused: no setpoint stream"
+        return ""
+
+    def enter(self, ap, state):
+        pass  # the stream is the activity
+
+    def on_arm(self, ap, state):
+        pass
+
+    def setpoint(self, ap, state):
+        if ap.offboard is None:  # no stream yet: the failsafe switches away at once
+            return super().setpoint(ap, state)
+        return ap.offboard.setpoint(state.t_s), ()
+
+
+FLIGHT_MODES: dict[Mode, FlightMode] = {
+    Mode.POSCTL: Hold(),
+    Mode.OFFBOARD: Offboard(),
+    Mode.AUTO_TAKEOFF: Takeoff(),
+    Mode.AUTO_LOITER: Hold(),
+    Mode.AUTO_MISSION: Mission(),
+    Mode.AUTO_RTL: ReturnToLaunch(),
+    Mode.AUTO_LAND: Land(),
+}

@@ -1,0 +1,118 @@
+"""Offboard control: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT -> a position setpoint.
+
+`decode_target(msg, state, home, prev, now_wall)` turns one setpoint message into an
+`OffboardTarget` (or the STATUSTEXT text why it is refused); `OffboardTarget.setpoint(t_s)`
+is the position command it asks for at vehicle time t_s (positions hold, velocities
+integrate, a yaw rate turns the heading).
+
+Frames: MAV_FRAME_LOCAL_NED (about home), MAV_FRAME_BODY_NED (offsets in the frame turned
+by the vehicle's heading, as PX4), MAV_FRAME_GLOBAL_INT and _RELATIVE_ALT_INT; the target
+is kept in G (North-West-Up about home) with the heading psi about z_G [rad].
+type_mask: position all or nothing; velocities per axis (an axis with a velocity and no
+position moves); yaw, or else a yaw rate; acceleration ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+from mavctl.core.so3 import heading_of
+from mavctl.core.state import Setpoint, Vec3, VehicleState
+from mavctl.link.dialect import mavlink
+from mavctl.link.frames import heading_g_from_yaw_ned, vec_g_from_ned
+from mavctl.link.geodesy import Home, ned_from_global
+
+_IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
+
+
+class OffboardTarget(NamedTuple):
+    t_s: float  # vehicle time of arrival
+    wall_s: float
+    r0_G: Vec3
+    v_G: Vec3
+    moving: tuple[bool, bool, bool]
+    psi: float | None
+    yaw_rate: float | None  # about z_G [rad/s]
+
+    def setpoint(self, t_s: float) -> Setpoint:
+        """The commanded position at vehicle time t_s [s]."""
+        dt = max(0.0, t_s - self.t_s)
+        r = tuple(
+            r0 + v * dt if m else r0
+            for r0, v, m in zip(self.r0_G, self.v_G, self.moving, strict=True)
+        )
+        psi = self.psi + (self.yaw_rate * dt if self.yaw_rate is not None else 0.0)
+        return Setpoint(r_G=r, v_G=self.v_G, psi_rad=psi)
+
+
+def _position_velocity(msg: Any, state: VehicleState | None, home: Home):
+    """(pos_G, vel_G) of the message in its frame, or the refusal text."""
+    A = mavlink
+    frame = msg.coordinate_frame
+    if msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
+        if frame not in (A.MAV_FRAME_GLOBAL_INT, A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return f"Setpoint frame {frame} unsupported"
+        alt = msg.alt + (home.alt_m if frame == A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else 0.0)
+        pos = vec_g_from_ned(ned_from_global(home, msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt))
+        return pos, vec_g_from_ned((msg.vx, msg.vy, msg.vz))
+    if frame == A.MAV_FRAME_LOCAL_NED:
+        return vec_g_from_ned((msg.x, msg.y, msg.z)), vec_g_from_ned((msg.vx, msg.vy, msg.vz))
+    if frame == A.MAV_FRAME_BODY_NED and state is not None:
+        # offsets/velocities in a frame rotated by the vehicle's heading (PX4 BODY_NED)
+        psi = heading_of(state.q_GB)
+        c, s = math.cos(psi), math.sin(psi)
+
+        def rot(v):
+            g = vec_g_from_ned(v)
+            return (c * g[0] - s * g[1], s * g[0] + c * g[1], g[2])
+
+        off = rot((msg.x, msg.y, msg.z))
+        pos = tuple(r + o for r, o in zip(state.r_G, off, strict=True))
+        return pos, rot((msg.vx, msg.vy, msg.vz))
+    return f"Setpoint frame {frame} unsupported"
+
+
+def decode_target(
+    msg: Any,
+    state: VehicleState | None,
+    home: Home,
+    prev: OffboardTarget | None,
+    now_wall: float,
+) -> OffboardTarget | str:
+    """The new offboard target of a SET_POSITION_TARGET_* message, or why it is refused.
+
+    Axes the message leaves out keep the previous target's value at the current vehicle
+    time (or the vehicle's own position and heading when there is no previous target).
+    """
+    mask = msg.type_mask
+    use_pos = [not mask & (1 << i) for i in range(3)]
+    use_vel = [not mask & (1 << (3 + i)) for i in range(3)]
+    use_yaw, use_rate = not mask & _IGNORE_YAW, not mask & _IGNORE_YAW_RATE
+    decoded = _position_velocity(msg, state, home)
+    if isinstance(decoded, str):
+        return decoded
+    pos, vel = decoded
+    if not any(use_pos) and not any(use_vel):
+        return "Setpoint needs position or velocity"
+    if any(use_pos) and not all(use_pos):
+        return "Setpoint: partial position unsupported"
+    used = [v for v, u in zip(pos, use_pos, strict=True) if u]
+    used += [v for v, u in zip(vel, use_vel, strict=True) if u]
+    used += [msg.yaw] if use_yaw else []
+    used += [msg.yaw_rate] if use_rate else []
+    if not all(math.isfinite(x) for x in used):
+        return "Setpoint rejected: NaN or inf"
+    t = state.t_s if state is not None else 0.0
+    last = prev.setpoint(t) if prev is not None else None
+    current = last.r_G if last is not None else (state.r_G if state is not None else pos)
+    r0 = tuple(pv if u else c for pv, u, c in zip(pos, use_pos, current, strict=True))
+    v = tuple(vv if u else 0.0 for vv, u in zip(vel, use_vel, strict=True))
+    moving = tuple(uv and not up for up, uv in zip(use_pos, use_vel, strict=True))
+    psi = (
+        heading_g_from_yaw_ned(msg.yaw)
+        if use_yaw
+        else (last.psi_rad if last is not None else (heading_of(state.q_GB) if state else 0.0))
+    )
+    rate = -msg.yaw_rate if use_rate and not use_yaw else None
+    return OffboardTarget(t, now_wall, r0, v, moving, psi, rate)
