@@ -42,28 +42,10 @@ Upload (client -> vehicle)
                    re-sent copy of the item that ended the last upload (the client lost our
                    final ACK) gets that final ACK again (PX4 does the same), without a
                    second callback.
-    Checks (each item when it arrives, so an invalid mission is refused without uploading
-    the rest, as PX4 does; :func:`validate_mission` applies the same checks to a whole
-    mission). The first failing check is the MISSION_ACK type:
-        command not in SUPPORTED_COMMANDS                       -> UNSUPPORTED
-        frame not in SUPPORTED_FRAMES (positional commands only; the frame of
-        RTL, DO_CHANGE_SPEED and DO_JUMP is not looked at)     -> UNSUPPORTED_FRAME
-        param1..4 out of range / not finite                     -> INVALID_PARAM1..4
-        position (WAYPOINT, TAKEOFF, LAND, LOITER_TIME, LOITER_UNLIM): latitude outside
-        +-90 deg or longitude outside +-180 deg (global frames), x/y = INT32_MAX (the
-        "unset" marker) in the local frame, NaN x/y in a legacy MISSION_ITEM, a value
-        that does not fit int32, z not finite                  -> INVALID_PARAM5_X/6_Y/7
-      The parameter rules: NaN is accepted where the spec gives it a meaning (yaw: "use
-      the current heading mode") or where the parameter does not matter to a multirotor
-      (WAYPOINT pass radius, loiter radius, takeoff pitch, LAND abort altitude,
-      DO_CHANGE_SPEED throttle); an infinity never. Hold time (WAYPOINT p1, LOITER_TIME
-      p1) and acceptance radius (WAYPOINT p2) must be finite and >= 0; LAND p2 (precision
-      land mode) 0, 1 or 2; DO_CHANGE_SPEED p1 (speed type) 0..3 and p2 (speed) >= 0 or
-      -1 (no change) or -2 (default); DO_JUMP p1 an existing seq other than its own and
-      p2 (repeat count) a whole number >= 0. "Empty"/"reserved" parameters are not
-      checked.
-      Any error ends the upload and the old mission stays in place: a mission is replaced
-      only by a complete and valid one (spec: "Mission update must be robust").
+    Checks: every item when it arrives, as mavctl.autopilot.mission_checks describes (an
+      invalid mission is refused without uploading the rest, as PX4 does). Any error
+      ends the upload and the old mission stays in place: a mission is replaced only
+      by a complete and valid one (spec: "Mission update must be robust").
     Timeout: the expected item is requested again each ``timeout_s`` (default 1.5 s, the
     spec's default timeout) without an answer, up to ``retries`` times (default 5, the
     spec's maximum); the counter restarts with every item received. When the last retry
@@ -76,12 +58,8 @@ Upload (client -> vehicle)
     The uploading client may cancel: a MISSION_ACK from it with a type other than
     ACCEPTED (e.g. OPERATION_CANCELLED, MAVSDK's cancel) ends the upload, old mission
     kept, nothing answered (spec: both ends return to idle).
-    Legacy MISSION_ITEM: x/y are floats; for the global frames they are degrees and are
-    stored as round(deg * 1e7) (float32 on the wire: about 1 m of resolution, a limit of
-    the legacy message), and MAV_FRAME_GLOBAL / GLOBAL_RELATIVE_ALT become their _INT
-    variants (the values are now scaled integers); in MAV_FRAME_LOCAL_NED they are metres,
-    stored as round(m * 1e4). For the position-less commands x/y are unused and stored
-    as round(x) (0 if not finite or not int32). MISSION_ITEM_INT is stored as received.
+    Legacy MISSION_ITEM: converted to MISSION_ITEM_INT (mavctl.autopilot.mission_checks);
+    MISSION_ITEM_INT is stored as received.
     The current flag of the uploaded items selects the current item of the new mission
     (the last flagged one; item 0 if none is flagged).
     Every accepted upload calls ``on_mission_changed`` once, even if the new mission equals
@@ -138,20 +116,18 @@ answer is lost, but the state is consistent and a client's retry gets the answer
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from mavctl.autopilot.mission_types import (
-    GLOBAL_FRAMES_AMSL,
-    GLOBAL_FRAMES_RELATIVE,
-    LOCAL_FRAMES,
-    POSITIONLESS_COMMANDS,
-    SUPPORTED_COMMANDS,
-    SUPPORTED_FRAMES,
-    MissionItem,
+from mavctl.autopilot.mission_checks import (
+    ACCEPTED,
+    is_whole,
+    item_from_legacy,
+    validate_item,
+    validate_mission,
 )
+from mavctl.autopilot.mission_types import MissionItem
 from mavctl.link.dialect import mavlink
 
 __all__ = [
@@ -173,168 +149,10 @@ DEFAULT_CAPACITY = 500  # mission items stored at most
 REREQUEST_HOLDOFF_S = 0.25  # no second re-request for a stray item within this [s]
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
-ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
-INT32_MAX = 2**31 - 1
-INT32_MIN = -(2**31)
 UINT16_MAX = 65535
-LAT_MAX_E7 = 900_000_000
-LON_MAX_E7 = 1_800_000_000
 ADDRESSED_COMPONENTS_EXTRA = (mavlink.MAV_COMP_ID_ALL, mavlink.MAV_COMP_ID_MISSIONPLANNER)
-GLOBAL_FRAMES = GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_RELATIVE
-_INT_FRAME_OF = {
-    mavlink.MAV_FRAME_GLOBAL: mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-}
-_INVALID_PARAM = (
-    mavlink.MAV_MISSION_INVALID_PARAM1,
-    mavlink.MAV_MISSION_INVALID_PARAM2,
-    mavlink.MAV_MISSION_INVALID_PARAM3,
-    mavlink.MAV_MISSION_INVALID_PARAM4,
-)
 
 Client = tuple[int, int]  # (source system, source component)
-
-
-# --------------------------------------------------------------------------- item checks
-
-
-def _finite(v: float) -> bool:
-    return math.isfinite(v)
-
-
-def _nan_or_finite(v: float) -> bool:
-    return math.isnan(v) or math.isfinite(v)
-
-
-def _nonneg(v: float) -> bool:
-    return math.isfinite(v) and v >= 0.0
-
-
-def _whole(v: float) -> bool:
-    return math.isfinite(v) and float(v).is_integer()
-
-
-def _land_mode(v: float) -> bool:
-    return v in (0.0, 1.0, 2.0)
-
-
-def _speed_type(v: float) -> bool:
-    return v in (0.0, 1.0, 2.0, 3.0)
-
-
-def _speed(v: float) -> bool:
-    return math.isfinite(v) and (v >= 0.0 or v in (-1.0, -2.0))
-
-
-_Check = Callable[[float], bool]
-# param1..param4 rules per command (None: not checked)
-_PARAM_RULES: dict[int, tuple[_Check | None, _Check | None, _Check | None, _Check | None]] = {
-    mavlink.MAV_CMD_NAV_WAYPOINT: (_nonneg, _nonneg, _nan_or_finite, _nan_or_finite),
-    mavlink.MAV_CMD_NAV_TAKEOFF: (_nan_or_finite, None, None, _nan_or_finite),
-    mavlink.MAV_CMD_NAV_LAND: (_nan_or_finite, _land_mode, None, _nan_or_finite),
-    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (None, None, None, None),
-    mavlink.MAV_CMD_NAV_LOITER_TIME: (_nonneg, None, _nan_or_finite, _nan_or_finite),
-    mavlink.MAV_CMD_NAV_LOITER_UNLIM: (None, None, _nan_or_finite, _nan_or_finite),
-    mavlink.MAV_CMD_DO_CHANGE_SPEED: (_speed_type, _speed, _nan_or_finite, None),
-    mavlink.MAV_CMD_DO_JUMP: (_whole, lambda v: _whole(v) and v >= 0.0, None, None),
-}
-
-
-def validate_item(item: MissionItem, count: int) -> int:
-    """The MAV_MISSION_RESULT of one item of a mission of `count` items (ACCEPTED if valid).
-
-    The checks of the module docstring, in that order; the first failure is returned.
-    """
-    cmd = item.command
-    if cmd not in SUPPORTED_COMMANDS:
-        return mavlink.MAV_MISSION_UNSUPPORTED
-    positional = cmd not in POSITIONLESS_COMMANDS
-    if positional and item.frame not in SUPPORTED_FRAMES:
-        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
-    params = (item.param1, item.param2, item.param3, item.param4)
-    for rule, value, error in zip(_PARAM_RULES.get(cmd, ()), params, _INVALID_PARAM, strict=False):
-        if rule is not None and not rule(value):
-            return error
-    if cmd == mavlink.MAV_CMD_DO_JUMP:
-        target = int(item.param1)
-        if not 0 <= target < count or target == item.seq:
-            return mavlink.MAV_MISSION_INVALID_PARAM1
-    if positional:
-        if item.frame in GLOBAL_FRAMES:
-            if not -LAT_MAX_E7 <= item.x <= LAT_MAX_E7:
-                return mavlink.MAV_MISSION_INVALID_PARAM5_X
-            if not -LON_MAX_E7 <= item.y <= LON_MAX_E7:
-                return mavlink.MAV_MISSION_INVALID_PARAM6_Y
-        else:
-            if not INT32_MIN <= item.x < INT32_MAX:
-                return mavlink.MAV_MISSION_INVALID_PARAM5_X
-            if not INT32_MIN <= item.y < INT32_MAX:
-                return mavlink.MAV_MISSION_INVALID_PARAM6_Y
-        if not _finite(item.z):
-            return mavlink.MAV_MISSION_INVALID_PARAM7
-    return ACCEPTED
-
-
-def validate_mission(items: Iterable[MissionItem]) -> tuple[int, int]:
-    """(MAV_MISSION_RESULT, seq of the first bad item or -1) of a whole mission.
-
-    Also checks that item i has seq i (INVALID_SEQUENCE otherwise).
-    """
-    items = tuple(items)
-    for i, item in enumerate(items):
-        if item.seq != i:
-            return mavlink.MAV_MISSION_INVALID_SEQUENCE, i
-        result = validate_item(item, len(items))
-        if result != ACCEPTED:
-            return result, i
-    return ACCEPTED, -1
-
-
-def _to_int32(v: float) -> int | None:
-    if not math.isfinite(v):
-        return None
-    r = round(v)
-    return r if INT32_MIN <= r <= INT32_MAX else None
-
-
-def item_from_legacy(m: Message) -> tuple[MissionItem | None, int]:
-    """A legacy MISSION_ITEM (float x/y) -> (MissionItem, ACCEPTED) or (None, error).
-
-    Global frames: degrees -> degrees * 1e7 and the _INT frame variant; MAV_FRAME_LOCAL_NED:
-    metres -> metres * 1e4; position-less commands: round(x) (0 if unusable). A position
-    that is NaN or does not fit int32 gives INVALID_PARAM5_X / INVALID_PARAM6_Y; an
-    unsupported command or frame gives that error (checked first, as validate_item).
-    """
-    cmd, frame = m.command, m.frame
-    if cmd not in SUPPORTED_COMMANDS:
-        return None, mavlink.MAV_MISSION_UNSUPPORTED
-    if cmd in POSITIONLESS_COMMANDS:
-        x, y = _to_int32(m.x) or 0, _to_int32(m.y) or 0
-    else:
-        if frame not in SUPPORTED_FRAMES:
-            return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
-        scale = 1e4 if frame in LOCAL_FRAMES else 1e7
-        xi, yi = _to_int32(m.x * scale), _to_int32(m.y * scale)
-        if xi is None:
-            return None, mavlink.MAV_MISSION_INVALID_PARAM5_X
-        if yi is None:
-            return None, mavlink.MAV_MISSION_INVALID_PARAM6_Y
-        x, y = xi, yi
-        frame = _INT_FRAME_OF.get(frame, frame)
-    item = MissionItem(
-        m.seq,
-        frame,
-        cmd,
-        m.autocontinue,
-        m.param1,
-        m.param2,
-        m.param3,
-        m.param4,
-        x,
-        y,
-        m.z,
-    )
-    return item, ACCEPTED
 
 
 # --------------------------------------------------------------------------- the server
@@ -433,7 +251,7 @@ class MissionServer:
         param2 not 0/1: MAV_RESULT_DENIED. On success: MAV_RESULT_ACCEPTED, MISSION_CURRENT
         (sent "whether or not the mission number changed") and on_current_changed(seq).
         """
-        if not (_whole(param1) and param1 >= -1.0) or param2 not in (0.0, 1.0):
+        if not (is_whole(param1) and param1 >= -1.0) or param2 not in (0.0, 1.0):
             return mavlink.MAV_RESULT_DENIED, []
         seq = self._current_seq if param1 == -1.0 else int(param1)
         if not self.set_current(seq):
