@@ -118,18 +118,50 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import StrEnum
-from typing import NamedTuple
 
 from mavctl.autopilot.mission_types import GLOBAL_FRAMES_AMSL, GLOBAL_FRAMES_RELATIVE, MissionItem
+from mavctl.autopilot.nav_steps import (
+    CurrentItem,
+    Descend,
+    Hold,
+    ItemReached,
+    ItemSkipped,
+    Landed,
+    MissionFinished,
+    Move,
+    NavEvent,
+    NavOutput,
+    Step,
+    TakeoffComplete,
+    TargetReached,
+    fixed,
+    leg_reference,
+)
 from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint, Vec3, VehicleState
 from mavctl.core.trajectory import Leg
 from mavctl.link.dialect import mavlink
 from mavctl.link.frames import heading_g_from_yaw_ned
 from mavctl.link.geodesy import Home
+
+__all__ = [
+    "CurrentItem",
+    "ItemReached",
+    "ItemSkipped",
+    "Landed",
+    "MissionFinished",
+    "NavEvent",
+    "NavMode",
+    "NavOutput",
+    "NavParams",
+    "Navigator",
+    "TakeoffComplete",
+    "TargetReached",
+    "leg_reference",
+]
 
 MAX_ITEMS_PER_UPDATE = 1000  # items processed in one update before a DO loop is cut
 _GLOBAL_FRAMES = GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_RELATIVE
@@ -174,101 +206,6 @@ class NavMode(StrEnum):
     MISSION = "mission"
 
 
-# ---------------------------------------------------------------------------- events
-@dataclass(frozen=True, slots=True)
-class CurrentItem:
-    seq: int
-
-
-@dataclass(frozen=True, slots=True)
-class ItemReached:
-    seq: int
-
-
-@dataclass(frozen=True, slots=True)
-class ItemSkipped:
-    seq: int
-    reason: str
-
-
-@dataclass(frozen=True, slots=True)
-class MissionFinished:
-    pass
-
-
-@dataclass(frozen=True, slots=True)
-class TakeoffComplete:
-    pass
-
-
-@dataclass(frozen=True, slots=True)
-class TargetReached:
-    pass
-
-
-@dataclass(frozen=True, slots=True)
-class Landed:
-    pass
-
-
-NavEvent = (
-    CurrentItem
-    | ItemReached
-    | ItemSkipped
-    | MissionFinished
-    | TakeoffComplete
-    | TargetReached
-    | Landed
-)
-
-
-class NavOutput(NamedTuple):
-    setpoint: Setpoint
-    events: tuple[NavEvent, ...]
-
-
-# ---------------------------------------------------------------------------- steps
-# An activity is a queue of steps; each step sets the reference leg when it starts and
-# says when it is done. `name` is the phase reported by Navigator.phase.
-
-
-@dataclass
-class _Move:
-    """A constant-speed segment to target(start); speed None = the cruise speed."""
-
-    name: str
-    target: Callable[[Vec3], Vec3]
-    speed_m_s: float | None
-    radius_m: float
-    psi_rad: float | None = None
-    events: tuple[NavEvent, ...] = ()
-
-
-@dataclass
-class _Hold:
-    """Hold the reference where it is for duration_s (inf = until another command)."""
-
-    name: str
-    duration_s: float = math.inf
-    events: tuple[NavEvent, ...] = ()
-
-
-@dataclass
-class _Descend:
-    """Descend at land speed to z = -land_margin_m; done when landed."""
-
-    name: str = "descend"
-    events: tuple[NavEvent, ...] = (Landed(),)
-
-
-_Step = _Move | _Hold | _Descend
-
-
-def _fixed(point: Vec3) -> Callable[[Vec3], Vec3]:
-    p = (float(point[0]), float(point[1]), float(point[2]))
-    return lambda _start: p
-
-
 def _wrap(a: float) -> float:
     """Angle in (-pi, pi]."""
     a = math.fmod(a + math.pi, 2.0 * math.pi)
@@ -285,19 +222,6 @@ def _yaw_param(value: float) -> float | None:
     return heading_g_from_yaw_ned(math.radians(value)) if math.isfinite(value) else None
 
 
-def leg_reference(leg: Leg, t_s: float) -> tuple[Vec3, Vec3]:
-    """(rbar, vbar) of a constant-speed leg at t_s: before t0 the start, after it the end."""
-    T = leg.duration_s
-    tau = t_s - leg.t0_s
-    if T == 0.0 or tau >= T:
-        return leg.end, _ZERO3
-    if tau <= 0.0:
-        tau = 0.0
-    u = tuple((e - s) / T for s, e in zip(leg.start, leg.end, strict=True))
-    r = tuple(s + ui * tau for s, ui in zip(leg.start, u, strict=True))
-    return r, u  # type: ignore[return-value]
-
-
 class Navigator:
     """Flight activities -> position setpoints for the FNTSMC position loop (module doc)."""
 
@@ -307,15 +231,14 @@ class Navigator:
         self.params = params or NavParams()
         self.mode = NavMode.IDLE
         self.cruise_speed_m_s = self.params.cruise_speed_m_s
-        self._steps: deque[_Step] = deque()
-        self._step: _Step | None = None
+        self._steps: deque[Step] = deque()
+        self._step: Step | None = None
         self._leg: Leg | None = None
         self._retime = False
         self._psi_from = 0.0
         self._psi_to = 0.0
         self._psi_t0 = 0.0
         self._events: list[NavEvent] = []
-        self._landed_since: float | None = None
         # mission
         self._items: tuple[MissionItem, ...] = ()
         self._index: int | None = None  # index of the item in progress
@@ -355,22 +278,22 @@ class Navigator:
     # ------------------------------------------------------------------ commands
     def hold(self, state: VehicleState) -> None:
         """Hold the current position and heading."""
-        self._command(state, NavMode.HOLD, [_Hold("hold")])
+        self._command(state, NavMode.HOLD, [Hold("hold")])
 
     loiter = hold
 
     def takeoff(self, state: VehicleState, alt_m: float | None = None) -> None:
         """Climb vertically at take-off speed to alt_m [m] above home, then hold."""
         alt = self.params.takeoff_alt_m if alt_m is None or not math.isfinite(alt_m) else alt_m
-        self._command(state, NavMode.TAKEOFF, [self._takeoff_move(alt, ()), _Hold("hold")])
+        self._command(state, NavMode.TAKEOFF, [self._takeoff_move(alt, ()), Hold("hold")])
 
     def land(self, state: VehicleState, at_G: Vec3 | None = None) -> None:
         """Land here, or above at_G (its x, y; z unused) after flying there at cruise speed."""
-        self._command(state, NavMode.LAND, [*self._land_steps(at_G, ()), _Hold("landed")])
+        self._command(state, NavMode.LAND, [*self._land_steps(at_G, ()), Hold("landed")])
 
     def rtl(self, state: VehicleState) -> None:
         """Climb to max(z, rtl_return_alt_m), fly to above home at cruise speed, land."""
-        self._command(state, NavMode.RTL, [*self._rtl_steps(()), _Hold("landed")])
+        self._command(state, NavMode.RTL, [*self._rtl_steps(()), Hold("landed")])
 
     def goto(
         self,
@@ -389,8 +312,8 @@ class Navigator:
         speed = speed_m_s if speed_m_s is not None and speed_m_s > 0.0 else None
         psi = psi_rad if psi_rad is not None and math.isfinite(psi_rad) else None
         radius = self.params.acceptance_radius_m
-        move = _Move("cruise", _fixed(target_G), speed, radius, psi, (TargetReached(),))
-        self._command(state, NavMode.GOTO, [move, _Hold("hold")])
+        move = Move("cruise", fixed(target_G), speed, radius, psi, (TargetReached(),))
+        self._command(state, NavMode.GOTO, [move, Hold("hold")])
 
     reposition = goto
 
@@ -424,29 +347,27 @@ class Navigator:
         if self._retime:
             self._retime = False
             step = self._step
-            if isinstance(step, _Move) and step.speed_m_s is None and self._leg is not None:
+            if step is not None and step.follows_cruise and self._leg is not None:
                 if t < self._leg.t0_s + self._leg.duration_s:
                     start, _ = leg_reference(self._leg, t)
-                    self._leg = Leg(t, start, self._leg.end, self._speed_for(start, self._leg.end))
+                    self._leg = Leg(t, start, self._leg.end, self.speed_for(start, self._leg.end))
         for _ in range(MAX_ITEMS_PER_UPDATE):
             if self._step is None:
                 if not self._steps:
                     if self.mode is NavMode.MISSION and self._index is not None:
                         self._advance_mission(state, self._index + 1)
                     if not self._steps:  # nothing left: hold the reference
-                        self._steps.append(_Hold("landed" if self._pressed() else "hold"))
+                        self._steps.append(Hold("landed" if self._pressed() else "hold"))
                 self._start(self._steps.popleft(), state)
-            if not self._done(self._step, state):
+            if not self._step.done(self._leg, state, self.params):  # type: ignore[arg-type]
                 break
             self._events.extend(self._step.events)
-            if isinstance(self._step, _Descend):  # touched down: press at the full margin
-                end = self._leg.end  # type: ignore[union-attr]
-                self._leg = Leg(t, end, end, 0.0)
+            self._leg = self._step.leg_when_done(self._leg, t)  # type: ignore[arg-type]
             self._step = None
         else:  # a DO loop without NAV items: cut it
             self._finish_mission()
             self._steps.clear()
-            self._start(_Hold("hold"), state)
+            self._start(Hold("hold"), state)
         if self.mode is NavMode.MISSION and self._index is not None:
             if self._index != self._reported:
                 self._reported = self._index
@@ -456,7 +377,7 @@ class Navigator:
         return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t)), events)
 
     # ------------------------------------------------------------------ internals
-    def _command(self, state: VehicleState, mode: NavMode, steps: list[_Step]) -> None:
+    def _command(self, state: VehicleState, mode: NavMode, steps: list[Step]) -> None:
         """A command from outside: new activity from the vehicle's position and heading."""
         self.mode = mode
         self._steps = deque(steps)
@@ -480,7 +401,7 @@ class Navigator:
             return tuple(map(float, state.r_G))  # type: ignore[return-value]
         return leg_reference(self._leg, state.t_s)[0]
 
-    def _speed_for(self, start: Vec3, end: Vec3, speed: float | None = None) -> float:
+    def speed_for(self, start: Vec3, end: Vec3, speed: float | None = None) -> float:
         """Segment speed: requested (or cruise), clipped, climb/descent rates limited."""
         p = self.params
         s = min(self.cruise_speed_m_s if speed is None else speed, p.max_speed_m_s)
@@ -491,66 +412,39 @@ class Navigator:
             s = min(s, vz_max * d / abs(dz))
         return s
 
-    def _start(self, step: _Step, state: VehicleState) -> None:
+    def _start(self, step: Step, state: VehicleState) -> None:
         t = state.t_s
-        start = self._reference(state)
-        if isinstance(step, _Move):
-            end = step.target(start)
-            self._leg = Leg(t, start, end, self._speed_for(start, end, step.speed_m_s))
-            if step.psi_rad is not None:
-                self._psi_from, self._psi_to, self._psi_t0 = self.heading(t), step.psi_rad, t
-        elif isinstance(step, _Descend):
-            end = (start[0], start[1], -self.params.land_margin_m)
-            self._leg = Leg(t, start, end, self.params.land_speed_m_s)
-            self._landed_since = None
-        else:
-            self._leg = Leg(t, start, start, 0.0)
+        self._leg = step.leg(self, t, self._reference(state))
+        if step.psi_rad is not None:
+            self._psi_from, self._psi_to, self._psi_t0 = self.heading(t), step.psi_rad, t
         self._step = step
-
-    def _done(self, step: _Step, state: VehicleState) -> bool:
-        t = state.t_s
-        leg = self._leg
-        assert leg is not None
-        if isinstance(step, _Move):
-            arrived = t >= leg.t0_s + leg.duration_s
-            return arrived and math.dist(state.r_G, leg.end) <= step.radius_m
-        if isinstance(step, _Descend):
-            p = self.params
-            speed = math.sqrt(sum(v * v for v in state.v_G))
-            if state.r_G[2] < p.landed_alt_m and speed < p.landed_speed_m_s:
-                if self._landed_since is None:
-                    self._landed_since = t
-                return t - self._landed_since >= p.landed_time_s
-            self._landed_since = None
-            return False
-        return t - leg.t0_s >= step.duration_s
 
     # activity building blocks (shared by the commands and the mission items)
     def _takeoff_move(
         self, alt_m: float, events: tuple[NavEvent, ...], psi: float | None = None
-    ) -> _Move:
+    ) -> Move:
         def target(s: Vec3) -> Vec3:
             return (s[0], s[1], max(alt_m, s[2]))
 
         p = self.params
         events = (*events, TakeoffComplete())
-        return _Move("climb", target, p.takeoff_speed_m_s, p.acceptance_radius_m, psi, events)
+        return Move("climb", target, p.takeoff_speed_m_s, p.acceptance_radius_m, psi, events)
 
     def _land_steps(
         self, at_G: Vec3 | None, events: tuple[NavEvent, ...], psi: float | None = None
-    ) -> list[_Step]:
-        steps: list[_Step] = []
+    ) -> list[Step]:
+        steps: list[Step] = []
         if at_G is not None or psi is not None:
             x, y = (at_G[0], at_G[1]) if at_G is not None else (math.nan, math.nan)
 
             def above(s: Vec3) -> Vec3:
                 return (x, y, s[2]) if math.isfinite(x + y) else s
 
-            steps.append(_Move("approach", above, None, self.params.acceptance_radius_m, psi))
-        steps.append(_Descend(events=(*events, Landed())))
+            steps.append(Move("approach", above, None, self.params.acceptance_radius_m, psi))
+        steps.append(Descend(events=(*events, Landed())))
         return steps
 
-    def _rtl_steps(self, events: tuple[NavEvent, ...]) -> list[_Step]:
+    def _rtl_steps(self, events: tuple[NavEvent, ...]) -> list[Step]:
         p = self.params
 
         def climb(s: Vec3) -> Vec3:
@@ -562,9 +456,9 @@ class Navigator:
             return (hx, hy, s[2])
 
         return [
-            _Move("climb", climb, p.max_climb_speed_m_s, p.acceptance_radius_m),
-            _Move("return", home, None, p.acceptance_radius_m),
-            _Descend(events=(*events, Landed())),
+            Move("climb", climb, p.max_climb_speed_m_s, p.acceptance_radius_m),
+            Move("return", home, None, p.acceptance_radius_m),
+            Descend(events=(*events, Landed())),
         ]
 
     # mission
@@ -581,26 +475,11 @@ class Navigator:
                 self._finish_mission()
                 return
             item = items[index]
-            cmd = item.command
-            if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-                if int(item.param1) not in (2, 3):
-                    self.set_speed(item.param2)
-                index += 1
+            do = self._DO_ITEMS.get(item.command)
+            if do is not None:
+                index = do(self, item, index)
                 continue
-            if cmd == mavlink.MAV_CMD_DO_JUMP:
-                target, repeat = int(item.param1), int(item.param2)
-                if not 0 <= target < len(items):
-                    self._events.append(ItemSkipped(item.seq, f"DO_JUMP target {target}"))
-                    index += 1
-                    continue
-                done = self._jumps.get(index, 0)
-                if repeat < 0 or done < repeat:
-                    self._jumps[index] = done + 1
-                    index = target
-                else:
-                    index += 1
-                continue
-            steps = self._item_steps(item, state)
+            steps = self._item_steps(item)
             if steps is None:
                 index += 1
                 continue
@@ -611,43 +490,89 @@ class Navigator:
         self._index = None
         self._finish_mission()
 
-    def _item_steps(self, item: MissionItem, state: VehicleState) -> list[_Step] | None:
-        p = self.params
-        cmd, seq = item.command, item.seq
-        reached = (ItemReached(seq),)
-        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return self._rtl_steps(reached)
+    # DO items: act at once, return the index of the next item
+    def _do_change_speed(self, item: MissionItem, index: int) -> int:
+        if int(item.param1) not in (2, 3):  # speed types 2/3 (climb/descent): ignored
+            self.set_speed(item.param2)
+        return index + 1
+
+    def _do_jump(self, item: MissionItem, index: int) -> int:
+        target, repeat = int(item.param1), int(item.param2)
+        if not 0 <= target < len(self._items):
+            self._events.append(ItemSkipped(item.seq, f"DO_JUMP target {target}"))
+            return index + 1
+        done = self._jumps.get(index, 0)
+        if repeat < 0 or done < repeat:
+            self._jumps[index] = done + 1
+            return target
+        return index + 1
+
+    _DO_ITEMS = {
+        mavlink.MAV_CMD_DO_CHANGE_SPEED: _do_change_speed,
+        mavlink.MAV_CMD_DO_JUMP: _do_jump,
+    }
+
+    # NAV items: the steps that fly them (None: skipped, with ItemSkipped)
+    def _item_steps(self, item: MissionItem) -> list[Step] | None:
+        build = self._NAV_ITEMS.get(item.command)
+        if build is None:
+            self._events.append(ItemSkipped(item.seq, f"command {item.command} not supported"))
+            return None
+        return build(self, item, (ItemReached(item.seq),))
+
+    def _rtl_item(self, item: MissionItem, reached: tuple[NavEvent, ...]) -> list[Step]:
+        return self._rtl_steps(reached)
+
+    def _land_item(self, item: MissionItem, reached: tuple[NavEvent, ...]) -> list[Step]:
+        at: Vec3 | None = item.position_G(self.home)
+        if item.frame in _GLOBAL_FRAMES and item.x == 0 and item.y == 0:
+            at = None
+        if at is not None and not math.isfinite(at[0] + at[1]):
+            at = None
+        return self._land_steps(at, reached, _yaw_param(item.param4))
+
+    def _takeoff_item(self, item: MissionItem, reached: tuple[NavEvent, ...]) -> list[Step]:
+        z = item.position_G(self.home)[2]
+        alt = z if math.isfinite(z) else self.params.takeoff_alt_m
+        return [self._takeoff_move(alt, reached, _yaw_param(item.param4))]
+
+    def _positioned(self, item: MissionItem) -> Vec3 | None:
+        """The item's position, or None (with ItemSkipped) if it is not finite."""
         pos = item.position_G(self.home)
-        if cmd == mavlink.MAV_CMD_NAV_LAND:
-            at: Vec3 | None = pos
-            if item.frame in _GLOBAL_FRAMES and item.x == 0 and item.y == 0:
-                at = None
-            if at is not None and not math.isfinite(at[0] + at[1]):
-                at = None
-            return self._land_steps(at, reached, _yaw_param(item.param4))
-        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            alt = pos[2] if math.isfinite(pos[2]) else p.takeoff_alt_m
-            return [self._takeoff_move(alt, reached, _yaw_param(item.param4))]
-        if cmd not in (
-            mavlink.MAV_CMD_NAV_WAYPOINT,
-            mavlink.MAV_CMD_NAV_LOITER_TIME,
-            mavlink.MAV_CMD_NAV_LOITER_UNLIM,
-        ):
-            self._events.append(ItemSkipped(seq, f"command {cmd} not supported"))
-            return None
         if not _finite(pos):
-            self._events.append(ItemSkipped(seq, "position not finite"))
+            self._events.append(ItemSkipped(item.seq, "position not finite"))
             return None
-        if cmd == mavlink.MAV_CMD_NAV_WAYPOINT:
-            radius = item.param2 if item.param2 > 0.0 else p.acceptance_radius_m
-            hold = item.param1 if item.param1 > 0.0 else 0.0
-            move = _Move("cruise", _fixed(pos), None, radius, _yaw_param(item.param4), reached)
-            return [move, _Hold("hold", hold)]
-        if cmd == mavlink.MAV_CMD_NAV_LOITER_TIME:
-            hold = item.param1 if item.param1 > 0.0 else 0.0
-            move = _Move("cruise", _fixed(pos), None, p.acceptance_radius_m, None, reached)
-            return [move, _Hold("loiter", hold)]
-        move = _Move(
-            "cruise", _fixed(pos), None, p.acceptance_radius_m, _yaw_param(item.param4), reached
-        )
-        return [move, _Hold("loiter")]
+        return pos
+
+    def _waypoint_item(self, item: MissionItem, reached: tuple[NavEvent, ...]):
+        pos = self._positioned(item)
+        if pos is None:
+            return None
+        radius = item.param2 if item.param2 > 0.0 else self.params.acceptance_radius_m
+        hold = item.param1 if item.param1 > 0.0 else 0.0
+        move = Move("cruise", fixed(pos), None, radius, _yaw_param(item.param4), reached)
+        return [move, Hold("hold", hold)]
+
+    def _loiter_time_item(self, item: MissionItem, reached: tuple[NavEvent, ...]):
+        pos = self._positioned(item)
+        if pos is None:
+            return None
+        hold = item.param1 if item.param1 > 0.0 else 0.0
+        move = Move("cruise", fixed(pos), None, self.params.acceptance_radius_m, None, reached)
+        return [move, Hold("loiter", hold)]
+
+    def _loiter_unlim_item(self, item: MissionItem, reached: tuple[NavEvent, ...]):
+        pos = self._positioned(item)
+        if pos is None:
+            return None
+        radius, psi = self.params.acceptance_radius_m, _yaw_param(item.param4)
+        return [Move("cruise", fixed(pos), None, radius, psi, reached), Hold("loiter")]
+
+    _NAV_ITEMS = {
+        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: _rtl_item,
+        mavlink.MAV_CMD_NAV_LAND: _land_item,
+        mavlink.MAV_CMD_NAV_TAKEOFF: _takeoff_item,
+        mavlink.MAV_CMD_NAV_WAYPOINT: _waypoint_item,
+        mavlink.MAV_CMD_NAV_LOITER_TIME: _loiter_time_item,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM: _loiter_unlim_item,
+    }

@@ -1,0 +1,191 @@
+"""The navigator's events and steps (mavctl.autopilot.navigator builds activities of them).
+
+An activity is a queue of steps. Each step is an object with the same small interface:
+    leg(nav, t_s, start)   the reference leg it flies from `start` when it begins at t_s;
+    psi_rad                the heading to turn to when it begins (None: keep);
+    done(leg, state, p)    whether it is complete (p: NavParams);
+    leg_when_done(leg, t)  the reference once it is complete;
+    follows_cruise         its speed is the cruise speed (set_speed re-times it);
+    name                   the phase Navigator.phase reports; events: raised when done.
+
+Frames: G = North-West-Up about home; positions [m], speeds [m/s], times [s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple, Protocol
+
+from mavctl.core.state import Setpoint, Vec3, VehicleState
+from mavctl.core.trajectory import Leg
+
+if TYPE_CHECKING:
+    from mavctl.autopilot.navigator import NavParams
+
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+# ---------------------------------------------------------------------------- events
+@dataclass(frozen=True, slots=True)
+class CurrentItem:
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class ItemReached:
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class ItemSkipped:
+    seq: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class MissionFinished:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class TakeoffComplete:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class TargetReached:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class Landed:
+    pass
+
+
+NavEvent = (
+    CurrentItem
+    | ItemReached
+    | ItemSkipped
+    | MissionFinished
+    | TakeoffComplete
+    | TargetReached
+    | Landed
+)
+
+
+class NavOutput(NamedTuple):
+    setpoint: Setpoint
+    events: tuple[NavEvent, ...]
+
+
+# ---------------------------------------------------------------------------- legs
+def leg_reference(leg: Leg, t_s: float) -> tuple[Vec3, Vec3]:
+    """(rbar, vbar) of a constant-speed leg at t_s: before t0 the start, after it the end."""
+    T = leg.duration_s
+    tau = t_s - leg.t0_s
+    if T == 0.0 or tau >= T:
+        return leg.end, _ZERO3
+    if tau <= 0.0:
+        tau = 0.0
+    u = tuple((e - s) / T for s, e in zip(leg.start, leg.end, strict=True))
+    r = tuple(s + ui * tau for s, ui in zip(leg.start, u, strict=True))
+    return r, u  # type: ignore[return-value]
+
+
+def fixed(point: Vec3) -> Callable[[Vec3], Vec3]:
+    """The target function of a step that goes to `point` wherever it starts."""
+    p = (float(point[0]), float(point[1]), float(point[2]))
+    return lambda _start: p
+
+
+class Pacer(Protocol):
+    """What a step asks the navigator when it begins."""
+
+    params: NavParams
+
+    def speed_for(self, start: Vec3, end: Vec3, speed: float | None = None) -> float: ...
+
+
+# ---------------------------------------------------------------------------- steps
+@dataclass
+class Move:
+    """A constant-speed segment to target(start); speed None = the cruise speed."""
+
+    name: str
+    target: Callable[[Vec3], Vec3]
+    speed_m_s: float | None
+    radius_m: float
+    psi_rad: float | None = None
+    events: tuple[NavEvent, ...] = ()
+
+    @property
+    def follows_cruise(self) -> bool:
+        return self.speed_m_s is None
+
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+        end = self.target(start)
+        return Leg(t_s, start, end, nav.speed_for(start, end, self.speed_m_s))
+
+    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+        """The reference has arrived and the vehicle is within radius_m of the end (3D)."""
+        arrived = state.t_s >= leg.t0_s + leg.duration_s
+        return arrived and math.dist(state.r_G, leg.end) <= self.radius_m
+
+    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+        return leg
+
+
+@dataclass
+class Hold:
+    """Hold the reference where it is for duration_s (inf = until another command)."""
+
+    name: str
+    duration_s: float = math.inf
+    events: tuple[NavEvent, ...] = ()
+    psi_rad = None
+    follows_cruise = False
+
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+        return Leg(t_s, start, start, 0.0)
+
+    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+        return state.t_s - leg.t0_s >= self.duration_s
+
+    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+        return leg
+
+
+@dataclass
+class Descend:
+    """Descend at land speed to z = -land_margin_m; done when landed (landed_alt_m,
+    landed_speed_m_s held for landed_time_s); then press at the full margin."""
+
+    name: str = "descend"
+    events: tuple[NavEvent, ...] = (Landed(),)
+    landed_since: float | None = None  # vehicle time the landed condition began [s]
+    psi_rad = None
+    follows_cruise = False
+
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+        end = (start[0], start[1], -nav.params.land_margin_m)
+        self.landed_since = None
+        return Leg(t_s, start, end, nav.params.land_speed_m_s)
+
+    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+        t = state.t_s
+        speed = math.sqrt(sum(v * v for v in state.v_G))
+        if state.r_G[2] < p.landed_alt_m and speed < p.landed_speed_m_s:
+            if self.landed_since is None:
+                self.landed_since = t
+            return t - self.landed_since >= p.landed_time_s
+        self.landed_since = None
+        return False
+
+    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+        """Touched down: the reference stays at the end, pressing on the ground."""
+        return Leg(t_s, leg.end, leg.end, 0.0)
+
+
+Step = Move | Hold | Descend
