@@ -173,15 +173,15 @@ def test_every_message_id_is_requestable_exactly_when_it_is_a_stream(tmp_path):
     for msg_id, cls in sorted(mavlink.mavlink_map.items()):
         out = _command(ap, A.MAV_CMD_REQUEST_MESSAGE, (msg_id,), False, HOVER)
         ack, rest = out[0], [m.get_type() for m in out[1:]]
-        if cls.name in EXPECTED_STREAMS or cls.name == "AUTOPILOT_VERSION":
-            assert ack.result == A.MAV_RESULT_ACCEPTED and rest == [cls.name], cls.name
+        if cls.msgname in EXPECTED_STREAMS or cls.msgname == "AUTOPILOT_VERSION":
+            assert ack.result == A.MAV_RESULT_ACCEPTED and rest == [cls.msgname], cls.msgname
         else:
-            assert ack.result == A.MAV_RESULT_UNSUPPORTED and rest == [], cls.name
+            assert ack.result == A.MAV_RESULT_UNSUPPORTED and rest == [], cls.msgname
         interval = _command(ap, A.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1), False, HOVER)[0]
         accepted = (
-            A.MAV_RESULT_ACCEPTED if cls.name in EXPECTED_STREAMS else A.MAV_RESULT_UNSUPPORTED
+            A.MAV_RESULT_ACCEPTED if cls.msgname in EXPECTED_STREAMS else A.MAV_RESULT_UNSUPPORTED
         )
-        assert interval.result == accepted, cls.name
+        assert interval.result == accepted, cls.msgname
     # every stream was switched off by its SET_MESSAGE_INTERVAL -1
     assert ap.telemetry(HOVER, 10.0, False, (0.4,) * NR, True) == []
 

@@ -83,7 +83,8 @@ Mission items (MissionItem; positions via MissionItem.position_G(home))
     after MAX_ITEMS_PER_UPDATE items: the mission is then finished. `items[i]` is mission
     index i (CurrentItem and ItemReached carry item.seq, normally equal to i).
 
-Events (frozen dataclasses, so that events of different kinds never compare equal)
+Events (frozen dataclasses, so that events of different kinds never compare equal; they and
+the steps an activity is made of live in mavctl.autopilot.nav_steps)
     CurrentItem(seq)       the mission item in progress changed (at most one per update).
     ItemReached(seq)       a NAV item was reached: on arrival, before its hold time (PX4
                            reports waypoints after the hold); LOITER_UNLIM on arrival too.
