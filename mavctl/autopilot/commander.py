@@ -18,6 +18,7 @@ The pieces, each in its own module and each a table where the old code switched:
   STATUSTEXT and a visible mode change);
 - mavctl.autopilot.offboard: SET_POSITION_TARGET_* decoding;
 - mavctl.autopilot.param_storage: PREFLIGHT_STORAGE's files (the commander opens none).
+
 Auto-disarm: COM_DISARM_LAND seconds after landing; COM_DISARM_PRFLT seconds after arming
 if the vehicle never left the ground.
 """
