@@ -304,9 +304,10 @@ class Autopilot:
         self.landed_state = self._landed_state(state)
         if not self.armed:
             return None, out
+        ground = self.on_ground(state)
+        wall = self.offboard.wall_s if self.offboard is not None else None
         for check in Failsafes.CHECKS:  # each sees the mode the previous one left
-            wall = self.offboard.wall_s if self.offboard is not None else None
-            inputs = FailsafeInputs(self.mode, wall, state.r_G, self.on_ground(state), now_wall)
+            inputs = FailsafeInputs(self.mode, wall, state.r_G, ground, now_wall)
             action = check(self.failsafes, inputs, s)
             if action is not None:
                 self._failsafe(action.mode, state, now_wall, action.why)
@@ -316,7 +317,7 @@ class Autopilot:
         for ev in events:
             out += self._nav_event(ev, state, now_wall)
         # auto-disarm if armed but never took off (COM_DISARM_PRFLT)
-        if not self.on_ground(state):
+        if not ground:
             self._airborne = True
         elif (
             not self._airborne
@@ -327,7 +328,7 @@ class Autopilot:
             out.append(self.text(mavlink.MAV_SEVERITY_INFO, "No takeoff: disarmed"))
             return None, out
         # auto-disarm after landing (COM_DISARM_LAND)
-        if self.on_ground(state) and FLIGHT_MODES[self.mode].lands:
+        if ground and FLIGHT_MODES[self.mode].lands:
             if self._landed_since is None:
                 self._landed_since = state.t_s
             elif (

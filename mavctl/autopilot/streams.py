@@ -14,8 +14,7 @@ is in G (North-West-Up) and B (FLU).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from mavctl.autopilot.px4_modes import Mode, base_mode
 from mavctl.core.state import Setpoint, Vec3, VehicleState
@@ -74,8 +73,7 @@ class StreamSource(Protocol):
     def mission_current(self) -> Message: ...  # MISSION_CURRENT, with the mission state
 
 
-@dataclass(frozen=True, slots=True)
-class Kinematics:
+class Kinematics(NamedTuple):
     """The vehicle state as the wire wants it, computed once per stream message."""
 
     t_ms: int  # time_boot_ms [ms], wrapped to uint32
