@@ -469,3 +469,43 @@ def test_degraded_quad_heading_is_the_vehicles_123_psi():
     out = ctl.step(state, Setpoint(r_G=(0.0, 0.0, 1.0), psi_rad=-2.0))
     assert out.attitude_command.psi == pytest.approx(1.0, abs=1e-12)
     assert abs(so3.euler_zyx_from_quat(q)[2] - 1.0) > 0.05  # the two conventions differ here
+
+
+@pytest.mark.parametrize("name", ["quad_x", "hexa_x"])
+def test_fallback_far_beyond_reach_is_solved_in_the_demands_direction(name):
+    """A demand of 1e75 N m (a fuzzed state asked for it) is still a fallback, not a solver
+    failure: the stages see it scaled to within PIQP's numbers, in the same direction, and
+    give the thrusts of a demand in that direction at 1e4 times the reach."""
+    af = MULTI[name]
+    mg = af.mass_kg * af.gravity_m_s2
+    T_huge = (-4.0e59, 2.3e75, 1.7e75)
+    T_far = tuple(1e4 * t / 2.3e75 for t in T_huge)  # the same direction, 1e4 N m
+    results = []
+    for T in (T_huge, T_far):
+        alloc = ThrustAllocator(af, 0.001)
+        alloc.reset((mg / af.nr,) * af.nr)
+        results.append(alloc.allocate(mg, T))
+    huge, far = results
+    assert huge.status is AllocationStatus.FALLBACK
+    f = np.array(huge.f)
+    assert np.all(np.isfinite(f))
+    assert np.all(f >= alloc.f_min - 1e-12) and np.all(f <= alloc.f_max + 1e-12)
+    np.testing.assert_allclose(huge.f, far.f, atol=1e-6)
+
+
+def test_degraded_quad_stages_never_fail_on_the_point_box():
+    """A quad with rotor 1 failed at 0 N (its box the point [0, 0]): over 3000 random
+    demands around hover every PIQP stage is solved (an interior-point solver may call a
+    stage with a point box infeasible; it is solved again with the point opened by 1e-6 N)
+    and the failed rotor's thrust is exactly its declared 0 N."""
+    af = MULTI["quad_x"]
+    alloc = ThrustAllocator(af, 0.001)
+    alloc.set_rotor_failed(0, 0.0)
+    rng = np.random.default_rng(0)
+    mg = af.mass_kg * af.gravity_m_s2
+    statuses = set()
+    for _ in range(3000):
+        res = alloc.allocate(mg * rng.uniform(0.3, 1.5), tuple(rng.normal(0.0, 0.3, 3)))
+        statuses.add(res.status)
+        assert res.f[0] == 0.0
+    assert statuses == {AllocationStatus.FALLBACK}

@@ -41,6 +41,11 @@ How a step is solved:
    failed stage stops them with the previous stage's answer (the minimum-norm f* clipped
    to the box if stage 1 fails). They are finite and inside the box, but they may not
    meet the demand, nor its priorities; `achieved` says what they give.
+   Two numerical safeguards keep a sound stage from failing (both tested): a demand
+   beyond 1e3 times a row's reach is scaled down, each stage's rows together (same
+   direction, same optimum; PIQP cannot square 1e75), and a stage that fails with a
+   point box [f, f] (a declared failure) is solved once more with the point opened by
+   +-1e-6 N, its answer clipped back to the true box.
 4. A non-finite demand (NaN/inf) never reaches the rotors: the previous thrusts, clipped to
    the box, are held and the status is INVALID_DEMAND.
 5. Declared rotor failures (set_rotor_failed(i, f)): rotor i's box is [f, f], the
@@ -89,6 +94,8 @@ _DEGRADED_PRIORITY_ROWS = ((1, 2), (0,), (3,))
 _STAGE_TOL = 1e-6
 _ATTAIN_TOL = 1e-9  # slack of the attainable-set tests [N, N m along unit normals]
 _STAGE_REG = 1e-6
+_FIXED_WIDEN_N = 1e-6  # a point box [f, f] opened by this much when a stage fails [N]
+_DEMAND_REACH = 1e3  # fallback demands beyond this many times a row's reach are scaled
 
 
 def _dense_solver(max_iter: int | None) -> piqp.DenseSolver:
@@ -181,6 +188,8 @@ class ThrustAllocator:
         self.df_max = act.df_max_N_per_s * period_s  # (65) per update [N]
         self.Gamma = gamma_matrix(airframe)
         self._Gamma_pinv = [tuple(map(float, row)) for row in np.linalg.pinv(self.Gamma)]
+        # a row's reach: the largest |(Gamma f)_i| over the box [0, fmax] [N or N m]
+        self._row_reach = np.maximum(np.abs(self.Gamma).sum(axis=1) * self.f_max, 1e-9)
         self._Gamma_cols = [tuple(map(float, col)) for col in self.Gamma.T]
         n = self.nr
         self._lb = np.empty(n)
@@ -466,7 +475,7 @@ class ThrustAllocator:
             else:
                 G = None
                 solver.setup(P, np.zeros(n), None, None, None, None, None, *box)
-            stages.append((kept, C_k, G, solver))
+            stages.append((rows, kept, C_k, G, solver))
         return stages
 
     def _fallback_stages(
@@ -480,20 +489,43 @@ class ThrustAllocator:
         does not report solved or gives non-finite thrusts."""
         lb, ub = self._lb, self._ub
         f = np.minimum(np.maximum(np.asarray(f_star, dtype=float), lb), ub)
-        for kept, C_k, G, solver in self._stages:
-            c = C_k @ tau
-            if kept:
-                h = G @ f  # what the earlier stages achieved
-                solver.update(c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL, x_l=lb, x_u=ub)
-            else:
-                solver.update(c=c, x_l=lb, x_u=ub)
-            if solver.solve() != piqp.PIQP_SOLVED:
-                return tuple(f.tolist()), AllocationStatus.SOLVER_FAILED
-            x = solver.result.x
-            if not np.all(np.isfinite(x)):
+        tau = np.array(tau, dtype=float)
+        for rows, kept, C_k, G, solver in self._stages:
+            # a demand far beyond reach (a fuzzed state asked for 1e75 N m) is scaled down
+            # to _DEMAND_REACH times the reach, each stage's rows together: the same
+            # direction, so the same stage optimum, and numbers PIQP can square
+            idx = list(rows)
+            over = float(np.max(np.abs(tau[idx]) / self._row_reach[idx]))
+            if over > _DEMAND_REACH:
+                tau[idx] *= _DEMAND_REACH / over
+            x = self._solve_stage(solver, C_k @ tau, G @ f if kept else None)
+            if x is None:
                 return tuple(f.tolist()), AllocationStatus.SOLVER_FAILED
             f = np.minimum(np.maximum(x, lb), ub)
         return tuple(f.tolist()), AllocationStatus.FALLBACK
+
+    def _solve_stage(self, solver, c: np.ndarray, h: np.ndarray | None) -> np.ndarray | None:
+        """One fallback stage in PIQP: its solution, or None if PIQP does not solve it to
+        finite values. h: what the earlier stages achieved (None for the first stage).
+
+        An interior-point solver can declare a stage infeasible when a rotor's box is a
+        point ([f, f], a declared failure): the stage is then solved once more with the
+        point boxes opened by +-_FIXED_WIDEN_N (its answer is clipped to the true box)."""
+        x_l, x_u = self._lb, self._ub
+        for retry in (False, True):
+            if retry:
+                fixed = (x_u - x_l) < 2.0 * _FIXED_WIDEN_N
+                if not fixed.any():
+                    return None
+                x_l = np.where(fixed, x_l - _FIXED_WIDEN_N, x_l)
+                x_u = np.where(fixed, x_u + _FIXED_WIDEN_N, x_u)
+            if h is None:
+                solver.update(c=c, x_l=x_l, x_u=x_u)
+            else:
+                solver.update(c=c, h_l=h - _STAGE_TOL, h_u=h + _STAGE_TOL, x_l=x_l, x_u=x_u)
+            if solver.solve() == piqp.PIQP_SOLVED and np.all(np.isfinite(solver.result.x)):
+                return solver.result.x
+        return None
 
     def _clip(self, x: np.ndarray) -> tuple[float, ...]:
         """x clipped to the box (64)-(65) of this step."""
