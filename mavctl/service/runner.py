@@ -4,7 +4,9 @@ The app decides (state, control, autopilot, failures); this module owns what it 
 the two links (pymavlink connection strings, mavctl.link.dialect.open_link; a loopback
 udpout bound to 127.0.0.1), the GCS link's signing (mavctl.link.security), the clocks
 (time.monotonic for the app's `now`, time.perf_counter for the compute time), SCHED_FIFO
-(`apply_rt_priority`, --rt-priority), pacing, signals, the .tlog and the statistics output.
+(`apply_rt_priority`, --rt-priority), pacing, signals, the .tlog (stamped and flushed by
+time.time: at most 0.5 s is lost to a SIGKILL; closed on SIGTERM/SIGINT and normal exit) and
+the statistics output.
 
 Pacing
 - Lockstep (--lockstep): paced by vehicle time. The loop polls the links (LOCKSTEP_POLL_S
@@ -86,7 +88,7 @@ class ControllerService:
         self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
-        self.tlog = TlogWriter(tlog_path, self.gcs) if tlog_path else None
+        self.tlog = TlogWriter(tlog_path, self.gcs, time.time) if tlog_path else None
         self.app = ControllerApp(
             airframe,
             gains,
@@ -239,6 +241,8 @@ class ControllerService:
                     app.stats.record(now, time.perf_counter() - start, late)
             self.serve_gcs()
             self.send_gcs(app.tick(time.monotonic()))
+            if self.tlog:
+                self.tlog.poll(time.time())  # a quiet GCS link's records are written too
         return 0
 
     def close(self) -> None:
