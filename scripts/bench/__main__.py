@@ -13,6 +13,8 @@ This folder is split by what is measured, each module with its rows:
     bench_peer.py     ours against RotorPy on the same circle
     bench_service.py  the two processes over UDP: lockstep SITL and real time (also
                       runnable alone: python scripts/bench/bench_service.py)
+    bench_memory.py   the controller's RSS over a long real-time hover, at 1 min and at
+                      --minutes (alone only: python scripts/bench/bench_memory.py)
     bench_common.py   targets, settings, the table's rows and timing helpers
 and this entry runs them all and prints one table (figures, targets, ratios).
 

@@ -99,6 +99,7 @@ class LockstepResult:
 class RealtimeResult:
     stats: dict  # the controller's --stats-json (clock: monotonic)
     rss_mb: list[float] = field(default_factory=list)  # VmRSS samples [MB]
+    rss_t_s: list[float] = field(default_factory=list)  # their times since the start [s]
     hwm_mb: float = math.nan  # last VmHWM sample [MB]
     max_alt_m: float = math.nan  # highest altitude seen by the GCS [m]
     last_alt_m: float = math.nan  # last altitude seen [m]
@@ -212,7 +213,8 @@ def hover_realtime(duration_s: float, out: Path, airframe: str = "quad_x") -> Re
     armed = took_off = False
     sent_at = -math.inf
     try:
-        end = time.monotonic() + duration_s + 60.0  # startup + the run + margin
+        t0 = time.monotonic()
+        end = t0 + duration_s + 60.0  # startup + the run + margin
         while ctl.poll() is None:
             now = time.monotonic()
             if now > end:
@@ -229,6 +231,7 @@ def hover_realtime(duration_s: float, out: Path, airframe: str = "quad_x") -> Re
                 mem = proc_status_mb(ctl.pid)
                 if "VmRSS" in mem:
                     res.rss_mb.append(mem["VmRSS"])
+                    res.rss_t_s.append(now - t0)
                     res.hwm_mb = mem.get("VmHWM", res.hwm_mb)
             msg = link.recv_match(
                 type=["LOCAL_POSITION_NED", "COMMAND_ACK"], blocking=True, timeout=0.05
