@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 import tracemalloc
 
@@ -94,6 +95,19 @@ def test_short_runs_report_what_they_can():
     s = stats.summary()
     assert s["jitter_p50_us"] < 1e-6 and s["compute_max_us"] == 0.0
     assert s["achieved_rate_hz"] == pytest.approx(1000.0)
+
+
+def test_absurd_samples_are_counted_not_raised():
+    """A clock jump (inf, 1e9 s) or a NaN must never stop the loop: counted, extremes exact."""
+    h = Histogram()
+    for v in (math.inf, math.nan, 1e15, 0.0, 10.0):
+        h.add(v)
+    assert h.n == 5 and h.max_us == math.inf and h.min_us == 0.0
+    assert h.percentile(0) == 0.0 and h.percentile(100) == math.inf
+    stats = LoopStats(PERIOD_S, "monotonic")
+    for t in (0.0, math.inf, 1.0, math.nan):
+        stats.record(t, 1e-4)
+    assert stats.summary()["steps"] == 4
 
 
 def _footprint(stats: LoopStats) -> int:

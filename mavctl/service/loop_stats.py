@@ -28,9 +28,12 @@ HIST_BINS = _N_LINEAR + _N_LOG + 1  # + the overflow bin
 
 
 def _bin(v_us: float) -> int:
-    """The histogram bin of a value [us] (>= 0; NaN and negative go to bin 0)."""
+    """The histogram bin of a value [us] (>= 0; NaN and negative go to bin 0, inf and
+    anything from HIST_MAX_US up to the overflow bin)."""
     if not v_us >= HIST_LINEAR_US:  # also NaN
         return int(v_us / HIST_LINEAR_WIDTH_US) if v_us > 0.0 else 0
+    if v_us >= HIST_MAX_US:
+        return HIST_BINS - 1
     return min(_N_LINEAR + int(math.log(v_us / HIST_LINEAR_US) / _LOG_RATIO), HIST_BINS - 1)
 
 
@@ -62,7 +65,12 @@ class Histogram:
             self.max_us = v_us
 
     def _value_at_rank(self, rank: int, cum: list[int]) -> float:
-        """The estimate of the rank-th smallest sample (0-based), clamped to [min, max]."""
+        """The estimate of the rank-th smallest sample (0-based), clamped to [min, max];
+        the smallest and the largest are exact."""
+        if rank == 0:
+            return self.min_us
+        if rank == self.n - 1:
+            return self.max_us
         b = next(i for i, c in enumerate(cum) if c > rank)
         return min(max(_centre_us(b), self.min_us), self.max_us)
 
@@ -79,8 +87,8 @@ class Histogram:
         pos = q / 100.0 * (self.n - 1)
         lo = math.floor(pos)
         hi = min(lo + 1, self.n - 1)
-        v_lo, v_hi = self._value_at_rank(lo, cum), self._value_at_rank(hi, cum)
-        return v_lo + (pos - lo) * (v_hi - v_lo)
+        v_lo, frac = self._value_at_rank(lo, cum), pos - lo
+        return v_lo if frac == 0.0 else v_lo + frac * (self._value_at_rank(hi, cum) - v_lo)
 
 
 class LoopStats:
