@@ -4,7 +4,8 @@ Bounded memory: a controller flies for hours at 1 kHz, so no per-step sample is 
 counts, the first and last step start, the extremes and the overruns are exact; the
 percentiles (jitter p50/p99, compute median/p99) come from a fixed-size histogram
 (`Histogram`) whose estimate is within HIST_ABS_US + HIST_REL of the value numpy's
-`percentile` gives on the same samples (0.5 us + 1 %), and never outside [min, max].
+`percentile` gives on the same samples (0.5 us + 1 %) for samples under HIST_MAX_US
+(100 s), and never outside [min, max]. 784 bins of 8 bytes per histogram, two histograms.
 """
 
 from __future__ import annotations
