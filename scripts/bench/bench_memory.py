@@ -57,9 +57,9 @@ def report(res: RealtimeResult, minutes: float) -> str:
         (
             f"controller real-time hover, {minutes:g} min ({loop}; max altitude "
             f"{res.max_alt_m:.2f} m, last {res.last_alt_m:.2f} m)",
-            f"  RSS at {FIRST_S / 60:g} min   {first:8.2f} MB",
-            f"  RSS at {minutes:g} min   {last:8.2f} MB",
-            f"  difference     {growth:+8.2f} MB ({rate_kb_s:+.2f} kB/s); peak VmHWM "
+            f"  {f'RSS at {FIRST_S / 60:g} min':<16}{first:8.2f} MB",
+            f"  {f'RSS at {minutes:g} min':<16}{last:8.2f} MB",
+            f"  {'difference':<16}{growth:+8.2f} MB ({rate_kb_s:+.2f} kB/s); peak VmHWM "
             f"{res.hwm_mb:.2f} MB; {len(res.rss_mb)} samples",
             f"  target: within {RSS_GROWTH_MAX_MB:g} MB after 10 min  {verdict}",
         )
