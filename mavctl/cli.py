@@ -424,9 +424,12 @@ def _run_controller(args: argparse.Namespace) -> int:
         service.run(args.duration)
     finally:
         service.close()
+        rtt = service.app.timesync.rtt
         print(service.stats.format())
+        print(rtt.format("vehicle link RTT (TIMESYNC, wall time)"))
         if args.stats_json:
-            service.stats.write_json(args.stats_json, {"counters": service.counters})
+            extra = {"counters": service.counters, "vehicle_rtt_ms": rtt.summary_ms()}
+            service.stats.write_json(args.stats_json, extra)
     return 0
 
 

@@ -146,7 +146,12 @@ class Gcs:
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1 if arm else 0)
 
 
-def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") -> Path:
+def _fly_to_target(
+    procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="", sim_args=(), wait_s=60.0
+) -> Path:
+    """The lockstep flight to (1, 1, 1) m (NWU) in 8 s; its --trace-csv. The controller's
+    --stats-json is tmp/stats{name}.json; sim_args: more options of the simulator; wait_s:
+    the bound on the wall time to reach t = 8 s [s]."""
     trace = tmp / f"trace{name}.csv"
     stats = tmp / f"stats{name}.json"
     gcs_port = free_udp_port()
@@ -163,6 +168,7 @@ def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") 
             "uniform",
             "--trace-csv",
             str(trace),
+            *sim_args,
         ],
     )
     procs.start(
@@ -177,7 +183,7 @@ def _fly_to_target(procs, tmp, vehicle_sim_url, vehicle_ctl_url, seed, name="") 
         gcs.target(1.0, 1.0, -1.0)  # NED: 1 m north, 1 m east, 1 m up
         ack = gcs.arm()
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-        at_8s = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms >= 8000)
+        at_8s = gcs.recv(["LOCAL_POSITION_NED"], wait_s, cond=lambda m: m.time_boot_ms >= 8000)
         assert at_8s is not None, "vehicle time did not reach 8 s"
         err = ((at_8s.x - 1) ** 2 + (at_8s.y - 1) ** 2 + (at_8s.z + 1) ** 2) ** 0.5
         assert err < 0.05, f"position error {err:.3f} m at t = 8 s; {gcs.texts}"

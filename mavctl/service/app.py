@@ -12,6 +12,9 @@ HIL_STATE_QUATERNION) are assembled into a state, checked (mavctl.service.state_
 rates estimated when not measured (mavctl.service.rate_estimator); ACTUATOR_OUTPUT_STATUS feeds
 the rotor-failure detector (mavctl.service.faults), HEARTBEAT says whether the vehicle is armed,
 STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each second.
+- The link's round trip is measured continuously with TIMESYNC (mavctl.link.round_trip, on
+  `now`, wall time also in lockstep): `timesync.rtt`, in --stats-json (`vehicle_rtt_ms`) and
+  the exit summary, and told to the GCS once per link-up ("Vehicle link: RTT x.x ms").
 - Lockstep: every state sample t_k is answered with a command for t_k; the hierarchy runs
   when t_k reaches the next control instant (the attitude period), otherwise the held
   command is sent again. A re-sent sample (same t_k) gets the same command, never a second
@@ -59,6 +62,7 @@ from mavctl.core.controller import FlightController, Law
 from mavctl.core.state import Setpoint, VehicleState
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
+from mavctl.link.round_trip import TimesyncClient
 from mavctl.link.vehicle_link import ARMED_FLAG, LOCKSTEP_FLAG, N_CONTROLS, StateAssembler
 from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
 from mavctl.service.loop_stats import LoopStats
@@ -198,6 +202,9 @@ class ControllerApp:
         self._controls: tuple[float, ...] = (0.0,) * airframe.nr
         self._f_last: tuple[float, ...] | None = None
         self._answered_t_us = -1
+        # the vehicle link's round trip (TIMESYNC, on `now`: wall time in both modes)
+        self.timesync = TimesyncClient()
+        self._rtt_told_at_losses: int | None = None  # link_losses when the RTT was told
         self._answered_armed = False
         self._veh_hb_next = 0.0  # wall time of the next HEARTBEAT to the vehicle
         self._t_next_ctl = -math.inf
@@ -266,6 +273,12 @@ class ControllerApp:
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
             )
         ]
+
+    def vehicle_timesync(self, now: float) -> list:
+        """A TIMESYNC request to the vehicle every TIMESYNC_PERIOD_S (tc1 = 0, ts1 = `now`
+        [ns]): the round trip is measured continuously (`timesync.rtt`)."""
+        ts1 = self.timesync.request(now)
+        return [] if ts1 is None else [self.vehicle_enc.timesync_encode(0, ts1)]
 
     def tick(self, now: float) -> list:
         """Every loop turn: the link check, protocol housekeeping, the telemetry due."""
@@ -371,6 +384,9 @@ class ControllerApp:
         if kind == "ACTUATOR_OUTPUT_STATUS":
             self._rotor_outputs(msg, now, out.gcs)
             return
+        if kind == "TIMESYNC":
+            self._on_timesync(msg, now, out)
+            return
         if kind == "HEARTBEAT":
             if msg.type != mavlink.MAV_TYPE_GCS:
                 self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -409,6 +425,22 @@ class ControllerApp:
                     self.ctl.reset()
         if self.lockstep:
             self._on_state_lockstep(state, now, out)
+
+    def _on_timesync(self, msg, now: float, out: Out) -> None:
+        """The vehicle's TIMESYNC: an answer to our request adds a round trip [s of `now`];
+        the first one after each link-up is told to the GCS (STATUSTEXT INFO "Vehicle link:
+        RTT x.x ms"); a request from the vehicle is answered (tc1 = `now` [ns], ts1 echoed)."""
+        got = self.timesync.answer(msg.tc1, msg.ts1, now)
+        if got.reply_ts1 is not None:
+            out.vehicle.append(
+                self.vehicle_enc.timesync_encode(max(1, self.timesync.ns(now)), got.reply_ts1)
+            )
+        losses = self.counters["link_losses"]
+        if got.rtt_s is None or not self.link_ok or self._rtt_told_at_losses == losses:
+            return
+        self._rtt_told_at_losses = losses
+        text = f"Vehicle link: RTT {got.rtt_s * 1e3:.1f} ms"
+        out.gcs.append(self._text(mavlink.MAV_SEVERITY_INFO, text))
 
     def _rotor_outputs(self, msg, now: float, gcs: list) -> None:
         """The vehicle's actual rotor outputs (ACTUATOR_OUTPUT_STATUS, normalised u / u_max,

@@ -214,6 +214,7 @@ class ControllerService:
         while not self.stop and time.monotonic() < end:
             now = time.monotonic()
             self.send_vehicle(app.vehicle_heartbeat(now))
+            self.send_vehicle(app.vehicle_timesync(now))
             if self.lockstep:
                 self._wait(0.01, LOCKSTEP_POLL_S)
                 self.serve_vehicle()

@@ -28,7 +28,8 @@ Real time
 Lockstep
     Every message is handled as it arrives (a matching command steps the vehicle, and the
     state goes out before the other streams of that step are built); while nothing arrives
-    the vehicle's wall-clock events (state re-send, heartbeat) are served.
+    the vehicle's wall-clock events (state re-send, heartbeat) are served: the re-send
+    adapts to the measured round trip (SimVehicle.resend_after_s, a few ms on loopback).
 """
 
 from __future__ import annotations
@@ -228,6 +229,8 @@ class RunResult:
     steps: int
     wall_s: float
     stats: VehicleStats = field(default_factory=VehicleStats)
+    # lockstep: the round trip state -> command [ms] (RoundTrip.summary_ms; {} in real time)
+    rtt_ms: dict[str, Any] = field(default_factory=dict)
 
     @property
     def real_time_factor(self) -> float:
@@ -241,7 +244,8 @@ class RunResult:
             f"({s.messages_in} messages in, {s.commands_ignored} commands ignored, "
             f"{s.malformed_in} malformed, {s.handler_errors} handler errors, "
             f"{s.pack_errors} pack errors, {s.send_errors} send errors, "
-            f"{s.watchdog_cuts} watchdog cuts, {s.overruns} overruns)"
+            f"{s.watchdog_cuts} watchdog cuts, {s.overruns} overruns, "
+            f"{s.state_resends} state re-sends)"
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -254,6 +258,7 @@ class RunResult:
             "real_time_factor": self.real_time_factor,
             "errors": self.stats.errors,
             "counters": self.stats.as_dict(),
+            "rtt_ms": self.rtt_ms,
         }
 
 
@@ -355,4 +360,5 @@ def run(
             if remaining > spin_s:
                 link.wait(min(0.1, remaining - spin_s))
     errors.flush()
-    return RunResult(vehicle.t_s, vehicle.steps, clock() - wall0, stats)
+    rtt_ms = vehicle.round_trip.summary_ms() if vehicle.lockstep else {}
+    return RunResult(vehicle.t_s, vehicle.steps, clock() - wall0, stats, rtt_ms)

@@ -35,6 +35,13 @@ Lockstep (--lockstep)
     SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
     time the state messages of t_k are sent again (a lost datagram or a restarted controller
     cannot hang the run) and a HEARTBEAT at least every 1 s of wall time.
+    Adaptive re-send: the round trip of a state is measured from its first sending to the
+    matching command (Karn's rule: not for a state sent more than once), smoothed as TCP
+    does (:class:`mavctl.link.round_trip.RoundTrip`), and the state is sent again after
+    SRTT + 4 RTTVAR, at least RESEND_MIN_S, doubled at each re-send of the same t_k after
+    the first RESEND_FLAT (a stalled peer), at most RESEND_WALL_S [s of wall time]: a lost
+    state or a lost command costs a few ms (the controller answers a re-sent state with the
+    same command; a duplicated or late command for an older t_k is ignored and counted).
     Determinism rule: sim time stays at 0 (the vehicle resting, disarmed) until the first
     armed matching command; from then on every matching command advances one step, armed
     or not. No wall-clock value enters the physics, so two runs with the same seed and the
@@ -54,6 +61,7 @@ from mavctl.core.config import Airframe
 from mavctl.core.state import VehicleState
 from mavctl.link.dialect import mav_type_for, mavlink
 from mavctl.link.geodesy import Home
+from mavctl.link.round_trip import RoundTrip
 from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands
 from sim.plant.disturbances import Disturbance, NoDisturbance
 from sim.plant.multirotor import Multirotor
@@ -73,12 +81,22 @@ from sim.service.streams import (
     Schedule,
 )
 
-__all__ = ["DEFAULT_HOME", "HEARTBEAT_WALL_S", "RESEND_WALL_S", "SimVehicle", "VehicleStats"]
+__all__ = [
+    "DEFAULT_HOME",
+    "HEARTBEAT_WALL_S",
+    "RESEND_MIN_S",
+    "RESEND_WALL_S",
+    "SimVehicle",
+    "VehicleStats",
+]
 
 DEFAULT_HOME = Home(-23.2123, -45.8739, 610.0)
 MAX_SUBSTEP_US = 1000  # physics sub-step <= 1 ms (RK4, as the in-process flights)
 RESEND_WALL_S = 0.1  # lockstep: re-send the state while waiting [s of wall time]; well
 # inside the controller's 0.5 s link timeout, so a vehicle waiting to be armed is not "lost"
+RESEND_MIN_S = 2e-3  # lockstep: the adaptive re-send never sooner than this [s of wall time]
+RESEND_FLAT = 8  # the first re-sends of one t_k wait the timeout itself (losses) ...
+RESEND_BACKOFF_MAX = 8  # ... then it doubles per re-send (a stalled peer), up to 2^this
 HEARTBEAT_WALL_S = 1.0  # lockstep: heartbeat at least this often [s of wall time]
 
 
@@ -97,6 +115,7 @@ class VehicleStats:
     pack_errors: int = 0  # outgoing messages that could not be packed (counted by the link)
     send_errors: int = 0  # writes that failed (counted by the link)
     overruns: int = 0  # real time: the physics fell > MAX_LAG_S behind and skipped ahead
+    state_resends: int = 0  # lockstep: the state sent again while waiting for its command
 
     ERRORS: ClassVar[tuple[str, ...]] = (
         "malformed_in",
@@ -232,6 +251,10 @@ class SimVehicle:
         self._last_cmd_wall: float | None = None
         self._last_hb_wall = -math.inf
         self._last_state_wall = -math.inf
+        # lockstep round trip: state t_k first sent -> its command (the adaptive re-send)
+        self.round_trip = RoundTrip()
+        self._state_wall = 0.0  # wall time the state t_k was first sent [s]
+        self._resends = 0  # times the state t_k was sent again
         self._started = False
         # lockstep, set by run(): a step returns only the state, the other streams come
         # from publish_rest() once it is sent (off the controller's critical path)
@@ -368,8 +391,8 @@ class SimVehicle:
         if not self.lockstep or not self._started:
             return []
         out: list[Message] = []
-        if wall_s - self._last_state_wall >= RESEND_WALL_S:
-            out += self._state_messages(wall_s)
+        if wall_s - self._last_state_wall >= self.resend_after_s():
+            out += self._resend_state(wall_s)
         if wall_s - self._last_hb_wall >= HEARTBEAT_WALL_S:
             out += self.emit("HEARTBEAT", wall_s)
         return out
@@ -378,13 +401,24 @@ class SimVehicle:
         """Wall time [s] at which :meth:`idle` next has something to send (inf: never)."""
         if not self.lockstep:
             return math.inf
-        return min(self._last_state_wall + RESEND_WALL_S, self._last_hb_wall + HEARTBEAT_WALL_S)
+        return min(
+            self._last_state_wall + self.resend_after_s(), self._last_hb_wall + HEARTBEAT_WALL_S
+        )
+
+    def resend_after_s(self) -> float:
+        """Lockstep: wall time [s] from the last sending of the state to its next re-send:
+        the round trip's timeout (SRTT + 4 RTTVAR in [RESEND_MIN_S, RESEND_WALL_S];
+        RESEND_WALL_S before the first sample), doubled per re-send of this t_k after the
+        first RESEND_FLAT, at most RESEND_WALL_S."""
+        timeout = self.round_trip.timeout(RESEND_MIN_S, RESEND_WALL_S)
+        doublings = min(max(0, self._resends + 1 - RESEND_FLAT), RESEND_BACKOFF_MAX)
+        return min(RESEND_WALL_S, timeout * 2.0**doublings)
 
     def announce(self, wall_s: float) -> list[Message]:
         """For a newly seen peer: a HEARTBEAT and, in lockstep, the current state at once."""
         out = self.emit("HEARTBEAT", wall_s)
         if self.lockstep and self._started:
-            out += self._state_messages(wall_s)
+            out += self._resend_state(wall_s)
         return out
 
     # ------------------------------------------------------------------ received messages
@@ -425,6 +459,8 @@ class SimVehicle:
                     self.stats.commands_prearm += 1
                     return []  # determinism rule: time stays at 0 until armed
                 self._running = True
+            if self._resends == 0:  # Karn's rule: only a state sent once gives a sample
+                self.round_trip.add(wall_s - self._state_wall)
             self._take(cmd)
             return self._advance(wall_s)
         out: list[Message] = []
@@ -496,6 +532,7 @@ class SimVehicle:
         controller waits for, goes out before they are even built."""
         defer = self.defer_rest and self.lockstep
         self._rest_due = defer
+        self._state_wall, self._resends = wall_s, 0  # a new t_k (lockstep: first sent now)
         return self._emit_due(STATE_STREAMS if defer else STREAM_ORDER, wall_s)
 
     def publish_rest(self, wall_s: float) -> list[Message]:
@@ -526,6 +563,12 @@ class SimVehicle:
         elif name == "HEARTBEAT":
             self._last_hb_wall = wall_s
         return stream.encode(self)
+
+    def _resend_state(self, wall_s: float) -> list[Message]:
+        """Lockstep: the state of t_k sent again (counted; the re-send timeout backs off)."""
+        self._resends += 1
+        self.stats.state_resends += 1
+        return self._state_messages(wall_s)
 
     def _state_messages(self, wall_s: float) -> list[Message]:
         """The state at t_k: the pair, plus HIL_STATE_QUATERNION if that stream is on."""
