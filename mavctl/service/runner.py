@@ -14,11 +14,12 @@ Pacing
   after a stall of more than 10 periods the schedule restarts from now and the stall counts
   as an overrun). It sleeps until SPIN_S before each tick and spins onto it; each tick runs
   the app's step on the latest state sample.
-Every loop turn: a HEARTBEAT to the vehicle (1 Hz), at most GCS_MSGS_PER_TURN messages from
-the GCS (the rest waits for the next turn; `gcs_drain_capped` counts the turns that hit the
-bound), the link check and the telemetry. Vehicle messages are sent before GCS ones (the
-rotor command is on the critical path). Loop statistics printed on exit and written by
---stats-json with every counter of the app (mavctl.service.app.COUNTERS).
+Every loop turn: a HEARTBEAT (1 Hz) and a TIMESYNC request (10 Hz) to the vehicle, at most
+GCS_MSGS_PER_TURN messages from the GCS (the rest waits for the next turn;
+`gcs_drain_capped` counts the turns that hit the bound), the link check and the telemetry.
+Vehicle messages are sent before GCS ones (the rotor command is on the critical path). Loop
+statistics printed on exit and written by --stats-json with every counter of the app
+(mavctl.service.app.COUNTERS).
 """
 
 from __future__ import annotations
