@@ -40,11 +40,14 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
 def vehicle_heartbeat(vehicle, armed: bool = False) -> None:
-    """The HEARTBEAT a (test) vehicle sends: the controller waits for it in lockstep."""
+    """The HEARTBEAT and EXTENDED_SYS_STATE a (test) vehicle sends: a controller sends no
+    rotor command before it knows the vehicle's armed and landed states."""
     base = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     vehicle.mav.heartbeat_send(
         mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, 0, 3
     )
+    landed = mavlink.MAV_LANDED_STATE_IN_AIR if armed else mavlink.MAV_LANDED_STATE_ON_GROUND
+    vehicle.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
 class Procs:
@@ -367,8 +370,11 @@ def test_real_time_hover_then_controller_loss_then_simulator_restart(procs, tmp_
         assert back is not None
         fresh = gcs.recv(["LOCAL_POSITION_NED"], 20, cond=lambda m: m.time_boot_ms < 60_000)
         assert fresh is not None  # telemetry flows again, from the new vehicle's clock
+        rebooted = gcs.recv(["STATUSTEXT"], 20, cond=lambda m: "rebooted" in m.text)
+        assert rebooted is not None  # the fresh vehicle is not spun up unasked ...
+        assert gcs.arm().result == mavlink.MAV_RESULT_ACCEPTED
         took_off = gcs.recv(["LOCAL_POSITION_NED"], 30, cond=lambda m: m.z < -0.5)
-        assert took_off is not None  # still armed with its target: it climbs back to 1 m
+        assert took_off is not None  # ... a new arm: it climbs back to 1 m
 
         # the controller stops: the simulator cuts the rotors after its timeout
         procs.kill("ctl", signal.SIGTERM)  # SIGTERM: its --stats-json is written

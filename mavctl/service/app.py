@@ -27,7 +27,10 @@ STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each
   and the link-loss reaction would leave the held command on the rotors until the vehicle's
   watchdog. STATUSTEXT CRITICAL at the first failure, EMERGENCY at the termination; at most
   one traceback logged per STEP_FAIL_LOG_S, with the count of failures since.
-- A controller started while the vehicle's HEARTBEAT says armed takes over in Hold.
+- Restarts and reboots (mavctl.service.takeover): no rotor command at all until the
+  vehicle's armed and landed states are known (asked for with REQUEST_MESSAGE, at most
+  TAKEOVER_WAIT_S); an armed or airborne vehicle is taken over in Hold; a vehicle whose
+  time went back and that is disarmed and landed rebooted: disarm, a new arm is needed.
 - No state for the link timeout (wall clock): STATUSTEXT, no rotor commands from stale data
   (the vehicle's own watchdog cuts the rotors); control resumes when samples come back.
 
@@ -64,6 +67,15 @@ from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust
 from mavctl.service.loop_stats import LoopStats
 from mavctl.service.rate_estimator import rate_estimator_for
 from mavctl.service.state_check import StateChecker
+from mavctl.service.takeover import (
+    REBOOT_TIME_BACK_S,
+    REQUESTED_MESSAGES,
+    STATE_REQUEST_S,
+    Takeover,
+    VehicleReport,
+    reboot_decision,
+    start_decision,
+)
 
 log = logging.getLogger("mavctl.run")
 
@@ -71,7 +83,6 @@ SYS_ID = 1
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SIDE_COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 STATE_HOLD_S = 0.5  # lockstep: fly on the last valid state this long, then terminate [s]
-HEARTBEAT_WAIT_S = 2.0  # lockstep: wait this long for the vehicle's HEARTBEAT at start [s]
 LOCKSTEP_STEP_MAX_S = 0.1  # lockstep: the largest step of the vehicle between two samples [s]
 STEP_FAIL_S = 0.05  # a controller step failing this long terminates the flight [s]
 STEP_FAIL_LOG_S = 1.0  # at most one traceback (and STATUSTEXT) per this wall time [s]
@@ -188,8 +199,13 @@ class ControllerApp:
         self._on_gcs_accepted = on_gcs_accepted
         self._setpoint: Setpoint | None = None  # the autopilot's, at the position rate
         self._vehicle_armed: bool | None = None  # from the vehicle's HEARTBEAT
-        self._adopted = False  # the armed state at start was looked at
-        self._first_state_wall = 0.0
+        self._landed_state: int | None = None  # from its EXTENDED_SYS_STATE (MAV_LANDED_STATE)
+        self._vehicle_sysid = 0  # the vehicle's system id once heard (0: broadcast)
+        # the takeover decision waited for (mavctl.service.takeover; None: settled): no
+        # rotor command at all until it is taken
+        self._pending: Callable[[VehicleReport, float], Takeover] | None = start_decision
+        self._pending_since: float | None = None  # wall time the wait began
+        self._request_next = 0.0  # wall time of the next REQUEST_MESSAGEs
         self._bad_text_wall = 0.0  # wall time before which no new "state rejected" text
         self.state: VehicleState | None = None
         self._state_wall = -math.inf  # wall time of the last state sample
@@ -210,8 +226,9 @@ class ControllerApp:
     # ------------------------------------------------------------------ entry points
     @property
     def can_control(self) -> bool:
-        """Real time: a step may run (the link is up and a state arrived)."""
-        return self.link_ok and self.state is not None
+        """Real time: a step may run (the link is up, a state arrived, and the vehicle's
+        armed and landed states were learnt: mavctl.service.takeover)."""
+        return self.link_ok and self.state is not None and self._pending is None
 
     def vehicle_messages(self, msgs: Iterable, now: float) -> Out:
         """Process the vehicle's messages in arrival order; in lockstep the answers."""
@@ -257,14 +274,17 @@ class ControllerApp:
 
     def vehicle_heartbeat(self, now: float) -> list:
         """A HEARTBEAT to the vehicle each second: lets a udpin vehicle learn our address;
-        also keeps serial/TCP peers informed."""
+        also keeps serial/TCP peers informed. While a takeover decision waits, the
+        REQUEST_MESSAGEs for the vehicle's armed and landed states too."""
+        requests = self._state_requests(now)
         if now < self._veh_hb_next:
-            return []
+            return requests
         self._veh_hb_next = now + VEHICLE_HEARTBEAT_S
         return [
             self.vehicle_enc.heartbeat_encode(
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-            )
+            ),
+            *requests,
         ]
 
     def tick(self, now: float) -> list:
@@ -374,6 +394,10 @@ class ControllerApp:
         if kind == "HEARTBEAT":
             if msg.type != mavlink.MAV_TYPE_GCS:
                 self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self._vehicle_sysid = msg.get_srcSystem()
+            return
+        if kind == "EXTENDED_SYS_STATE":
+            self._landed_state = msg.landed_state
             return
         state = self.assembler.feed(msg)
         if state is None:
@@ -387,27 +411,14 @@ class ControllerApp:
             return
         if self.rates_from_attitude or not self.assembler.rates_measured:
             state = replace(state, Omega_B=self.rate_estimator.update(state.t_s, state.q_GB))
-        first = self.state is None
+        previous = self.state
         self.state = state
         self._state_wall = now
-        if first:
-            self._first_state_wall = now
         if not self.link_ok:
             self._link_restored(out.gcs)
-        if not self._adopted:
-            # take over a vehicle that is already armed (a controller restarted
-            # mid-flight); in lockstep answer only once its HEARTBEAT said whether it
-            # is, so a restarted controller never sends a disarmed command first
-            waiting = now - self._first_state_wall < HEARTBEAT_WAIT_S
-            if self._vehicle_armed is None and waiting:
-                if self.lockstep:
-                    return
-            else:
-                self._adopted = True
-                if self._vehicle_armed and not self.autopilot.armed:
-                    out.gcs.extend(self.autopilot.adopt_flight(state))
-                    self.ctl.reset()
-        if self.lockstep:
+        self._check_clock(previous, state, now)
+        self._settle_takeover(state, now, out.gcs)
+        if self.lockstep and self._pending is None:
             self._on_state_lockstep(state, now, out)
 
     def _rotor_outputs(self, msg, now: float, gcs: list) -> None:
@@ -446,7 +457,7 @@ class ControllerApp:
                 self._text(mavlink.MAV_SEVERITY_WARNING, f"Vehicle state rejected: {reason}")
             )
         held = self.state
-        if not self.lockstep or held is None or not math.isfinite(t_s):
+        if not self.lockstep or held is None or not math.isfinite(t_s) or self._pending:
             return
         # only the vehicle's next step can be answered: a sample that is not the one the
         # vehicle waits for (a re-send, or the step after the last answer) is garbage
@@ -469,6 +480,83 @@ class ControllerApp:
         else:
             log.info("vehicle link up")
         self._ever_linked = True
+
+    # ------------------------------------------------------------------ restarts, reboots
+    def _state_requests(self, now: float) -> list:
+        """While a takeover decision waits: COMMAND_LONG MAV_CMD_REQUEST_MESSAGE for the
+        vehicle's HEARTBEAT and EXTENDED_SYS_STATE, every STATE_REQUEST_S of wall time."""
+        if self._pending is None or now < self._request_next:
+            return []
+        self._request_next = now + STATE_REQUEST_S
+        return [
+            self.vehicle_enc.command_long_encode(
+                self._vehicle_sysid,
+                0,
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                float(mid),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )  # fmt: skip
+            for mid in REQUESTED_MESSAGES
+        ]
+
+    def _await_report(self, decide: Callable[[VehicleReport, float], Takeover], now: float):
+        """Forget what the vehicle said, ask again at once, and wait for `decide`."""
+        self._pending = decide
+        self._pending_since = now
+        self._vehicle_armed = self._landed_state = None
+        self._request_next = now
+
+    def _check_clock(self, previous: VehicleState | None, state: VehicleState, now: float):
+        """The vehicle's time went back while armed: it may have rebooted, ask again (no
+        rotor command until reboot_decision is taken)."""
+        if previous is None or not self.autopilot.armed or self._pending is not None:
+            return
+        if previous.t_s - state.t_s > REBOOT_TIME_BACK_S:
+            log.warning("vehicle time went back %.3f s: rebooted?", previous.t_s - state.t_s)
+            self._await_report(reboot_decision, now)
+
+    def _settle_takeover(self, state: VehicleState, now: float, gcs: list) -> None:
+        """Take the waiting decision once the vehicle said enough (or the wait is over)."""
+        if self._pending is None:
+            return
+        if self._pending_since is None:  # the wait at start runs from the first state
+            self._pending_since = now
+        report = VehicleReport(self._vehicle_armed, self._landed_state)
+        decision = self._pending(report, now - self._pending_since)
+        if decision is Takeover.WAIT:
+            return
+        self._pending = None
+        _TAKEOVER_ACTIONS[decision](self, report, state, gcs)
+
+    def _take_over(self, report: VehicleReport, state: VehicleState, gcs: list) -> None:
+        """Armed or airborne: take over armed, in Hold (a vehicle whose watchdog cut its
+        rotors is re-armed by the armed commands that follow)."""
+        if self.autopilot.armed:
+            return  # a clock that went back on a vehicle still flying: fly on
+        gcs.extend(self.autopilot.adopt_flight(state))
+        self.ctl.reset()
+        if not report.armed:
+            text = "Vehicle airborne, rotors cut: re-armed"
+            gcs.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, text))
+
+    def _start(self, report: VehicleReport, state: VehicleState, gcs: list) -> None:
+        """On the ground (or silent for TAKEOVER_WAIT_S): as usual, disarmed."""
+        if report.armed is None or report.airborne is None:
+            text = "Vehicle state not reported: starting disarmed"
+            gcs.append(self._text(mavlink.MAV_SEVERITY_WARNING, text))
+
+    def _rebooted(self, report: VehicleReport, state: VehicleState, gcs: list) -> None:
+        """The vehicle rebooted: disarm; a new arm command is required."""
+        self.autopilot.terminate()
+        self._controls = (0.0,) * self.airframe.nr
+        self._f_last = None
+        gcs.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, "Vehicle rebooted: disarmed"))
 
     # ------------------------------------------------------------------ GCS side
     def _param_changed(self, name: str, value) -> None:
@@ -496,3 +584,11 @@ class ControllerApp:
 
     def _text(self, severity: int, text: str):
         return self.autopilot.text(severity, text)
+
+
+_TakeoverAction = Callable[[ControllerApp, VehicleReport, VehicleState, list], None]
+_TAKEOVER_ACTIONS: dict[Takeover, _TakeoverAction] = {
+    Takeover.TAKE_OVER: ControllerApp._take_over,
+    Takeover.START: ControllerApp._start,
+    Takeover.REBOOTED: ControllerApp._rebooted,
+}

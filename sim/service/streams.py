@@ -28,6 +28,9 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
     ACTUATOR_OUTPUT_STATUS  50 Hz  the rotors' actual normalised outputs u_i / u_max (after the
                                    motor lag and any injected failure: what ESC telemetry
                                    reports), `active` = bitmask of the nr rotors.
+    EXTENDED_SYS_STATE      off    on request (REQUEST_MESSAGE 245): landed_state ON_GROUND while
+                                   the plant rests on the ground (`landed`), else IN_AIR; a
+                                   restarted controller asks for it before it commands.
     HIL_STATE_QUATERNION    off    ground truth on request: lat/lon/alt about --home
                                    (vehicle_link.global_from_ned), velocity NED [cm/s],
                                    acceleration = the HIGHRES_IMU specific force [mG].
@@ -254,6 +257,13 @@ def encode_highres_imu(v: StreamSource) -> list[Message]:
     ]
 
 
+def encode_extended_sys_state(v: StreamSource) -> list[Message]:
+    landed = (
+        mavlink.MAV_LANDED_STATE_ON_GROUND if v.plant.landed else mavlink.MAV_LANDED_STATE_IN_AIR
+    )
+    return [v.enc.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)]
+
+
 def encode_actuator_output_status(v: StreamSource) -> list[Message]:
     c = list(v.rotor_outputs) + [0.0] * (32 - v.nr)
     return [v.enc.actuator_output_status_encode(v.t_us, (1 << v.nr) - 1, c)]
@@ -311,6 +321,12 @@ STREAMS: tuple[Stream, ...] = (
         20_000,
         (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,),
         encode_actuator_output_status,
+    ),
+    Stream(
+        "EXTENDED_SYS_STATE",
+        -1,
+        (_M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,),
+        encode_extended_sys_state,
     ),
 )
 STREAM_BY_NAME: dict[str, Stream] = {s.name: s for s in STREAMS}
