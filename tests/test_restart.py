@@ -1,0 +1,254 @@
+"""Restarts and reboots (mavctl.service.takeover): a (re)started controller sends no rotor
+command before it knows whether the vehicle is armed and airborne, takes over a flying
+vehicle (also one whose watchdog cut the rotors), and a rebooted vehicle is not spun up
+without a new arm command.
+
+Real processes on loopback (tests/test_service.py's `Procs` and `Gcs`), with a relay of our
+own between the controller and the simulator that logs every HIL_ACTUATOR_CONTROLS the
+vehicle receives (the simulator then never sees a new peer, so it greets no one: the
+controller must ask); the physics from the simulator's --trace-csv. Then the decisions
+through ControllerApp's entry points, in-process (tests/app_bench.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import pty
+import select
+import socket
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from app_bench import QUAD
+from test_service import Gcs, Procs, assert_no_errors
+
+from mavctl.experiments.demo import free_udp_port
+from mavctl.link.dialect import mavlink
+from mavctl.link.vehicle_link import decode_rotor_commands
+
+A = mavlink
+MAX_DROP_M = 0.5  # a restart mid-hover may cost at most this much height [m]
+
+
+@dataclass(frozen=True)
+class Sent:
+    """A rotor command the vehicle received: when (monotonic [s]) and whether armed."""
+
+    wall_s: float
+    armed: bool
+
+
+class CommandLog:
+    """Parses the controller-to-vehicle byte stream and keeps every rotor command."""
+
+    def __init__(self) -> None:
+        self.commands: list[Sent] = []
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._lock = threading.Lock()
+
+    def feed(self, data: bytes) -> None:
+        msgs = self._parser.parse_buffer(data) or []
+        for m in msgs:
+            if m.get_type() == "HIL_ACTUATOR_CONTROLS":
+                cmd = decode_rotor_commands(m, QUAD.nr)
+                if cmd is not None:
+                    with self._lock:
+                        self.commands.append(Sent(time.monotonic(), cmd.armed))
+
+    def since(self, wall_s: float) -> list[Sent]:
+        with self._lock:
+            return [c for c in self.commands if c.wall_s >= wall_s]
+
+
+class UdpRelay:
+    """Controller (udpout to `port`) <-> simulator (udpin on sim_port), logging commands."""
+
+    def __init__(self, sim_port: int) -> None:
+        self.log = CommandLog()
+        self.ctl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.ctl_side.bind(("127.0.0.1", 0))
+        self.port = self.ctl_side.getsockname()[1]
+        self.sim_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sim_side.bind(("127.0.0.1", 0))
+        self.sim = ("127.0.0.1", sim_port)
+        self._ctl_addr = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        socks = [self.ctl_side, self.sim_side]
+        while not self._stop.is_set():
+            ready, _, _ = select.select(socks, [], [], 0.05)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65536)
+                    if s is self.ctl_side:
+                        self._ctl_addr = addr  # a restarted controller has a new port
+                        self.log.feed(data)
+                        self.sim_side.sendto(data, self.sim)
+                    elif self._ctl_addr is not None:
+                        self.ctl_side.sendto(data, self._ctl_addr)
+                except OSError:  # the peer is not there (killed): the datagram is lost
+                    continue
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.ctl_side.close()
+        self.sim_side.close()
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    yield ps
+    ps.stop_all()
+
+
+@pytest.fixture
+def logged_pty_pair():
+    """Two serial devices wired together by a bridge that logs the controller's commands
+    (the controller on the second device)."""
+    fds = [pty.openpty() for _ in range(2)]
+    for _, slave in fds:
+        tty.setraw(slave)
+    names = [os.ttyname(slave) for _, slave in fds]
+    log = CommandLog()
+    stop = threading.Event()
+
+    def bridge():
+        (ma, _), (mb, _) = fds
+        while not stop.is_set():
+            ready, _, _ = select.select([ma, mb], [], [], 0.05)
+            for fd in ready:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:
+                    continue
+                if fd == mb:
+                    log.feed(data)
+                os.write(mb if fd == ma else ma, data)
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    yield names, log
+    stop.set()
+    thread.join(timeout=2)
+    for m, s in fds:
+        os.close(m)
+        os.close(s)
+
+
+def _heights(trace: Path) -> list[tuple[float, float]]:
+    """(sim time [s], height r_G_z [m]) of every row of a --trace-csv."""
+    with open(trace) as fh:
+        rows = list(csv.reader(fh))[1:]
+    return [(float(r[0]), float(r[3])) for r in rows if len(r) > 3]
+
+
+def _hover(gcs: Gcs, altitude_m: float, timeout_s: float = 60.0):
+    """Take off (OFFBOARD target) and wait until the vehicle holds altitude_m within 0.1 m."""
+    gcs.target(0.0, 0.0, -altitude_m)
+    assert gcs.arm().result == A.MAV_RESULT_ACCEPTED, gcs.texts
+    there = gcs.recv(
+        ["LOCAL_POSITION_NED"],
+        timeout_s,
+        cond=lambda m: abs(m.z + altitude_m) < 0.1 and abs(m.vz) < 0.1,
+    )
+    assert there is not None, gcs.texts
+    time.sleep(1.0)  # settle
+    return there
+
+
+def _ctl_args(vehicle_url: str, gcs_port: int, tmp: Path, lockstep: bool) -> list[str]:
+    args = ["run", "--vehicle", vehicle_url, "--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+    args += ["--stats-json", str(tmp / "stats.json")]
+    return args + (["--lockstep"] if lockstep else [])
+
+
+def _restart_mid_hover(procs, tmp, sim_url, ctl_url, log: CommandLog, lockstep, allowed=()):
+    """Hover at 2 m, SIGKILL the controller, start a new one; returns the commands the
+    vehicle received after the kill, the heights after the kill and the new controller's
+    log. `allowed`: error counters the kill may provoke in the new controller."""
+    trace = tmp / "trace.csv"
+    sim_args = ["sim", "--endpoint", sim_url, "--trace-csv", str(trace)]
+    procs.start("sim", sim_args + (["--lockstep"] if lockstep else []))
+    gcs_port = free_udp_port()
+    ctl_args = _ctl_args(ctl_url, gcs_port, tmp, lockstep)
+    procs.start("ctl", ctl_args)
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        hover = _hover(gcs, 2.0)
+        procs.kill("ctl")  # SIGKILL: no goodbye
+        killed = time.monotonic()
+        t_hover = hover.time_boot_ms / 1000
+        gcs.conn.close()
+        procs.start("ctl", ctl_args)
+        gcs = Gcs(gcs_port)  # no target stream, no arming: the new controller decides
+        held = gcs.recv(
+            ["HEARTBEAT"],
+            30,
+            cond=lambda h: h.get_srcSystem() == 1 and h.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED,
+        )
+        assert held is not None, procs.output("ctl")
+        gcs.recv(["STATUSTEXT"], 4.0, cond=lambda m: False)  # fly on for 4 s
+    finally:
+        gcs.conn.close()
+    procs.stop_all()
+    texts = procs.output("ctl")  # the new controller's log: every STATUSTEXT it sent
+    assert_no_errors(tmp / "stats.json", allowed)  # the new controller's (SIGTERM)
+    after = [z for t, z in _heights(trace) if t > t_hover]
+    return log.since(killed), after, texts
+
+
+def _assert_taken_over(commands: list[Sent], heights: list[float], texts: str):
+    assert commands, "the new controller sent no rotor command"
+    disarmed = [c for c in commands if not c.armed]
+    assert disarmed == [], f"{len(disarmed)} disarmed commands (of {len(commands)})"
+    assert "Vehicle armed at start: holding" in texts, texts
+    assert min(heights) > 2.0 - MAX_DROP_M, f"dropped to {min(heights):.2f} m"
+
+
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
+def test_controller_restarted_mid_hover_through_a_relay_never_disarms(procs, tmp_path, lockstep):
+    sim_port = free_udp_port()
+    relay = UdpRelay(sim_port)
+    try:
+        commands, heights, texts = _restart_mid_hover(
+            procs,
+            tmp_path,
+            f"udpin:127.0.0.1:{sim_port}",
+            f"udpout:127.0.0.1:{relay.port}",
+            relay.log,
+            lockstep,
+        )
+    finally:
+        relay.close()
+    _assert_taken_over(commands, heights, texts)
+
+
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
+def test_controller_restarted_mid_hover_over_serial_never_disarms(
+    procs, tmp_path, logged_pty_pair, lockstep
+):
+    (dev_sim, dev_ctl), log = logged_pty_pair
+    commands, heights, texts = _restart_mid_hover(
+        procs,
+        tmp_path,
+        f"{dev_sim},921600",
+        f"{dev_ctl},921600",
+        log,
+        lockstep,
+        # the killed controller left a part of a frame unread in the pty: the new one
+        # reads its tail as BAD_DATA
+        allowed=("bad_msgs",),
+    )
+    _assert_taken_over(commands, heights, texts)
