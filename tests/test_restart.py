@@ -16,6 +16,7 @@ import csv
 import os
 import pty
 import select
+import signal
 import socket
 import threading
 import time
@@ -67,10 +68,15 @@ class CommandLog:
 
 
 class UdpRelay:
-    """Controller (udpout to `port`) <-> simulator (udpin on sim_port), logging commands."""
+    """Controller (udpout to `port`) <-> simulator (udpin on sim_port), logging commands.
 
-    def __init__(self, sim_port: int) -> None:
+    follow: a datagram from a new controller address makes it the controller (a restarted
+    one); otherwise the first stays until `switch()`, and others are dropped meanwhile."""
+
+    def __init__(self, sim_port: int, follow: bool = True) -> None:
         self.log = CommandLog()
+        self._follow = follow
+        self._switch = False
         self.ctl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.ctl_side.bind(("127.0.0.1", 0))
         self.port = self.ctl_side.getsockname()[1]
@@ -90,6 +96,10 @@ class UdpRelay:
                 try:
                     data, addr = s.recvfrom(65536)
                     if s is self.ctl_side:
+                        if addr != self._ctl_addr and self._ctl_addr is not None:
+                            if not (self._follow or self._switch):
+                                continue  # not (yet) the controller: dropped
+                            self._switch = False
                         self._ctl_addr = addr  # a restarted controller has a new port
                         self.log.feed(data)
                         self.sim_side.sendto(data, self.sim)
@@ -97,6 +107,10 @@ class UdpRelay:
                         self.ctl_side.sendto(data, self._ctl_addr)
                 except OSError:  # the peer is not there (killed): the datagram is lost
                     continue
+
+    def switch(self) -> None:
+        """The next new controller address becomes the controller."""
+        self._switch = True
 
     def close(self) -> None:
         self._stop.set()
@@ -163,48 +177,60 @@ def _hover(gcs: Gcs, altitude_m: float, timeout_s: float = 60.0):
         cond=lambda m: abs(m.z + altitude_m) < 0.1 and abs(m.vz) < 0.1,
     )
     assert there is not None, gcs.texts
-    time.sleep(1.0)  # settle
+    gcs.recv(["STATUSTEXT"], 1.0, cond=lambda m: False)  # settle (the target streamed)
     return there
 
 
 def _ctl_args(vehicle_url: str, gcs_port: int, tmp: Path, lockstep: bool) -> list[str]:
     args = ["run", "--vehicle", vehicle_url, "--gcs", f"udpin:127.0.0.1:{gcs_port}"]
+    tmp.mkdir(exist_ok=True)
     args += ["--stats-json", str(tmp / "stats.json")]
     return args + (["--lockstep"] if lockstep else [])
 
 
-def _restart_mid_hover(procs, tmp, sim_url, ctl_url, log: CommandLog, lockstep, allowed=()):
+def _restart_mid_hover(
+    procs, tmp, sim_url, ctl_url, log: CommandLog, lockstep, relay=None, sim_extra=(), allowed=()
+):
     """Hover at 2 m, SIGKILL the controller, start a new one; returns the commands the
     vehicle received after the kill, the heights after the kill and the new controller's
-    log. `allowed`: error counters the kill may provoke in the new controller."""
+    log. relay (a UdpRelay, follow=False): the new controller is started beforehand, cut
+    off by the relay until the kill, so that its start-up time (1-4 s on a loaded test
+    machine, more than the vehicle's 0.5 s watchdog) does not count. `allowed`: error
+    counters the kill may provoke in the new controller."""
     trace = tmp / "trace.csv"
-    sim_args = ["sim", "--endpoint", sim_url, "--trace-csv", str(trace)]
+    sim_args = ["sim", "--endpoint", sim_url, "--trace-csv", str(trace), *sim_extra]
     procs.start("sim", sim_args + (["--lockstep"] if lockstep else []))
-    gcs_port = free_udp_port()
-    ctl_args = _ctl_args(ctl_url, gcs_port, tmp, lockstep)
-    procs.start("ctl", ctl_args)
-    gcs = Gcs(gcs_port)
+    ports = (free_udp_port(), free_udp_port()) if relay else (free_udp_port(),)
+    procs.start("ctl", _ctl_args(ctl_url, ports[0], tmp, lockstep))
+    new_args = _ctl_args(ctl_url, ports[-1], tmp / "new", lockstep)
+    gcs = Gcs(ports[0])
     try:
         assert gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
         hover = _hover(gcs, 2.0)
+        if relay:  # up, asking the vehicle, unheard (the relay drops it)
+            procs.start("new", new_args)
+            gcs.recv(["STATUSTEXT"], 5.0, cond=lambda m: False)
         procs.kill("ctl")  # SIGKILL: no goodbye
         killed = time.monotonic()
         t_hover = hover.time_boot_ms / 1000
         gcs.conn.close()
-        procs.start("ctl", ctl_args)
-        gcs = Gcs(gcs_port)  # no target stream, no arming: the new controller decides
+        if relay:
+            relay.switch()
+        else:
+            procs.start("new", new_args)
+        gcs = Gcs(ports[-1])  # no target stream, no arming: the new controller decides
+        armed = A.MAV_MODE_FLAG_SAFETY_ARMED
         held = gcs.recv(
-            ["HEARTBEAT"],
-            30,
-            cond=lambda h: h.get_srcSystem() == 1 and h.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED,
+            ["HEARTBEAT"], 30, cond=lambda h: h.get_srcSystem() == 1 and h.base_mode & armed
         )
-        assert held is not None, procs.output("ctl")
+        assert held is not None, procs.output("new")
         gcs.recv(["STATUSTEXT"], 4.0, cond=lambda m: False)  # fly on for 4 s
     finally:
         gcs.conn.close()
+        procs.kill("new", signal.SIGTERM)  # before the vehicle: a serial writer can block
     procs.stop_all()
-    texts = procs.output("ctl")  # the new controller's log: every STATUSTEXT it sent
-    assert_no_errors(tmp / "stats.json", allowed)  # the new controller's (SIGTERM)
+    texts = procs.output("new")  # the new controller's log: every STATUSTEXT it sent
+    assert_no_errors(tmp / "new" / "stats.json", allowed)  # the new controller's (SIGTERM)
     after = [z for t, z in _heights(trace) if t > t_hover]
     return log.since(killed), after, texts
 
@@ -220,7 +246,7 @@ def _assert_taken_over(commands: list[Sent], heights: list[float], texts: str):
 @pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
 def test_controller_restarted_mid_hover_through_a_relay_never_disarms(procs, tmp_path, lockstep):
     sim_port = free_udp_port()
-    relay = UdpRelay(sim_port)
+    relay = UdpRelay(sim_port, follow=False)
     try:
         commands, heights, texts = _restart_mid_hover(
             procs,
@@ -229,6 +255,7 @@ def test_controller_restarted_mid_hover_through_a_relay_never_disarms(procs, tmp
             f"udpout:127.0.0.1:{relay.port}",
             relay.log,
             lockstep,
+            relay=relay,
         )
     finally:
         relay.close()
@@ -237,8 +264,11 @@ def test_controller_restarted_mid_hover_through_a_relay_never_disarms(procs, tmp
 
 @pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
 def test_controller_restarted_mid_hover_over_serial_never_disarms(
-    procs, tmp_path, logged_pty_pair, lockstep
+    logged_pty_pair, procs, tmp_path, lockstep
 ):
+    """Over a pty pair the new controller opens the same device, so it cannot be started
+    beforehand: in real time the vehicle's watchdog is set to 5 s, longer than the start-up
+    (1-4 s here), during which the vehicle flies on its last command."""
     (dev_sim, dev_ctl), log = logged_pty_pair
     commands, heights, texts = _restart_mid_hover(
         procs,
@@ -247,8 +277,92 @@ def test_controller_restarted_mid_hover_over_serial_never_disarms(
         f"{dev_ctl},921600",
         log,
         lockstep,
+        sim_extra=() if lockstep else ("--command-timeout", "5"),
         # the killed controller left a part of a frame unread in the pty: the new one
         # reads its tail as BAD_DATA
         allowed=("bad_msgs",),
     )
     _assert_taken_over(commands, heights, texts)
+
+
+def test_restart_after_the_watchdog_cut_recovers_before_the_ground(procs, tmp_path):
+    """Real time, hover at 10 m; SIGKILL the controller; 1 s later a new one is connected.
+    The watchdog cut the rotors 0.5 s after the kill: the vehicle falls, its HEARTBEAT says
+    disarmed, its EXTENDED_SYS_STATE in the air. The new controller takes it over, re-arms
+    it and it stops before the ground. The new controller is started beforehand, cut off
+    from the vehicle by the relay until then, so that the process start-up time (1-4 s on a
+    loaded test machine) does not count: it comes up, as far as the vehicle can tell, 1 s
+    after the kill."""
+    sim_port = free_udp_port()
+    relay = UdpRelay(sim_port, follow=False)
+    trace = tmp_path / "trace.csv"
+    sim_url = f"udpin:127.0.0.1:{sim_port}"
+    procs.start("sim", ["sim", "--endpoint", sim_url, "--trace-csv", str(trace)])
+    ports = free_udp_port(), free_udp_port()
+    url = f"udpout:127.0.0.1:{relay.port}"
+    procs.start("ctl", _ctl_args(url, ports[0], tmp_path, lockstep=False))
+    gcs = Gcs(ports[0])
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        hover = _hover(gcs, 10.0)
+        procs.start("new", _ctl_args(url, ports[1], tmp_path / "new", lockstep=False))
+        # it comes up, asking the vehicle, unheard (the relay drops it)
+        gcs.recv(["STATUSTEXT"], 5.0, cond=lambda m: False)
+        procs.kill("ctl")
+        gcs.conn.close()
+        time.sleep(1.0)
+        assert "rotors cut" in procs.output("sim")  # the watchdog cut them: falling
+        relay.switch()
+        gcs = Gcs(ports[1])
+        gcs.recv(["STATUSTEXT"], 8.0, cond=lambda m: False)  # fly on for 8 s
+    finally:
+        gcs.conn.close()
+        relay.close()
+    procs.stop_all()
+    log = procs.output("new")
+    assert "Vehicle airborne, rotors cut: re-armed" in log, log
+    assert_no_errors(tmp_path / "new" / "stats.json")
+    after = [(t, z) for t, z in _heights(trace) if t > hover.time_boot_ms / 1000]
+    lowest = min(z for _, z in after)
+    assert lowest > 0.5, f"fell to {lowest:.2f} m"
+    assert after[-1][1] > lowest + 0.2  # stopped the fall, not just slowed it
+
+
+def test_a_rebooted_vehicle_is_not_spun_up_until_a_new_arm(procs, tmp_path):
+    """Real time, hover at 2 m; kill the simulator and start a fresh one (a reboot) behind
+    the same relay: the controller says "Vehicle rebooted: disarmed" and sends no armed
+    command until a new arm; then the vehicle flies."""
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    relay = UdpRelay(sim_port)
+    fresh_trace = tmp_path / "fresh.csv"
+    sim_args = ["sim", "--endpoint", f"udpin:127.0.0.1:{sim_port}"]
+    procs.start("sim", sim_args)
+    procs.start("ctl", _ctl_args(f"udpout:127.0.0.1:{relay.port}", gcs_port, tmp_path, False))
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        _hover(gcs, 2.0)
+        procs.kill("sim")
+        assert gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "link lost" in m.text) is not None
+        # the commands already on their way when the link loss was told are not the
+        # fresh vehicle's (its socket opens later still)
+        gcs.recv(["STATUSTEXT"], 0.2, cond=lambda m: False)
+        rebooted_at = time.monotonic()
+        procs.start("sim", sim_args + ["--trace-csv", str(fresh_trace)])
+        said = gcs.recv(["STATUSTEXT"], 30, cond=lambda m: m.text == "Vehicle rebooted: disarmed")
+        assert said is not None, gcs.texts
+        gcs.recv(["STATUSTEXT"], 2.0, cond=lambda m: False)  # 2 s more: nothing spins up
+        unasked = [c for c in relay.log.since(rebooted_at) if c.armed]
+        hb = gcs.recv(["HEARTBEAT"], 5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None and not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED
+        armed_at = time.monotonic()
+        assert gcs.arm().result == A.MAV_RESULT_ACCEPTED, gcs.texts
+        flew = gcs.recv(["LOCAL_POSITION_NED"], 30, cond=lambda m: m.z < -1.0)
+        assert flew is not None, gcs.texts  # after the new arm it climbs to its target
+    finally:
+        gcs.conn.close()
+        relay.close()
+    procs.stop_all()
+    assert unasked == [], f"{len(unasked)} armed commands to the rebooted vehicle before the arm"
+    assert any(c.armed for c in relay.log.since(armed_at))
+    assert_no_errors(tmp_path / "stats.json")

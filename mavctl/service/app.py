@@ -429,6 +429,9 @@ class ControllerApp:
         if not self.autopilot.armed or self._f_last is None or self.state is None:
             self.detector.reset()
             return
+        if self._outputs_not_evidence(msg.time_usec * 1e-6):
+            self.detector.reset()
+            return
         actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
         for i, f in self.detector.update(self._f_last, actual, msg.time_usec * 1e-6).items():
             self.ctl.declare_rotor_failure(i, f)
@@ -520,6 +523,11 @@ class ControllerApp:
         if previous.t_s - state.t_s > REBOOT_TIME_BACK_S:
             log.warning("vehicle time went back %.3f s: rebooted?", previous.t_s - state.t_s)
             self._await_report(reboot_decision, now)
+
+    def _outputs_not_evidence(self, t_s: float) -> bool:
+        """Rotor outputs are no evidence of a rotor failure while a takeover decision waits,
+        nor from a clock behind the state's (a rebooted vehicle: its rotors at rest)."""
+        return self._pending is not None or self.state.t_s - t_s > REBOOT_TIME_BACK_S
 
     def _settle_takeover(self, state: VehicleState, now: float, gcs: list) -> None:
         """Take the waiting decision once the vehicle said enough (or the wait is over)."""

@@ -32,7 +32,7 @@ from enum import Enum
 from mavctl.link.dialect import mavlink
 
 TAKEOVER_WAIT_S = 2.0  # wait this long (wall) for the vehicle's armed and landed states [s]
-STATE_REQUEST_S = 0.2  # while waiting, ask (REQUEST_MESSAGE) again this often (wall) [s]
+STATE_REQUEST_S = 0.1  # while waiting, ask (REQUEST_MESSAGE) again this often (wall) [s]
 REBOOT_TIME_BACK_S = 0.1  # vehicle time going back more than this: it may have rebooted [s]
 # (the state checker follows a time jump only once two consistent samples confirm it, so a
 # reordered sample never gets here)
