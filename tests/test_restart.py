@@ -13,6 +13,7 @@ through ControllerApp's entry points, in-process (tests/app_bench.py).
 from __future__ import annotations
 
 import csv
+import math
 import os
 import pty
 import select
@@ -25,12 +26,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from app_bench import QUAD
+from app_bench import HOME, QUAD, AppBench
 from test_service import Gcs, Procs, assert_no_errors
 
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink
 from mavctl.link.vehicle_link import decode_rotor_commands
+from mavctl.service.takeover import STATE_REQUEST_S, TAKEOVER_WAIT_S
+from sim.service.vehicle import SimVehicle
 
 A = mavlink
 MAX_DROP_M = 0.5  # a restart mid-hover may cost at most this much height [m]
@@ -366,3 +369,84 @@ def test_a_rebooted_vehicle_is_not_spun_up_until_a_new_arm(procs, tmp_path):
     assert unasked == [], f"{len(unasked)} armed commands to the rebooted vehicle before the arm"
     assert any(c.armed for c in relay.log.since(armed_at))
     assert_no_errors(tmp_path / "stats.json")
+
+
+# --------------------------------------------------------------------------- in-process
+
+
+def _requests(msgs: list) -> list[int]:
+    """The message ids asked for by the REQUEST_MESSAGEs among msgs."""
+    return [
+        int(m.param1)
+        for m in msgs
+        if m.get_type() == "COMMAND_LONG" and m.command == A.MAV_CMD_REQUEST_MESSAGE
+    ]
+
+
+def test_app_asks_and_sends_no_rotor_command_before_it_knows():
+    """A fresh app asks for HEARTBEAT (0) and EXTENDED_SYS_STATE (245) at most every
+    STATE_REQUEST_S, answers no state before both arrived, then starts disarmed."""
+    b = AppBench()  # the first state reached the app, its HEARTBEAT not yet answered
+    assert _requests(b.app.vehicle_heartbeat(b.wall)) == []  # asked at t = 0 already
+    assert _requests(b.app.vehicle_heartbeat(b.wall + STATE_REQUEST_S)) == [0, 245]
+    assert b.commands == [] and not b.app.can_control
+    b.run(0.5)
+    assert b.commands and not any(decode_rotor_commands(m, QUAD.nr).armed for m in b.commands)
+    assert _requests(b.app.vehicle_heartbeat(b.wall + 1.0)) == []  # known: no more asking
+    assert "Vehicle state not reported: starting disarmed" not in b.texts()
+
+
+def test_app_takes_over_an_airborne_disarmed_vehicle():
+    """A vehicle in the air, disarmed (its watchdog cut the rotors): taken over armed, in
+    Hold, with a STATUSTEXT; every command armed from the first."""
+    b = AppBench(initial_altitude_m=5.0)
+    b.run(3.0)
+    assert b.commands and all(decode_rotor_commands(m, QUAD.nr).armed for m in b.commands)
+    assert "Vehicle airborne, rotors cut: re-armed" in b.texts()
+    assert b.ap.armed and b.state.r_G[2] == pytest.approx(5.0, abs=0.3)
+
+
+def test_app_silent_vehicle_starts_disarmed_after_the_bound():
+    """No HEARTBEAT nor EXTENDED_SYS_STATE: nothing sent for TAKEOVER_WAIT_S, then as
+    before, disarmed, with a STATUSTEXT."""
+    b = AppBench()
+    real = b.vehicle.handle
+    b.vehicle.handle = lambda m, now: [  # a vehicle that never tells its state
+        r for r in real(m, now) if r.get_type() not in ("HEARTBEAT", "EXTENDED_SYS_STATE")
+    ]
+    b._from_vehicle = [m for m in b._from_vehicle if m.get_type() != "HEARTBEAT"]
+    b.app._vehicle_armed = None  # the start's HEARTBEAT was already heard: forget it
+    b.run(TAKEOVER_WAIT_S - 0.2)
+    assert b.commands == []
+    b.run(0.5)
+    assert b.commands and not decode_rotor_commands(b.commands[0], QUAD.nr).armed
+    assert "Vehicle state not reported: starting disarmed" in b.texts()
+
+
+def test_app_disarms_for_a_rebooted_vehicle_and_needs_a_new_arm():
+    """Armed, hovering; the vehicle reboots (a fresh SimVehicle: time back to 0, disarmed,
+    landed): "Vehicle rebooted: disarmed", no armed command, the fresh vehicle's time does
+    not run; after a new arm it flies. A vehicle whose time went back while still armed
+    (reported armed) is flown on."""
+    b = AppBench()
+    arm = b.gcs.command_long_encode(1, 1, A.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    takeoff = b.gcs.command_long_encode(
+        1, 1, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 2
+    )
+    b.run(0.5)
+    b.send(arm)
+    b.send(takeoff)
+    b.run(4.0)
+    assert b.ap.armed and b.state.r_G[2] > 1.5
+    b.vehicle = SimVehicle(QUAD, lockstep=True, home=HOME)  # the reboot
+    b._from_vehicle = b.vehicle.start(b.wall) + b.vehicle.publish_rest(b.wall)
+    n = len(b.commands)
+    b.run(1.0)
+    assert "Vehicle rebooted: disarmed" in b.texts() and not b.ap.armed
+    assert not any(decode_rotor_commands(m, QUAD.nr).armed for m in b.commands[n:])
+    assert not b.vehicle.running and b.counters["rotor_failures"] == 0
+    b.send(arm)
+    b.send(takeoff)
+    b.run(4.0)
+    assert b.vehicle.running and b.state.r_G[2] > 1.5
+    assert b.errors() == {}
