@@ -138,6 +138,11 @@ def num(cell: str) -> float:
     return float(cell.rstrip("x%").strip())
 
 
+def ratios(cell: str) -> list[float]:
+    """The ratios of a "vs target" cell: '0.56x / 0.70x' -> [0.56, 0.7]."""
+    return [float(x) for x in re.findall(r"([\d.]+)x", cell)]
+
+
 def status_counts(note: str) -> dict[str, int]:
     """'interior 1394, fallback 106' -> {'interior': 1394, 'fallback': 106}."""
     return {k: int(v) for k, v in re.findall(r"([a-z][a-z ]*?) (\d+)(?:,|$)", note)}
@@ -161,7 +166,11 @@ def test_bench_quick_controller_step_rows_are_plausible(bench):
     med, p99, n = num(full["median"]), num(full["p99"]), int(full["n"])
     assert 0.0 < med <= p99 < 100_000.0 and n == 1500  # 1.5 s at 1 kHz, one pass
     assert full["target"] == "<= 40 / 100 us"
-    assert full["vs target"] == f"{med / 40:.2f}x / {p99 / 100:.2f}x"
+    # the ratios are of the unrounded figures: equal to the printed ones' within rounding
+    assert re.fullmatch(r"[\d.]+x / [\d.]+x", full["vs target"]), full["vs target"]
+    r_med, r_p99 = ratios(full["vs target"])
+    assert r_med == pytest.approx(med / 40, abs=0.01)
+    assert r_p99 == pytest.approx(p99 / 100, abs=0.01)
     assert full["mark"] == ("PASS" if med <= 40 and p99 <= 100 else "MISS")
     assert sum(status_counts(full["note"]).values()) == n
     blocks = t[("quad_x", "blocks alone, median [us]")]["note"]
@@ -185,7 +194,8 @@ def test_bench_quick_real_time_factor_rows_are_plausible(bench):
         rtf = num(row["median"])
         assert row["median"].endswith("x") and 0.05 < rtf < 1000.0, row
         assert row["n"] == "1" and row["target"] == ">= 10x"
-        assert row["vs target"] == f"{rtf / 10:.2f}x of target"
+        assert row["vs target"].endswith("x of target"), row["vs target"]
+        assert ratios(row["vs target"]) == [pytest.approx(rtf / 10, abs=0.01)]
         word = "PASS" if rtf >= 10 else "MISS"
         assert row["mark"] == (word if formal else f"({word})")
 
