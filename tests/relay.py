@@ -18,15 +18,20 @@ stops it, bounded in time.
 from __future__ import annotations
 
 import heapq
+import os
+import pty
 import select
 import socket
 import threading
 import time
+import tty
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Counts", "Faults", "UdpRelay"]
+__all__ = ["Counts", "Faults", "UdpRelay", "pty_bridge"]
 
 HOST = "127.0.0.1"
 POLL_S = 0.01  # the thread checks for close() at least this often [s]
@@ -162,3 +167,39 @@ class UdpRelay:
         except OSError:  # the peer's port is closed (ICMP): like a loss on the wire
             return
         self.counts[direction].delivered += 1
+
+
+@contextmanager
+def pty_bridge(tap: Callable[[bytes], None] | None = None) -> Iterator[list[str]]:
+    """Two serial devices wired together (as socat pty,raw pty,raw would do): yields their
+    two names. tap, if given, sees every chunk written on the second device (the bytes its
+    user sends), before the bridge passes it on. Stopped and closed on exit."""
+    fds = [pty.openpty() for _ in range(2)]
+    for _, slave in fds:
+        tty.setraw(slave)
+    names = [os.ttyname(slave) for _, slave in fds]
+    stop = threading.Event()
+
+    def bridge() -> None:
+        (ma, _), (mb, _) = fds
+        while not stop.is_set():
+            ready, _, _ = select.select([ma, mb], [], [], 0.05)
+            for fd in ready:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:
+                    continue
+                if fd == mb and tap is not None:
+                    tap(data)
+                os.write(mb if fd == ma else ma, data)
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    try:
+        yield names
+    finally:
+        stop.set()
+        thread.join(timeout=2)
+        for m, s in fds:
+            os.close(m)
+            os.close(s)

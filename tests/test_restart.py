@@ -14,19 +14,17 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import pty
 import select
 import signal
 import socket
 import threading
 import time
-import tty
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from app_bench import HOME, QUAD, AppBench
+from relay import pty_bridge
 from test_service import Gcs, Procs, assert_no_errors
 
 from mavctl.experiments.demo import free_udp_port
@@ -133,34 +131,9 @@ def procs(tmp_path):
 def logged_pty_pair():
     """Two serial devices wired together by a bridge that logs the controller's commands
     (the controller on the second device)."""
-    fds = [pty.openpty() for _ in range(2)]
-    for _, slave in fds:
-        tty.setraw(slave)
-    names = [os.ttyname(slave) for _, slave in fds]
     log = CommandLog()
-    stop = threading.Event()
-
-    def bridge():
-        (ma, _), (mb, _) = fds
-        while not stop.is_set():
-            ready, _, _ = select.select([ma, mb], [], [], 0.05)
-            for fd in ready:
-                try:
-                    data = os.read(fd, 65536)
-                except OSError:
-                    continue
-                if fd == mb:
-                    log.feed(data)
-                os.write(mb if fd == ma else ma, data)
-
-    thread = threading.Thread(target=bridge, daemon=True)
-    thread.start()
-    yield names, log
-    stop.set()
-    thread.join(timeout=2)
-    for m, s in fds:
-        os.close(m)
-        os.close(s)
+    with pty_bridge(log.feed) as names:
+        yield names, log
 
 
 def _heights(trace: Path) -> list[tuple[float, float]]:

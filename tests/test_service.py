@@ -12,17 +12,14 @@ import csv
 import json
 import math
 import os
-import pty
-import select
 import signal
 import subprocess
 import sys
-import threading
 import time
-import tty
 from pathlib import Path
 
 import pytest
+from relay import pty_bridge
 
 from mavctl.core.controller import FlightController
 from mavctl.core.so3 import heading_of
@@ -226,31 +223,8 @@ def test_lockstep_udp_reaches_target_and_is_deterministic(procs, tmp_path):
 @pytest.fixture
 def pty_pair():
     """Two serial devices wired together (as socat pty,raw pty,raw would do)."""
-    fds = [pty.openpty() for _ in range(2)]
-    for _, slave in fds:
-        tty.setraw(slave)
-    names = [os.ttyname(slave) for _, slave in fds]
-    stop = threading.Event()
-
-    def bridge():
-        (ma, _), (mb, _) = fds
-        while not stop.is_set():
-            ready, _, _ = select.select([ma, mb], [], [], 0.05)
-            for fd in ready:
-                try:
-                    data = os.read(fd, 65536)
-                except OSError:
-                    continue
-                os.write(mb if fd == ma else ma, data)
-
-    thread = threading.Thread(target=bridge, daemon=True)
-    thread.start()
-    yield names
-    stop.set()
-    thread.join(timeout=2)
-    for m, s in fds:
-        os.close(m)
-        os.close(s)
+    with pty_bridge() as names:
+        yield names
 
 
 def test_lockstep_flight_over_a_serial_link(procs, tmp_path, pty_pair):
