@@ -62,6 +62,7 @@ from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.allocator2 import AllocationStatus
 from mavctl.core.config import Airframe, Gains, RateSource
 from mavctl.core.controller import FlightController, Law
+from mavctl.core.predictor import StatePredictor
 from mavctl.core.state import Setpoint, VehicleState
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
@@ -92,6 +93,10 @@ STEP_FAIL_S = 0.05  # a controller step failing this long terminates the flight 
 STEP_FAIL_LOG_S = 1.0  # at most one traceback (and STATUSTEXT) per this wall time [s]
 VEHICLE_HEARTBEAT_S = 1.0  # HEARTBEAT to the vehicle every this wall time [s]
 STALL_S = 0.2  # vehicle time not moving for this wall time: telemetry says stalled [s]
+# the largest one-way latency of the vehicle link flown within the README's bounds (the
+# sweep of tests/test_latency.py); beyond it: STATUSTEXT WARNING and Hold [s]
+LATENCY_MAX_S = 0.04
+LATENCY_OK_FRACTION = 0.8  # the warning clears below this fraction of LATENCY_MAX_S
 
 ALLOCATION_COUNTERS = {s: f"allocation_{s.value}" for s in AllocationStatus}
 # allocation statuses that are failures, not limits (saturation and its fallback are limits)
@@ -102,13 +107,16 @@ COUNTERS: dict[str, str] = {
     "gcs_msgs": "messages from the GCS handed to the autopilot",
     "bad_msgs": "malformed input (BAD_DATA, receive errors), either link",
     "bad_states": "vehicle state samples rejected (not finite, implausible)",
+    "late_states": "vehicle state samples older than the last one (reordered): dropped",
     "bad_outputs": "controller steps that raised or gave non-finite thrusts (held)",
     "step_failure_terminations": "flights terminated by a step failure lasting STEP_FAIL_S",
     "gcs_handler_errors": "GCS messages whose handling raised",
     "unsendable_msgs": "messages that could not be packed and sent",
     "gcs_drain_capped": "GCS receive turns that stopped at the per-turn message bound",
     "rotor_failures": "rotors declared failed",
+    "rotor_cuts": "times the vehicle stopped every rotor at once (its watchdog): no failure",
     "link_losses": "vehicle link losses",
+    "latency_warnings": "times the link's one-way latency (RTT / 2) went over LATENCY_MAX_S",
     # signing and --gcs-sysid (mavctl.link.security.GcsGuard / enable_signing)
     "unsigned_rejected": "unsigned packets dropped (signing on)",
     "badsig_rejected": "packets with a wrong signature dropped",
@@ -194,6 +202,9 @@ class ControllerApp:
         self.rate_estimator = rate_estimator_for(airframe, self.period_s)
         self.rates_from_attitude = airframe.sensors.rate_source is RateSource.ATTITUDE
         self.checker = StateChecker()
+        # latency compensation (real time): the state at the instant the command will act,
+        # and the commands stamped with that instant (also what the detector compares with)
+        self.predictor = StatePredictor(airframe, self.period_s)
         # evidence on the reports' own timestamps (ACTUATOR_OUTPUT_STATUS.time_usec)
         self.detector = RotorFailureDetector(airframe.nr, DetectorSettings.for_airframe(airframe))
         self.stats = LoopStats(self.period_s, "vehicle time" if lockstep else "monotonic")
@@ -221,6 +232,7 @@ class ControllerApp:
         # the vehicle link's round trip (TIMESYNC, on `now`: wall time in both modes)
         self.timesync = TimesyncClient()
         self._rtt_told_at_losses: int | None = None  # link_losses when the RTT was told
+        self.latency_high = False  # RTT / 2 over LATENCY_MAX_S (until below the OK fraction)
         self._answered_armed = False
         self._veh_hb_next = 0.0  # wall time of the next HEARTBEAT to the vehicle
         self._t_next_ctl = -math.inf
@@ -248,9 +260,19 @@ class ControllerApp:
         """Real time: one step of the hierarchy on the latest state, and its command."""
         out = Out([], [])
         if self.can_control:
-            self._control(self.state, now, now, out.gcs)
+            self._control(self.state, now, now, out.gcs, self.delay_s(now))
             out.vehicle.append(self._command(self.state.t_s))
         return out
+
+    def delay_s(self, now: float) -> float:
+        """Real time: the estimated delay [s] from the latest sample's instant to the one
+        at which a command sent now acts: the link's smoothed round trip (TIMESYNC; 0 until
+        measured) plus the time the sample has waited here. Lockstep: 0 (the vehicle waits
+        for the command)."""
+        if self.lockstep or self.state is None:
+            return 0.0
+        srtt = self.timesync.rtt.srtt_s
+        return (srtt if math.isfinite(srtt) else 0.0) + max(0.0, now - self._state_wall)
 
     def gcs_messages(self, msgs: Iterable, now: float) -> list:
         """Process what the GCS sent; returns the replies."""
@@ -311,9 +333,35 @@ class ControllerApp:
             self._last_t = self.state.t_s
             self._t_moved_wall = now
         stalled = now - self._t_moved_wall > STALL_S
+        out += self._check_latency(now)
         out += self.autopilot.tick(now)
         out += self.autopilot.telemetry(self.state, now, stalled, self._controls, self.link_ok)
         return out
+
+    def _check_latency(self, now: float) -> list:
+        """The link's one-way latency (smoothed RTT / 2) over LATENCY_MAX_S: STATUSTEXT
+        WARNING, logged, and an armed vehicle switched to Hold (AUTO.LOITER: no new
+        setpoints flown on a prediction this long); told again once it is back below
+        LATENCY_OK_FRACTION of it (the mode stays, as after PX4's failsafes)."""
+        srtt = self.timesync.rtt.srtt_s
+        if not math.isfinite(srtt):
+            return []
+        one_way = srtt / 2.0
+        if not self.latency_high and one_way > LATENCY_MAX_S:
+            self.latency_high = True
+            self.counters["latency_warnings"] += 1
+            text = f"Link latency {one_way * 1e3:.0f} ms > {LATENCY_MAX_S * 1e3:.0f} ms: holding"
+            log.warning(text)
+            if self.autopilot.armed and self.state is not None:
+                if self.autopilot.mode is not Mode.AUTO_LOITER:
+                    self.autopilot.set_mode(Mode.AUTO_LOITER, self.state, now)
+            return [self._text(mavlink.MAV_SEVERITY_WARNING, text)]
+        if self.latency_high and one_way < LATENCY_OK_FRACTION * LATENCY_MAX_S:
+            self.latency_high = False
+            text = f"Link latency back to {one_way * 1e3:.0f} ms"
+            log.info(text)
+            return [self._text(mavlink.MAV_SEVERITY_NOTICE, text)]
+        return []
 
     # ------------------------------------------------------------------ control
     def _command(self, t_s: float):
@@ -321,22 +369,30 @@ class ControllerApp:
             self.vehicle_enc, t_s, self._controls, self.autopilot.armed, self.lockstep
         )
 
-    def _control(self, state: VehicleState, t_loop: float, now: float, gcs: list) -> None:
+    def _control(
+        self, state: VehicleState, t_loop: float, now: float, gcs: list, tau_s: float = 0.0
+    ) -> None:
         """Run the hierarchy on `state` (if armed) and store the normalised rotor commands.
-        t_loop: the loop's clock [s] (vehicle time in lockstep, `now` in real time)."""
+        t_loop: the loop's clock [s] (vehicle time in lockstep, `now` in real time); tau_s:
+        the delay [s] until the command acts (`delay_s`): the hierarchy flies the state
+        predicted that far ahead (mavctl.core.predictor), and the command is stamped with
+        the vehicle time t_s + tau_s at which it acts."""
         # the autopilot (modes, navigator, failsafes) runs at the position rate: the
         # position loop is the only reader of its setpoint
         if self.ctl.position_due or self._setpoint is None or not self.autopilot.armed:
             self._setpoint, msgs = self.autopilot.update(state, now)
             gcs += msgs
         setpoint = self._setpoint
+        acts_at = state.t_s + tau_s
         if setpoint is None or not self.autopilot.armed:
             self._controls = (0.0,) * self.airframe.nr
             self._f_last = None
             self._fail_since = None
+            self.predictor.record(acts_at, self._controls)
             return
+        self.predictor.observe(state.t_s)
         try:
-            out = self.ctl.step(state, setpoint)
+            out = self.ctl.step(self.predictor.predict(state, tau_s), setpoint)
         except Exception:  # noqa: BLE001 - held, then terminated if it persists
             self._step_failed(t_loop, now, gcs, "raised", traceback=True)
             return
@@ -347,6 +403,7 @@ class ControllerApp:
         self._fail_since = None
         self._f_last = out.f
         self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
+        self.predictor.record(acts_at, out.f)
 
     def _step_failed(self, t_loop: float, now: float, gcs: list, what: str, traceback: bool):
         """A failed step: the last command is held; STEP_FAIL_S of failures terminate."""
@@ -421,6 +478,9 @@ class ControllerApp:
                 self._bad_sample(*self.assembler.rejected, now, out)
                 self.assembler.rejected = None
             return
+        if self.state is not None and 0.0 < self.state.t_s - state.t_s <= REBOOT_TIME_BACK_S:
+            self.counters["late_states"] += 1  # reordered on the way: older than the flown one
+            return
         reason = self.checker.check(state)
         if reason is not None:
             self._bad_sample(state.t_s, reason, now, out)
@@ -455,17 +515,29 @@ class ControllerApp:
 
     def _rotor_outputs(self, msg, now: float, gcs: list) -> None:
         """The vehicle's actual rotor outputs (ACTUATOR_OUTPUT_STATUS, normalised u / u_max,
-        at its time_usec) against the commanded thrusts (mavctl.service.faults). A rotor
-        declared failed is re-allocated around (its CA2 bounds become its actual thrust);
-        if the rest cannot control 4 DOF (a quad) the flight cannot continue: AUTO.LAND."""
-        if not self.autopilot.armed or self._f_last is None or self.state is None:
+        at its time_usec) against the thrusts commanded for that instant: the command the
+        predictor's history says was acting at time_usec (sent with the sample it answered,
+        stamped with the instant it acts), not the latest one (mavctl.service.faults). A
+        rotor declared failed is re-allocated around (its CA2 bounds become its actual
+        thrust); if the rest cannot control 4 DOF (a quad) the flight cannot continue:
+        AUTO.LAND. All rotors stopped at once is the vehicle's cut, not failures: told to
+        the GCS once per cut; the armed commands that follow restart them."""
+        t_report = msg.time_usec * 1e-6
+        f_cmd = self.predictor.history.acting(t_report)
+        if not self.autopilot.armed or f_cmd is None or self.state is None:
             self.detector.reset()
             return
-        if self._outputs_not_evidence(msg.time_usec * 1e-6):
+        if self._outputs_not_evidence(t_report):
             self.detector.reset()
             return
         actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
-        for i, f in self.detector.update(self._f_last, actual, msg.time_usec * 1e-6).items():
+        cuts = self.detector.cuts
+        declared = self.detector.update(f_cmd, actual, t_report)
+        if self.detector.cuts != cuts:
+            self.counters["rotor_cuts"] += 1
+            text = "Rotors cut by the vehicle, not failed: restarting"
+            gcs.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, text))
+        for i, f in declared.items():
             self.ctl.declare_rotor_failure(i, f)
             self.counters["rotor_failures"] += 1
             gcs.append(

@@ -27,6 +27,13 @@ residual first exceeds the threshold, i.e. within window_s + ~Tw of the failure.
 that fails while it is commanded below threshold_N is only seen when its command rises
 (the controller asks for more once the vehicle starts to tilt).
 Declared rotors are not checked again (their command equals the declared thrust).
+
+A cut is not a failure: a sample on which every rotor not declared is below threshold_N
+(all near stopped, which no healthy flight commands: hover needs ~0.4 f_max each) while
+at least one is faulty is the vehicle stopping them all at once (its watchdog, or a
+disarm), not nr failures. It is no evidence: the runs start again, `cut` is True from
+such a sample until one with a rotor above threshold_N, and `cuts` counts the episodes.
+What to do about the cut (re-arm, recover) is the controller's (mavctl.service.app).
 """
 
 from __future__ import annotations
@@ -69,6 +76,7 @@ class RotorFailureDetector:
             raise ValueError(f"detector period_s must be > 0 (got {period_s})")
         self.nr = nr
         self.settings = settings
+        self.cuts = 0  # cut episodes seen (not reset by `reset`)
         self.period_s = period_s
         self._needed = max(1, round(settings.window_s / period_s)) if period_s else 0
         self.reset()
@@ -81,6 +89,7 @@ class RotorFailureDetector:
         self._t_first = [0.0] * self.nr  # time of the run's first sample [s]
         self._lead = [0.0] * self.nr  # the first sample's interval, capped by the second's [s]
         self.declared: dict[int, float] = {}
+        self.cut = False  # the rotors are all stopped by the vehicle (module docstring)
 
     def _interval(self, t_s: float | None) -> float | None:
         """The time the sample stands for [s]; None: a repeat of the previous one."""
@@ -99,6 +108,15 @@ class RotorFailureDetector:
             self.declared, self._t_prev = declared, t_s
             return 0.0
         return t_s - prev
+
+    @property
+    def _live(self) -> list[int]:
+        return [i for i in range(self.nr) if i not in self.declared]
+
+    def _all_stopped(self, f_actual) -> bool:
+        """Every rotor not declared below threshold_N [N] (NaN counts as not stopped)."""
+        live = self._live
+        return bool(live) and all(float(f_actual[i]) < self.settings.threshold_N for i in live)
 
     def _evidence(self, i: int, t_s: float | None) -> bool:
         """True once rotor i's faulty run spans window_s (module docstring)."""
@@ -121,6 +139,15 @@ class RotorFailureDetector:
         new: dict[int, float] = {}
         thr, Tw = self.settings.threshold_N, self.settings.Tw_s
         a = 1.0 - math.exp(-dt / Tw) if Tw > 0 else 1.0  # the lag (13) over this interval
+        if self._all_stopped(f_actual):
+            if not self.cut and any(abs(self.expected[i] - f_actual[i]) > thr for i in self._live):
+                self.cut, self.cuts = True, self.cuts + 1
+            if self.cut:
+                declared, cuts = self.declared, self.cuts
+                self.reset()  # no evidence; the rotors restart from what they do now
+                self.declared, self.cuts, self.cut, self._t_prev = declared, cuts, True, t_s
+                return {}
+        self.cut = False
         for i in range(self.nr):
             fa = float(f_actual[i])
             e = self.expected[i]

@@ -1,0 +1,168 @@
+"""Link latency and stalls on the vehicle link, real time, real processes on loopback with
+our relay (tests/relay.py) between the controller and the simulator.
+
+- Latency: 0-20 ms one-way with 5 ms jitter, each way: the 2 m hover and a 5 m step north
+  stay within the README's bounds (mavctl.core.predictor compensates the delay), and no
+  rotor is declared failed (the detector compares each report with the command acting at
+  its time). Beyond LATENCY_MAX_S: a warning, and Hold.
+- Stalls: the controller stopped (SIGSTOP) 0.6 s and 1 s, or the link cut 0.7 s, at 10 m:
+  the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures
+  and recovers the flight above 5 m.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+import time
+
+import pytest
+from relay import Faults, UdpRelay
+from test_restart import _heights, _hover
+from test_service import Gcs, Procs, assert_no_errors
+
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.experiments.demo import free_udp_port
+from mavctl.service.app import LATENCY_MAX_S
+
+# the README's bounds for a flight on a delayed link ("Faults and bad input")
+HOVER_RMS_M = 0.1  # the 2 m hover, position error RMS over 3 s
+STEP_SETTLED_M = 0.1  # 6 s after a 5 m step north: within this of the target
+STEP_HEIGHT_M = 1.0  # the height within this of the command during the step
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    yield ps
+    ps.stop_all()
+
+
+class Flight:
+    """The simulator (udpin) behind a relay, the controller (udpout to the relay), a GCS."""
+
+    def __init__(self, procs: Procs, tmp, faults: Faults | None = None) -> None:
+        self.procs, self.tmp = procs, tmp
+        sim_port = free_udp_port()
+        self.relay = UdpRelay(sim_port, up=faults or Faults(), down=faults or Faults(), seed=7)
+        self.trace = tmp / "trace.csv"
+        sim_url = f"udpin:127.0.0.1:{sim_port}"
+        procs.start("sim", ["sim", "--endpoint", sim_url, "--trace-csv", str(self.trace)])
+        gcs_port = free_udp_port()
+        self.ctl = procs.start(
+            "ctl",
+            ["run", "--vehicle", f"udpout:127.0.0.1:{self.relay.port}"]
+            + ["--gcs", f"udpin:127.0.0.1:{gcs_port}", "--stats-json", str(tmp / "stats.json")],
+        )
+        self.gcs = Gcs(gcs_port)
+        self.rows: list[tuple[float, float, float, float]] = []  # t [s], NED x, y, z [m]
+
+    def record(self, seconds: float) -> None:
+        """Fly on for `seconds`, keeping every LOCAL_POSITION_NED."""
+
+        def keep(m) -> bool:
+            self.rows.append((m.time_boot_ms / 1e3, m.x, m.y, m.z))
+            return False
+
+        self.gcs.recv(["LOCAL_POSITION_NED"], seconds, cond=keep)
+
+    def close(self) -> dict:
+        """Stop everything; the controller's counters (no error counter set)."""
+        self.gcs.conn.close()
+        self.procs.kill("ctl", signal.SIGTERM)
+        self.procs.kill("sim", signal.SIGTERM)
+        self.relay.close()
+        return assert_no_errors(self.tmp / "stats.json")
+
+
+@pytest.mark.parametrize("delay_ms", [0, 2, 5, 10, 20])
+def test_hover_and_step_within_bounds_on_a_delayed_link(procs, tmp_path, delay_ms):
+    faults = Faults(delay_s=delay_ms * 1e-3, jitter_s=0.005)
+    flight = Flight(procs, tmp_path, faults)
+    try:
+        assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        _hover(flight.gcs, 2.0)
+        flight.record(3.0)
+        t_step = flight.rows[-1][0]
+        flight.gcs._target = (5.0, 0.0, -2.0)  # the stream moves 5 m north (OFFBOARD)
+        flight.record(8.0)
+    finally:
+        counters = flight.close()
+    texts = flight.gcs.texts
+    stats = json.loads((tmp_path / "stats.json").read_text())
+    assert stats["vehicle_rtt_ms"]["mean"] >= 2 * delay_ms, stats["vehicle_rtt_ms"]
+    assert counters["rotor_failures"] == 0, texts
+    assert not [t for t in texts if "failed" in t or "latency" in t], texts
+    hover = [r for r in flight.rows if r[0] <= t_step]
+    rms = math.sqrt(sum(x * x + y * y + (z + 2) ** 2 for _, x, y, z in hover) / len(hover))
+    assert rms < HOVER_RMS_M, f"hover RMS {rms:.3f} m"
+    step = [r for r in flight.rows if r[0] > t_step]
+    settled = max(math.dist(r[1:], (5.0, 0.0, -2.0)) for r in step if r[0] > t_step + 6.0)
+    assert settled < STEP_SETTLED_M, f"{settled:.3f} m from the target 6 s after the step"
+    height = max(abs(z + 2.0) for *_, z in step)
+    assert height < STEP_HEIGHT_M, f"height {height:.2f} m off during the step"
+
+
+def test_latency_beyond_the_maximum_is_warned_and_held(procs, tmp_path):
+    """In a 2 m hover the link's delay grows to 1.5 LATENCY_MAX_S each way: STATUSTEXT
+    WARNING, Hold (AUTO.LOITER: the 5 m step the GCS then streams is not flown into),
+    no rotor declared failed; back to no delay, a NOTICE."""
+    flight = Flight(procs, tmp_path)
+    try:
+        assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        _hover(flight.gcs, 2.0)
+        slow = Faults(delay_s=1.5 * LATENCY_MAX_S, jitter_s=0.005)
+        flight.relay.up = flight.relay.down = slow
+        warned = flight.gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "latency" in m.text)
+        assert warned is not None and warned.text.endswith("holding"), flight.gcs.texts
+        held = flight.gcs.recv(
+            ["HEARTBEAT"], 3, cond=lambda h: h.get_srcSystem() == 1 and h.custom_mode != 0
+        )
+        assert Mode.from_custom_mode(held.custom_mode) is Mode.AUTO_LOITER
+        flight.relay.up = flight.relay.down = Faults()
+        back = flight.gcs.recv(["STATUSTEXT"], 10, cond=lambda m: "back to" in m.text)
+        assert back is not None, flight.gcs.texts
+    finally:
+        counters = flight.close()
+    assert counters["latency_warnings"] == 1
+    assert counters["rotor_failures"] == 0, flight.gcs.texts
+
+
+def _interrupt(flight: Flight, kind: str, seconds: float) -> None:
+    """SIGSTOP the controller, or cut the relay both ways, for `seconds`; the GCS goes on
+    streaming its setpoint meanwhile (only the vehicle link is hit)."""
+    if kind == "stop":
+        flight.ctl.send_signal(signal.SIGSTOP)
+        threading.Timer(seconds, flight.ctl.send_signal, (signal.SIGCONT,)).start()
+    else:
+
+        def restore() -> None:
+            flight.relay.up = flight.relay.down = Faults()
+
+        flight.relay.up = flight.relay.down = Faults(loss=1.0)
+        threading.Timer(seconds, restore).start()
+
+
+@pytest.mark.parametrize(("kind", "seconds"), [("stop", 0.6), ("stop", 1.0), ("cut", 0.7)], ids=str)
+def test_a_stall_at_10_m_ends_flying_above_5_m(procs, tmp_path, kind, seconds):
+    flight = Flight(procs, tmp_path)
+    try:
+        assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        hover = _hover(flight.gcs, 10.0)
+        _interrupt(flight, kind, seconds)
+        t_hit = time.monotonic()
+        flight.record(8.0)
+        assert time.monotonic() - t_hit > seconds  # the fault was over before the end
+    finally:
+        counters = flight.close()
+    texts = flight.gcs.texts
+    assert "rotors cut" in procs.output("sim")  # the vehicle's watchdog did cut them
+    assert counters["rotor_failures"] == 0, texts
+    heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
+    assert min(heights) > 5.0, f"fell to {min(heights):.2f} m; {texts}"
+    assert abs(heights[-1] - 10.0) < 1.0, f"ended at {heights[-1]:.2f} m; {texts}"
+    if kind == "stop":  # the reports of the cut reached the controller: told as a cut
+        assert counters["rotor_cuts"] == 1, texts
+        assert any("not failed" in t for t in texts), texts
