@@ -13,6 +13,7 @@ through ControllerApp's entry points, in-process (tests/app_bench.py).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import select
 import signal
@@ -175,6 +176,7 @@ def _restart_mid_hover(
     counters the kill may provoke in the new controller."""
     trace = tmp / "trace.csv"
     sim_args = ["sim", "--endpoint", sim_url, "--trace-csv", str(trace), *sim_extra]
+    sim_args += ["--stats-json", str(tmp / "sim_stats.json")]
     procs.start("sim", sim_args + (["--lockstep"] if lockstep else []))
     ports = (free_udp_port(), free_udp_port()) if relay else (free_udp_port(),)
     procs.start("ctl", _ctl_args(ctl_url, ports[0], tmp, lockstep))
@@ -208,13 +210,18 @@ def _restart_mid_hover(
     texts = procs.output("new")  # the new controller's log: every STATUSTEXT it sent
     assert_no_errors(tmp / "new" / "stats.json", allowed)  # the new controller's (SIGTERM)
     after = [z for t, z in _heights(trace) if t > t_hover]
-    return log.since(killed), after, texts
+    sim_counters = json.loads((tmp / "sim_stats.json").read_text())["counters"]
+    assert sim_counters["disarms"] == 0, sim_counters  # the vehicle never took a disarm
+    return (log.since(killed) if log else None), after, texts
 
 
-def _assert_taken_over(commands: list[Sent], heights: list[float], texts: str):
-    assert commands, "the new controller sent no rotor command"
-    disarmed = [c for c in commands if not c.armed]
-    assert disarmed == [], f"{len(disarmed)} disarmed commands (of {len(commands)})"
+def _assert_taken_over(commands: list[Sent] | None, heights: list[float], texts: str):
+    """commands: what the vehicle received after the kill (None: not logged, direct UDP;
+    the simulator's `disarms` counter, checked by _restart_mid_hover, then says it)."""
+    if commands is not None:
+        assert commands, "the new controller sent no rotor command"
+        disarmed = [c for c in commands if not c.armed]
+        assert disarmed == [], f"{len(disarmed)} disarmed commands (of {len(commands)})"
     assert "Vehicle armed at start: holding" in texts, texts
     assert min(heights) > 2.0 - MAX_DROP_M, f"dropped to {min(heights):.2f} m"
 
@@ -235,6 +242,26 @@ def test_controller_restarted_mid_hover_through_a_relay_never_disarms(procs, tmp
         )
     finally:
         relay.close()
+    _assert_taken_over(commands, heights, texts)
+
+
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
+def test_controller_restarted_mid_hover_over_direct_udp_never_disarms(procs, tmp_path, lockstep):
+    """The simulator (udpin) and the controller (udpout) with nothing between: the new
+    controller, on a new port, is a new peer the simulator greets at once; still it must
+    not command the rotors before it knows. It is started after the kill, so in real time
+    the vehicle's watchdog is set to 5 s (start-up takes 1-4 s here); the simulator counts
+    every disarmed command it takes while armed (`disarms`): none."""
+    sim_port = free_udp_port()
+    commands, heights, texts = _restart_mid_hover(
+        procs,
+        tmp_path,
+        f"udpin:127.0.0.1:{sim_port}",
+        f"udpout:127.0.0.1:{sim_port}",
+        None,
+        lockstep,
+        sim_extra=() if lockstep else ("--command-timeout", "5"),
+    )
     _assert_taken_over(commands, heights, texts)
 
 

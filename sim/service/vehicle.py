@@ -109,6 +109,7 @@ class VehicleStats:
     commands_ignored: int = 0  # lockstep: stale/future time, no lockstep flag, wrong kind
     commands_prearm: int = 0  # lockstep: matching but disarmed before the first armed one
     watchdog_cuts: int = 0
+    disarms: int = 0  # disarmed rotor commands taken while armed (a controller disarming it)
     messages_in: int = 0
     malformed_in: int = 0  # BAD_DATA / unreadable datagrams (counted by the link)
     handler_errors: int = 0  # exceptions while handling a message (counted by the loop)
@@ -473,6 +474,8 @@ class SimVehicle:
 
     def _take(self, cmd: RotorCommand) -> None:
         self.stats.commands_applied += 1
+        if self._armed and not cmd.armed:
+            self.stats.disarms += 1
         self._armed = cmd.armed
         c = tuple(cmd.controls) + self._zero[len(cmd.controls) :]
         self._controls = c if cmd.armed else self._zero
