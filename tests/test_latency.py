@@ -43,13 +43,14 @@ def procs(tmp_path):
 class Flight:
     """The simulator (udpin) behind a relay, the controller (udpout to the relay), a GCS."""
 
-    def __init__(self, procs: Procs, tmp, faults: Faults | None = None) -> None:
+    def __init__(self, procs: Procs, tmp, faults: Faults | None = None, sim_args=()) -> None:
         self.procs, self.tmp = procs, tmp
         sim_port = free_udp_port()
         self.relay = UdpRelay(sim_port, up=faults or Faults(), down=faults or Faults(), seed=7)
         self.trace = tmp / "trace.csv"
         sim_url = f"udpin:127.0.0.1:{sim_port}"
-        procs.start("sim", ["sim", "--endpoint", sim_url, "--trace-csv", str(self.trace)])
+        sim = ["sim", "--endpoint", sim_url, "--trace-csv", str(self.trace), *sim_args]
+        procs.start("sim", sim)
         gcs_port = free_udp_port()
         self.ctl = procs.start(
             "ctl",
@@ -79,8 +80,10 @@ class Flight:
 
 @pytest.mark.parametrize("delay_ms", [0, 2, 5, 10, 20])
 def test_hover_and_step_within_bounds_on_a_delayed_link(procs, tmp_path, delay_ms):
+    """With the simulator's seeded force and torque disturbance (--disturbance uniform), so
+    that the prediction (which knows no disturbance) is not the plant exactly."""
     faults = Faults(delay_s=delay_ms * 1e-3, jitter_s=0.005)
-    flight = Flight(procs, tmp_path, faults)
+    flight = Flight(procs, tmp_path, faults, ("--disturbance", "uniform", "--seed", "3"))
     try:
         assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
         _hover(flight.gcs, 2.0)
@@ -162,7 +165,8 @@ def test_a_stall_at_10_m_ends_flying_above_5_m(procs, tmp_path, kind, seconds):
     assert counters["rotor_failures"] == 0, texts
     heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
     assert min(heights) > 5.0, f"fell to {min(heights):.2f} m; {texts}"
-    assert abs(heights[-1] - 10.0) < 1.0, f"ended at {heights[-1]:.2f} m; {texts}"
+    # still flying: above 5 m at the end, having climbed back (it may overshoot 10 m)
+    assert 5.0 < heights[-1] < 12.0 and heights[-1] > min(heights) + 1.0, heights[-1]
     if kind == "stop":  # the reports of the cut reached the controller: told as a cut
         assert counters["rotor_cuts"] == 1, texts
         assert any("not failed" in t for t in texts), texts

@@ -15,6 +15,15 @@ STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each
 - The link's round trip is measured continuously with TIMESYNC (mavctl.link.round_trip, on
   `now`, wall time also in lockstep): `timesync.rtt`, in --stats-json (`vehicle_rtt_ms`) and
   the exit summary, and told to the GCS once per link-up ("Vehicle link: RTT x.x ms").
+- Latency (real time): the hierarchy flies the state predicted to the instant its command
+  will act, tau = SRTT + the sample's age here (`delay_s`, mavctl.core.predictor), and every
+  command is stamped with that instant: the rotor-failure detector compares each output
+  report with the command acting at the report's time_usec. One-way latency (SRTT / 2) over
+  LATENCY_MAX_S: STATUSTEXT WARNING and Hold (`_check_latency`). A sample older than the
+  last one (reordered on the way) is dropped, counted in `late_states`.
+- A report with every rotor stopped at once while they should turn is the vehicle's cut
+  (its watchdog, after a stall or a link cut), not failures (mavctl.service.faults): told
+  to the GCS once, counted in `rotor_cuts`; the armed commands that follow restart them.
 - Lockstep: every state sample t_k is answered with a command for t_k; the hierarchy runs
   when t_k reaches the next control instant (the attitude period), otherwise the held
   command is sent again. A re-sent sample (same t_k) gets the same command, never a second
@@ -340,9 +349,11 @@ class ControllerApp:
 
     def _check_latency(self, now: float) -> list:
         """The link's one-way latency (smoothed RTT / 2) over LATENCY_MAX_S: STATUSTEXT
-        WARNING, logged, and an armed vehicle switched to Hold (AUTO.LOITER: no new
-        setpoints flown on a prediction this long); told again once it is back below
-        LATENCY_OK_FRACTION of it (the mode stays, as after PX4's failsafes)."""
+        WARNING, logged, an armed vehicle switched to Hold (AUTO.LOITER: no new setpoints
+        flown on a prediction this long), and no rotor declared failed meanwhile (which
+        command acted when is no longer known well enough: a quad would land on a false
+        declaration); told again once it is back below LATENCY_OK_FRACTION of it (the mode
+        stays, as after PX4's failsafes)."""
         srtt = self.timesync.rtt.srtt_s
         if not math.isfinite(srtt):
             return []
@@ -527,8 +538,8 @@ class ControllerApp:
         if not self.autopilot.armed or f_cmd is None or self.state is None:
             self.detector.reset()
             return
-        if self._outputs_not_evidence(t_report):
-            self.detector.reset()
+        if self._outputs_not_evidence(t_report) or self.latency_high:
+            self.detector.reset()  # beyond LATENCY_MAX_S the instants are not trusted
             return
         actual = [thrust_from_output(self.act, c) for c in msg.actuator[: self.airframe.nr]]
         cuts = self.detector.cuts
