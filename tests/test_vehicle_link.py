@@ -61,3 +61,36 @@ def test_both_state_sources_agree_on_rates_measured(rates):
         pair.feed(m)
     hil.feed(_hil_state(1_000_000, rates))
     assert pair.rates_measured is False and hil.rates_measured is False
+
+
+def test_attitude_target_round_trip_with_known_attitudes():
+    """SET_ATTITUDE_TARGET carries NED <- FRD: nose east (NED yaw +90 deg) is the paper's
+    yaw -90 deg (NWU, FLU); a positive roll rate (FLU) is a positive FRD roll rate, a
+    positive yaw rate (FLU, to the left) a negative FRD one."""
+    import math as _m
+
+    from mavctl.link.dialect import mavlink as _mav
+    from mavctl.link.vehicle_link import (
+        AttitudeTarget,
+        attitude_target_message,
+        decode_attitude_target,
+    )
+
+    enc = _mav.MAVLink(None, 1, 191)
+    east = (_m.cos(-_m.pi / 4), 0.0, 0.0, _m.sin(-_m.pi / 4))  # paper yaw -90 deg
+    cmd = AttitudeTarget(1234, east, (0.1, 0.0, 0.3), 0.4)
+    wire = enc.decode(bytearray(attitude_target_message(enc, 1, 1, cmd).pack(enc)))
+    q0, q1, q2, q3 = wire.q
+    assert _m.degrees(_m.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))) == (
+        pytest.approx(90.0, abs=1e-4)
+    )
+    assert wire.body_roll_rate == pytest.approx(0.1) and wire.body_yaw_rate == pytest.approx(-0.3)
+    back = decode_attitude_target(wire)
+    assert back.t_ms == 1234 and back.thrust == pytest.approx(0.4)
+    assert back.q_GB == pytest.approx(east, abs=1e-6)
+    assert back.Omega_B == pytest.approx((0.1, 0.0, 0.3), abs=1e-6)
+    # a command that ignores its attitude or thrust is not one; NaN thrust neither
+    masked = enc.set_attitude_target_encode(0, 1, 1, 128, list(wire.q), 0, 0, 0, 0.5)
+    assert decode_attitude_target(masked) is None
+    nan = enc.set_attitude_target_encode(0, 1, 1, 0, list(wire.q), 0, 0, 0, float("nan"))
+    assert decode_attitude_target(nan) is None

@@ -15,6 +15,16 @@ Controller -> vehicle:
                            when armed (disarmed: the rotors stop); flags bit 0 = lockstep.
   SET_ACTUATOR_CONTROL_TARGET (group 0, controls in [0, 1]) is accepted by the vehicle too.
 
+Attitude interface (`mavctl run --vehicle-interface attitude`, to an autopilot's own
+attitude and rate loops, PX4 OFFBOARD / ArduPilot GUIDED_NOGPS):
+    SET_ATTITUDE_TARGET    time_boot_ms = t of the state sample it answers [ms];
+                           q = attitude command (NED <- FRD, as ATTITUDE_QUATERNION);
+                           body_roll/pitch/yaw_rate = feed-forward body rates (FRD) [rad/s];
+                           thrust = normalised collective thrust in [0, 1]; type_mask 0
+                           (attitude, rates and thrust all used). The vehicle reports what
+                           it flies in ATTITUDE_TARGET. In lockstep the vehicle advances one
+                           step when the SET_ATTITUDE_TARGET of time_boot_ms = t_k arrives.
+
 Lockstep: the vehicle publishes the state at t_k and advances one step only after the
 HIL_ACTUATOR_CONTROLS with time_usec = t_k and the lockstep flag arrives. The state pair
 carries time_boot_ms, so a lockstep step is a whole number of milliseconds.
@@ -45,6 +55,14 @@ from mavctl.link.geodesy import Home, ned_from_global  # noqa: E402
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls length
+# SET_ATTITUDE_TARGET.type_mask bits (ATTITUDE_TARGET_TYPEMASK)
+RATE_IGNORE_BITS = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+)
+THRUST_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
 
 class RotorCommand(NamedTuple):
@@ -97,6 +115,56 @@ def decode_rotor_commands(msg, nr: int) -> RotorCommand | None:
         0.0 if not c > 0.0 else 1.0 if c > 1.0 else float(c) for c in msg.controls[:nr]
     )
     return RotorCommand(int(msg.time_usec), controls, armed, lockstep)
+
+
+class AttitudeTarget(NamedTuple):
+    """An attitude-level command in the paper's frames: t_ms answers the state at that
+    vehicle time [ms]; q_GB the attitude command (G NWU <- B FLU); Omega_B the body-rate
+    feed-forward (FLU) [rad/s]; thrust the normalised collective thrust in [0, 1]."""
+
+    t_ms: int
+    q_GB: tuple[float, float, float, float]
+    Omega_B: tuple[float, float, float]
+    thrust: float
+
+
+def attitude_target_message(enc, target_system: int, target_component: int, cmd: AttitudeTarget):
+    """SET_ATTITUDE_TARGET for `cmd` (frames converted here, via mavctl.link.frames)."""
+    q = quat_ned_frd_from_gb(cmd.q_GB)
+    w = vec_frd_from_flu(cmd.Omega_B)
+    thrust = 0.0 if not cmd.thrust > 0.0 else 1.0 if cmd.thrust > 1.0 else float(cmd.thrust)
+    return enc.set_attitude_target_encode(
+        int(cmd.t_ms), target_system, target_component, 0, list(q), w[0], w[1], w[2], thrust
+    )
+
+
+def decode_attitude_target(msg) -> AttitudeTarget | None:
+    """SET_ATTITUDE_TARGET (type_mask 0: attitude, rates, thrust) -> AttitudeTarget; None
+    for anything else, for a quaternion that is not one, or for non-finite fields. Bits
+    of type_mask set (a field to ignore) make that field 0 (rates) or the call None
+    (attitude, thrust: an attitude-level vehicle needs both). Thrust clipped to [0, 1]."""
+    if msg.get_type() != "SET_ATTITUDE_TARGET":
+        return None
+    mask = int(msg.type_mask)
+    if mask & (ATTITUDE_IGNORE | THRUST_IGNORE):
+        return None
+    q = tuple(float(c) for c in msg.q)
+    n = math.sqrt(sum(c * c for c in q))
+    rates = tuple(
+        0.0 if mask & bit else float(x)
+        for bit, x in zip(
+            RATE_IGNORE_BITS,
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            strict=True,
+        )
+    )
+    if not (math.isfinite(n) and n > 0.5 and all(math.isfinite(x) for x in rates)):
+        return None
+    if not math.isfinite(msg.thrust):
+        return None
+    thrust = min(max(float(msg.thrust), 0.0), 1.0)
+    q_GB = quat_gb_from_ned_frd(tuple(c / n for c in q))
+    return AttitudeTarget(int(msg.time_boot_ms), q_GB, vec_flu_from_frd(rates), thrust)
 
 
 def _finite_or_zero(x: float) -> float:
