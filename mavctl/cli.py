@@ -117,6 +117,14 @@ def _build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_GCS_URL,
         help="ground-station link (default %(default)s, where QGroundControl and MAVProxy listen)",
     )
+    run.add_argument(
+        "--vehicle-interface",
+        default="rotors",
+        choices=["rotors", "attitude"],
+        help="rotors: the whole hierarchy sends rotor commands (mavctl sim, a bench); "
+        "attitude: PC + CA1 send SET_ATTITUDE_TARGET to an autopilot (PX4 OFFBOARD) whose own "
+        "attitude loops fly it (default %(default)s)",
+    )
     run.add_argument("--airframe", default="quad_x", help="airframe file or name")
     run.add_argument("--gains", default="flight", help="gains file or name (loop rates too)")
     run.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc"])
@@ -417,6 +425,7 @@ def _run_controller(args: argparse.Namespace) -> int:
         params=params,
         signing_key=signing_key,
         gcs_sysids=args.gcs_sysid,
+        vehicle_interface=args.vehicle_interface,
     )
     store = Path(args.param_store)
     service.autopilot.storage = (store / "gains.toml", store / "service.toml")

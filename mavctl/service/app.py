@@ -69,14 +69,24 @@ from mavctl.autopilot.commander import PARAM_ENCODING, Autopilot
 from mavctl.autopilot.param_protocol import ParameterServer, ParamRejected
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.allocator2 import AllocationStatus
+from mavctl.core.attitude_setpoint import AttitudeSetpointLaw
 from mavctl.core.config import Airframe, Gains, RateSource
 from mavctl.core.controller import FlightController, Law
 from mavctl.core.predictor import StatePredictor
+from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint, VehicleState
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import TimesyncClient
-from mavctl.link.vehicle_link import ARMED_FLAG, LOCKSTEP_FLAG, N_CONTROLS, StateAssembler
+from mavctl.link.vehicle_link import (
+    ARMED_FLAG,
+    LOCKSTEP_FLAG,
+    N_CONTROLS,
+    AttitudeTarget,
+    StateAssembler,
+    attitude_target_message,
+)
+from mavctl.service.companion import Companion
 from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
 from mavctl.service.loop_stats import LoopStats
 from mavctl.service.rate_estimator import rate_estimator_for
@@ -107,6 +117,7 @@ STALL_S = 0.2  # vehicle time not moving for this wall time: telemetry says stal
 LATENCY_MAX_S = 0.04
 LATENCY_OK_FRACTION = 0.8  # the warning clears below this fraction of LATENCY_MAX_S
 
+VEHICLE_INTERFACES = ("rotors", "attitude")  # --vehicle-interface
 ALLOCATION_COUNTERS = {s: f"allocation_{s.value}" for s in AllocationStatus}
 # allocation statuses that are failures, not limits (saturation and its fallback are limits)
 _ALLOCATION_FAILURES = ("invalid_demand", "solver_failed")
@@ -188,12 +199,24 @@ class ControllerApp:
         guard: GuardFactory | None = None,
         timer: Callable[[], float] | None = None,
         on_gcs_accepted: Callable[[Any], None] | None = None,
+        vehicle_interface: str = "rotors",
     ) -> None:
+        if vehicle_interface not in VEHICLE_INTERFACES:
+            raise ValueError(f"vehicle interface must be one of {VEHICLE_INTERFACES}")
         self.airframe = airframe
         self.act = airframe.actuator
         self.law = law
         self.ctl = FlightController(airframe, gains, law)
         self.period_s = self.ctl.attitude_period_s
+        # the attitude interface (mavctl.service.companion): PC + CA1 only, at the position
+        # rate, to an autopilot's own attitude loops; None: rotor commands (the hierarchy)
+        self.attitude_law: AttitudeSetpointLaw | None = None
+        self.companion: Companion | None = None
+        self._attitude_cmd: AttitudeTarget | None = None
+        self._companion_texts: list = []
+        if vehicle_interface == "attitude":
+            self.attitude_law = AttitudeSetpointLaw(airframe, gains)
+            self.period_s = self.attitude_law.period_s
         self.lockstep = lockstep
         self.home = home
         self.link_timeout_s = link_timeout_s
@@ -204,6 +227,8 @@ class ControllerApp:
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.autopilot.set_state_rate(gcs_rate_hz)
         self.vehicle_enc = mavlink.MAVLink(None, SYS_ID, VEHICLE_SIDE_COMP_ID)
+        if self.attitude_law is not None:
+            self.companion = Companion(self.vehicle_enc, gains.position_rate_hz)
         self.assembler = StateAssembler(home)
         # the airframe's [sensors]: always (no rate sensor, an encoder rig) or only for
         # samples without a rate (NaN fields); designed for the control period, as Quanser's
@@ -270,7 +295,9 @@ class ControllerApp:
         out = Out([], [])
         if self.can_control:
             self._control(self.state, now, now, out.gcs, self.delay_s(now))
-            out.vehicle.append(self._command(self.state.t_s))
+            cmd = self._command(self.state.t_s)
+            if cmd is not None:
+                out.vehicle.append(cmd)
         return out
 
     def delay_s(self, now: float) -> float:
@@ -314,7 +341,7 @@ class ControllerApp:
         """A HEARTBEAT to the vehicle each second: lets a udpin vehicle learn our address;
         also keeps serial/TCP peers informed. While a takeover decision waits, the
         REQUEST_MESSAGEs for the vehicle's armed and landed states too."""
-        requests = self._state_requests(now)
+        requests = self._state_requests(now) + self._companion_requests(now)
         if now < self._veh_hb_next:
             return requests
         self._veh_hb_next = now + VEHICLE_HEARTBEAT_S
@@ -343,6 +370,7 @@ class ControllerApp:
             self._t_moved_wall = now
         stalled = now - self._t_moved_wall > STALL_S
         out += self._check_latency(now)
+        out, self._companion_texts = out + self._companion_texts, []
         out += self.autopilot.tick(now)
         out += self.autopilot.telemetry(self.state, now, stalled, self._controls, self.link_ok)
         return out
@@ -376,9 +404,39 @@ class ControllerApp:
 
     # ------------------------------------------------------------------ control
     def _command(self, t_s: float):
+        if self.attitude_law is not None:
+            return self._attitude_command(t_s)
         return rotor_command(
             self.vehicle_enc, t_s, self._controls, self.autopilot.armed, self.lockstep
         )
+
+    def _attitude_command(self, t_s: float):
+        """SET_ATTITUDE_TARGET answering the state at t_s [s]: the law's output while armed,
+        else level at the vehicle's heading with thrust 0 (the stream PX4 needs before
+        OFFBOARD); None once the vehicle left our control (a pilot, a failsafe)."""
+        if self.companion.gave_up:
+            return None
+        cmd = self._attitude_cmd
+        if cmd is None or not self.autopilot.armed:
+            psi = heading_of(self.state.q_GB) if self.state is not None else 0.0
+            level = (math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2))
+            cmd = AttitudeTarget(0, level, (0.0, 0.0, 0.0), 0.0)
+        cmd = cmd._replace(t_ms=int(round(t_s * 1e3)))
+        sysid = self.companion.vehicle_sysid
+        return attitude_target_message(self.vehicle_enc, sysid, 1, cmd)
+
+    def _companion_requests(self, now: float) -> list:
+        """The attitude interface's requests to the autopilot (mavctl.service.companion);
+        a vehicle that left our control disarms our side, with a STATUSTEXT."""
+        if self.companion is None:
+            return []
+        out, left = self.companion.update(self.autopilot.armed, now)
+        if left:
+            self.autopilot.terminate()
+            self._attitude_cmd = None
+            text = f"{self.companion.face.name} left OFFBOARD: mavctl stopped commanding"
+            self._companion_texts.append(self._text(mavlink.MAV_SEVERITY_CRITICAL, text))
+        return out
 
     def _control(
         self, state: VehicleState, t_loop: float, now: float, gcs: list, tau_s: float = 0.0
@@ -394,6 +452,9 @@ class ControllerApp:
             self._setpoint, msgs = self.autopilot.update(state, now)
             gcs += msgs
         setpoint = self._setpoint
+        if self.attitude_law is not None:
+            self._control_attitude(state, setpoint)
+            return
         acts_at = state.t_s + tau_s
         if setpoint is None or not self.autopilot.armed:
             self._controls = (0.0,) * self.airframe.nr
@@ -415,6 +476,18 @@ class ControllerApp:
         self._f_last = out.f
         self._controls = tuple(self.act.control_for_thrust(f) for f in out.f)
         self.predictor.record(acts_at, out.f)
+
+    def _control_attitude(self, state: VehicleState, setpoint: Setpoint | None) -> None:
+        """The attitude interface: PC + CA1 (mavctl.core.attitude_setpoint) once per position
+        period, with the autopilot's hover thrust once it reported it."""
+        if setpoint is None or not self.autopilot.armed:
+            self._attitude_cmd = None
+            self.attitude_law.reset()
+            return
+        if self.companion.t_hover is not None:
+            self.attitude_law.t_hover = self.companion.t_hover
+        sp = self.attitude_law.step(state, setpoint)
+        self._attitude_cmd = AttitudeTarget(0, sp.q_GB, sp.Omega_B, sp.thrust)
 
     def _step_failed(self, t_loop: float, now: float, gcs: list, what: str, traceback: bool):
         """A failed step: the last command is held; STEP_FAIL_S of failures terminate."""
@@ -456,7 +529,9 @@ class ControllerApp:
                 )
             self._answered_t_us = t_us
             self._answered_armed = self.autopilot.armed
-        out.vehicle.append(self._command(state.t_s))
+        cmd = self._command(state.t_s)
+        if cmd is not None:
+            out.vehicle.append(cmd)
 
     # ------------------------------------------------------------------ vehicle side
     def _vehicle_message(self, msg, now: float, out: Out) -> None:
@@ -470,7 +545,8 @@ class ControllerApp:
             out.gcs.append(self._text(msg.severity, f"vehicle: {text}"))
             return
         if kind == "ACTUATOR_OUTPUT_STATUS":
-            self._rotor_outputs(msg, now, out.gcs)
+            if self.attitude_law is None:  # an autopilot's outputs are its own loops'
+                self._rotor_outputs(msg, now, out.gcs)
             return
         if kind == "TIMESYNC":
             self._on_timesync(msg, now, out)
@@ -479,7 +555,15 @@ class ControllerApp:
             if msg.type != mavlink.MAV_TYPE_GCS:
                 self._vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 self._vehicle_sysid = msg.get_srcSystem()
+                if self.companion is not None:
+                    self.companion.on_heartbeat(msg)
             return
+        if kind == "PARAM_VALUE":
+            if self.companion is not None:
+                self.companion.on_param(msg)
+            return
+        if self.companion is not None and kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+            self.companion.on_state_message(msg.get_msgId())
         if kind == "EXTENDED_SYS_STATE":
             self._landed_state = msg.landed_state
             return
@@ -697,7 +781,16 @@ class ControllerApp:
                 ctl.declare_rotor_failure(i, f)
             self.ctl = ctl
             self.ctl.reset(self._f_last)
-            self.period_s = self.ctl.attitude_period_s
+            if self.attitude_law is not None:
+                law = AttitudeSetpointLaw(
+                    self.airframe, self.params.gains, self.attitude_law.t_hover
+                )
+                self.attitude_law = law
+            self.period_s = (
+                self.ctl.attitude_period_s
+                if self.attitude_law is None
+                else self.attitude_law.period_s
+            )
             self.stats.period_s = self.period_s
             self._t_next_ctl = -math.inf
             if name.startswith("LOOP_"):

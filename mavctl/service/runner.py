@@ -83,6 +83,7 @@ class ControllerService:
         params=None,
         signing_key: bytes | None = None,
         gcs_sysids: frozenset[int] | None = None,
+        vehicle_interface: str = "rotors",
     ) -> None:
         self.lockstep = lockstep
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
@@ -103,6 +104,7 @@ class ControllerService:
             guard=lambda enc, counters: GcsGuard(self.gcs, signing_key, gcs_sysids, enc, counters),
             timer=time.perf_counter,
             on_gcs_accepted=self.tlog.received if self.tlog else None,
+            vehicle_interface=vehicle_interface,
         )
         self.stop = False
 

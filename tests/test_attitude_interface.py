@@ -1,0 +1,127 @@
+"""The attitude interface's pure parts: the attitude-level law (mavctl.core.attitude_setpoint)
+and the companion's offboard hand-shake (mavctl.service.companion)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from app_bench import GAINS, QUAD
+
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.core.attitude_setpoint import (
+    AttitudeSetpointLaw,
+    hover_thrust_of,
+    normalised_thrust,
+    rate_feed_forward,
+)
+from mavctl.core.so3 import attitude_matrix, euler123_attitude_matrix
+from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.dialect import mavlink
+from mavctl.service.companion import REQUEST_S, Companion
+
+A = mavlink
+
+
+def _state(r=(0.0, 0.0, 2.0), v=(0.0, 0.0, 0.0), psi=0.0) -> VehicleState:
+    return VehicleState(0.0, r, v, (math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)), (0, 0, 0))
+
+
+def test_hover_at_the_setpoint_is_the_hover_thrust_level_at_the_heading():
+    law = AttitudeSetpointLaw(QUAD, GAINS)
+    sp = law.step(_state(psi=0.5), Setpoint((0.0, 0.0, 2.0), psi_rad=0.5))
+    assert sp.Fbar == pytest.approx(QUAD.mass_kg * QUAD.gravity_m_s2)  # (54): m g
+    assert sp.thrust == pytest.approx(hover_thrust_of(QUAD))  # (a)
+    assert hover_thrust_of(QUAD) == pytest.approx(0.7 * 9.81 / (4 * 4.3))
+    assert sp.q_GB == pytest.approx((math.cos(0.25), 0.0, 0.0, math.sin(0.25)), abs=1e-9)
+    assert sp.Omega_B == (0.0, 0.0, 0.0)  # first update: no feed-forward
+
+
+def test_a_target_ahead_tilts_the_thrust_towards_it():
+    """1 m north (x_G) of the target: the body z axis leans towards -x_G... i.e. towards
+    the target, and the thrust is more than the hover's."""
+    law = AttitudeSetpointLaw(QUAD, GAINS)
+    sp = law.step(_state(r=(0.0, 0.0, 2.0)), Setpoint((1.0, 0.0, 2.0)))
+    z_B_in_G = attitude_matrix(sp.q_GB)[2]  # the rows of D are the body axes in G
+    assert z_B_in_G[0] > 0.05 and abs(z_B_in_G[1]) < 1e-9  # leaning north, not sideways
+    n = sp.attitude_command.nbar_G
+    assert z_B_in_G == pytest.approx(n, abs=1e-9)  # CA1: body z along the force command
+    assert sp.thrust > hover_thrust_of(QUAD)
+
+
+def test_rate_feed_forward_of_known_rotations():
+    D0 = euler123_attitude_matrix(0.0, 0.0, 0.0)
+    for angles, rate in (
+        ((0.01, 0, 0), (1, 0, 0)),
+        ((0, 0.01, 0), (0, 1, 0)),
+        ((0, 0, 0.01), (0, 0, 1)),
+    ):
+        w = rate_feed_forward(D0, euler123_attitude_matrix(*angles), 0.01)
+        assert w == pytest.approx(rate, abs=1e-3)  # 1 rad/s about that FLU axis
+
+
+def test_normalised_thrust_is_clipped():
+    assert normalised_thrust(1e3, 1.0, 9.81, 0.5) == 1.0
+    assert normalised_thrust(-1.0, 1.0, 9.81, 0.5) == 0.0
+    assert normalised_thrust(float("nan"), 1.0, 9.81, 0.5) == 0.0
+
+
+def _px4_heartbeat(enc, mode: Mode | int, armed: bool):
+    custom = mode.custom_mode if isinstance(mode, Mode) else mode
+    base = A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (A.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    msg = enc.heartbeat_encode(A.MAV_TYPE_QUADROTOR, A.MAV_AUTOPILOT_PX4, base, custom, 4)
+    return enc.decode(bytearray(msg.pack(enc)))
+
+
+def _commands(msgs) -> list[tuple[int, float]]:
+    return [(m.command, m.param1) for m in msgs if m.get_type() == "COMMAND_LONG"]
+
+
+def test_companion_asks_for_offboard_then_arming_then_lets_a_pilot_take_over():
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    now = 0.0
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.POSCTL, armed=False))
+    out, left = c.update(want_armed=False, now=now)
+    assert (A.MAV_CMD_SET_MESSAGE_INTERVAL, float(A.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)) in (
+        _commands(out)
+    )
+    assert any(m.get_type() == "PARAM_REQUEST_READ" for m in out)
+    assert (A.MAV_CMD_DO_SET_MODE, 1.0) not in _commands(out)  # not armed by the GCS: nothing
+    out, _ = c.update(want_armed=True, now=now)
+    assert [m.param2 for m in out if m.get_type() == "COMMAND_LONG" and m.command == 176] == [6.0]
+    assert c.update(True, now + 0.1)[0] == []  # rate-limited
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=False))
+    out, _ = c.update(True, now + REQUEST_S)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) in _commands(out)
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=True))
+    out, left = c.update(True, now + 2 * REQUEST_S)
+    assert (
+        c.in_control
+        and not left
+        and _commands(out)
+        == [(A.MAV_CMD_SET_MESSAGE_INTERVAL, float(m)) for m in (31, 32)]
+        * (len(_commands(out)) // 2)
+    )
+    # a pilot switches to POSCTL: left once, and no request for OFFBOARD again
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.POSCTL, armed=True))
+    out, left = c.update(True, now + 3 * REQUEST_S)
+    assert left and (A.MAV_CMD_DO_SET_MODE, 1.0) not in _commands(out)
+    out, left = c.update(True, now + 10 * REQUEST_S)
+    assert not left and not [m for m in _commands(out) if m[0] != A.MAV_CMD_SET_MESSAGE_INTERVAL]
+    # our side disarms (the GCS): the vehicle is asked to disarm; later arming starts over
+    out, _ = c.update(False, now + 11 * REQUEST_S)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) in _commands(out)
+    out, _ = c.update(True, now + 12 * REQUEST_S)
+    assert (A.MAV_CMD_DO_SET_MODE, 1.0) in _commands(out)
+
+
+def test_companion_reads_the_hover_thrust_parameter():
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.POSCTL, armed=False))
+    msg = enc.param_value_encode(b"MPC_THR_HOVER", 0.42, A.MAV_PARAM_TYPE_REAL32, 1, 0)
+    c.on_param(enc.decode(bytearray(msg.pack(enc))))
+    assert c.t_hover == pytest.approx(0.42)
+    out, _ = c.update(False, 10.0)
+    assert not any(m.get_type() == "PARAM_REQUEST_READ" for m in out)
