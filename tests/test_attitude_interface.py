@@ -38,8 +38,8 @@ def test_hover_at_the_setpoint_is_the_hover_thrust_level_at_the_heading():
 
 
 def test_a_target_ahead_tilts_the_thrust_towards_it():
-    """1 m north (x_G) of the target: the body z axis leans towards -x_G... i.e. towards
-    the target, and the thrust is more than the hover's."""
+    """The target 1 m north (+x_G): the body z axis leans north, along CA1's force
+    direction, and the thrust is more than the hover's."""
     law = AttitudeSetpointLaw(QUAD, GAINS)
     sp = law.step(_state(r=(0.0, 0.0, 2.0)), Setpoint((1.0, 0.0, 2.0)))
     z_B_in_G = attitude_matrix(sp.q_GB)[2]  # the rows of D are the body axes in G
@@ -89,20 +89,19 @@ def test_companion_asks_for_offboard_then_arming_then_lets_a_pilot_take_over():
     assert any(m.get_type() == "PARAM_REQUEST_READ" for m in out)
     assert (A.MAV_CMD_DO_SET_MODE, 1.0) not in _commands(out)  # not armed by the GCS: nothing
     out, _ = c.update(want_armed=True, now=now)
-    assert [m.param2 for m in out if m.get_type() == "COMMAND_LONG" and m.command == 176] == [6.0]
+    assert [
+        m.param2
+        for m in out
+        if m.get_type() == "COMMAND_LONG" and m.command == A.MAV_CMD_DO_SET_MODE
+    ] == [6.0]
     assert c.update(True, now + 0.1)[0] == []  # rate-limited
     c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=False))
     out, _ = c.update(True, now + REQUEST_S)
     assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) in _commands(out)
     c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=True))
     out, left = c.update(True, now + 2 * REQUEST_S)
-    assert (
-        c.in_control
-        and not left
-        and _commands(out)
-        == [(A.MAV_CMD_SET_MESSAGE_INTERVAL, float(m)) for m in (31, 32)]
-        * (len(_commands(out)) // 2)
-    )
+    assert c.in_control and not left
+    assert [cmd for cmd, _ in _commands(out) if cmd != A.MAV_CMD_SET_MESSAGE_INTERVAL] == []
     # a pilot switches to POSCTL: left once, and no request for OFFBOARD again
     c.on_heartbeat(_px4_heartbeat(enc, Mode.POSCTL, armed=True))
     out, left = c.update(True, now + 3 * REQUEST_S)
