@@ -33,13 +33,6 @@ STEP_SETTLED_M = 0.1  # 6 s after a 5 m step north: within this of the target
 STEP_HEIGHT_M = 1.0  # the height within this of the command during the step
 
 
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.stop_all()
-
-
 class Flight:
     """The simulator (udpin) behind a relay, the controller (udpout to the relay), a GCS."""
 

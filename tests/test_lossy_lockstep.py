@@ -71,13 +71,6 @@ def _fly(procs: Procs, tmp: Path, name: str, relay_faults: Faults | None, seed: 
     return _rows(trace, T_MAX_S), ctl, _sim_stats(sim_stats), relay
 
 
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.stop_all()
-
-
 @pytest.fixture(scope="module")
 def lossless(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lossless")

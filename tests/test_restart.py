@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 from app_bench import HOME, QUAD, AppBench
 from relay import pty_bridge
-from test_service import Gcs, Procs, assert_no_errors
+from test_service import Gcs, assert_no_errors
 
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink
@@ -119,13 +119,6 @@ class UdpRelay:
         self._thread.join(timeout=2)
         self.ctl_side.close()
         self.sim_side.close()
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.stop_all()
 
 
 @pytest.fixture

@@ -84,13 +84,6 @@ def assert_no_errors(stats: Path, allowed: tuple[str, ...] = ()) -> dict:
     return counters
 
 
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.stop_all()
-
-
 class Gcs:
     """A pymavlink ground station on the controller's GCS port."""
 

@@ -20,7 +20,7 @@ import signal
 import time
 
 import pytest
-from test_service import Gcs, procs  # noqa: F401 - procs is a fixture
+from test_service import Gcs
 
 from mavctl.autopilot.streams import STREAMS
 from mavctl.experiments.demo import free_udp_port
