@@ -6,6 +6,8 @@
     mavctl demo      both processes on loopback flying a square (mavctl.experiments.demo)
     mavctl hil       the paper's HIL experiment over MAVLink, both laws
                      (mavctl.experiments.hil_flight)
+    mavctl check     a conformance check of a vehicle link before the first flight
+                     (mavctl.service.check): exit 0 pass, 1 fail, 2 bad arguments
     mavctl simulate  in-process scenarios, below
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
@@ -57,6 +59,7 @@ DEFAULT_GAINS = {
 DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
 HIL_SCENARIO = "hil-waypoints"
 FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.experiments.fault_scenarios
+CHECK_SECONDS = 14.0  # mavctl check: listening time [s] (the whole run: about 15 s)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -198,6 +201,26 @@ def _build_parser() -> argparse.ArgumentParser:
         "PX4 does on Linux; 0 (default): the normal scheduler",
     )
     run.add_argument("-v", "--verbose", action="store_true", help="log more")
+
+    check = sub.add_parser(
+        "check", help="check that a vehicle link carries what mavctl needs (exit 0: pass)"
+    )
+    check.add_argument(
+        "--vehicle",
+        default=DEFAULT_VEHICLE_URL,
+        help="vehicle link, a mavutil connection string (default %(default)s; "
+        "serial: /dev/ttyUSB0,921600)",
+    )
+    check.add_argument(
+        "--gains", default="flight", help="gains file or name (the rates needed; as `run`)"
+    )
+    check.add_argument(
+        "--seconds",
+        type=float,
+        default=CHECK_SECONDS,
+        metavar="S",
+        help="wait up to S for the vehicle's HEARTBEAT, then listen S (default %(default)g)",
+    )
 
     sub.add_parser(
         "sim", help="the simulated vehicle process (MAVLink); see mavctl sim -h", add_help=False
@@ -433,6 +456,23 @@ def _run_controller(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_check(args: argparse.Namespace) -> int:
+    """`mavctl check`: the table and the verdict; 0 pass, 1 fail (ParamsError: 2)."""
+    from mavctl.service.check import evaluate, format_report, requirements
+    from mavctl.service.check_runner import run_check
+
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise ParamsError(f"--seconds: must be > 0 (got {args.seconds})")
+    gains = load_gains(resolve_params_path(args.gains, "gains"))
+    try:
+        obs = run_check(args.vehicle, args.seconds)
+    except (OSError, ValueError) as exc:  # no such device, a malformed URL
+        raise ParamsError(f"--vehicle {args.vehicle}: cannot open: {exc}") from None
+    report = evaluate(obs, requirements(gains))
+    print(format_report(report), flush=True)
+    return 0 if report.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["sim"]:
@@ -448,6 +488,12 @@ def main(argv: list[str] | None = None) -> int:
 
         return hil_main(argv[1:])
     args = _build_parser().parse_args(argv)
+    if args.command == "check":
+        try:
+            return _run_check(args)
+        except ParamsError as exc:
+            print(f"mavctl: error: {exc}", file=sys.stderr)
+            return 2
     if args.command == "run":
         try:
             return _run_controller(args)

@@ -106,6 +106,7 @@ class VehicleStats:
 
     steps: int = 0
     commands_applied: int = 0  # rotor commands taken (lockstep: the ones that stepped)
+    commands_armed: int = 0  # of those, with MAV_MODE_FLAG_SAFETY_ARMED
     commands_ignored: int = 0  # lockstep: stale/future time, no lockstep flag, wrong kind
     commands_prearm: int = 0  # lockstep: matching but disarmed before the first armed one
     watchdog_cuts: int = 0
@@ -474,6 +475,7 @@ class SimVehicle:
 
     def _take(self, cmd: RotorCommand) -> None:
         self.stats.commands_applied += 1
+        self.stats.commands_armed += cmd.armed
         if self._armed and not cmd.armed:
             self.stats.disarms += 1
         self._armed = cmd.armed
