@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from relay import pty_bridge
 from test_service import ENV, ROOT, procs  # noqa: F401 - the fixture
 
 from mavctl.experiments.demo import free_udp_port
@@ -243,3 +244,16 @@ def test_check_refuses_bad_arguments():
     assert _check(["--seconds", "0"], 10.0).returncode == 2
     bad = _check(["--vehicle", str(Path("/dev/mavctl-no-such-tty")) + ",57600"], 10.0)
     assert bad.returncode == 2 and "cannot open" in bad.stderr
+
+
+def test_check_over_a_serial_line_too_slow_for_the_vehicle_fails(procs):  # noqa: F811
+    # a pty pair passes bytes at any speed: the baud only sets the capacity checked
+    with pty_bridge() as (dev_sim, dev_check):
+        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},921600", "--state-rate", "1000"])
+        done = _check(["--vehicle", f"{dev_check},921600", "--seconds", "3"], 30.0)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "link capacity      92160 bytes/s (baud / 10)" in done.stdout
+    assert done.stdout.splitlines()[-1].startswith(
+        "FAIL: serial line too slow: the needed streams take 103061 bytes/s, over 80% of its "
+        "92160 bytes/s"
+    ), done.stdout

@@ -24,6 +24,15 @@ Rates are measured from receive times [s, monotonic]: (n - 1) / (t_n - t_1), the
 between the first and last message, and a stream must still be alive at the end (its last
 message at most STALE_PERIODS needed periods, or STALE_MIN_S, before the end). A stream
 passes at RATE_TOLERANCE of its needed rate (a real link's jitter over a few seconds).
+
+A serial line (URL "DEVICE,BAUD") carries baud / 10 bytes/s (8N1). It is too slow when the
+rotors streams at their needed rates (each at its largest MAVLink 2 packet, `wire_bytes`)
+or the bytes the vehicle actually sends take more than BUSY_FRACTION of it: a saturated line
+queues, and a queued state is a late one.
+
+The verdict is the first failure in this order: no HEARTBEAT, the serial line, then the
+rotors interface's rows and its disarmed-command echo; else PASS with the first interface of
+INTERFACES that the vehicle supports.
 """
 
 from __future__ import annotations
@@ -297,10 +306,15 @@ def evaluate(obs: Observation, needs: Sequence[StreamNeed]) -> CheckReport:
     first = ""
     if not heard:
         first = f"no HEARTBEAT from the vehicle in {obs.heartbeat_wait_s:g} s"
-    elif capacity is not None and max(needed_bytes, bytes_in_s) > BUSY_FRACTION * capacity:
+    elif capacity is not None and needed_bytes > BUSY_FRACTION * capacity:
         first = (
-            f"serial line too slow: {max(needed_bytes, bytes_in_s):.0f} bytes/s needed of "
-            f"{capacity:.0f} bytes/s (baud / 10)"
+            f"serial line too slow: the needed streams take {needed_bytes:.0f} bytes/s, over "
+            f"{BUSY_FRACTION:.0%} of its {capacity:.0f} bytes/s (baud / 10)"
+        )
+    elif capacity is not None and bytes_in_s > BUSY_FRACTION * capacity:
+        first = (
+            f"serial line too slow: the vehicle sends {bytes_in_s:.0f} bytes/s, over "
+            f"{BUSY_FRACTION:.0%} of its {capacity:.0f} bytes/s (baud / 10)"
         )
     elif not supported:
         first = reasons[ROTORS][0]
