@@ -60,6 +60,7 @@ DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
 HIL_SCENARIO = "hil-waypoints"
 FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.experiments.fault_scenarios
 CHECK_SECONDS = 14.0  # mavctl check: listening time [s] (the whole run: about 15 s)
+CHECK_SECONDS_MIN = 2.0  # two HEARTBEAT periods: the least that measures a 1 Hz stream [s]
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -219,7 +220,8 @@ def _build_parser() -> argparse.ArgumentParser:
         type=float,
         default=CHECK_SECONDS,
         metavar="S",
-        help="wait up to S for the vehicle's HEARTBEAT, then listen S (default %(default)g)",
+        help="wait up to S for the vehicle's HEARTBEAT, then listen S (at least 2; default "
+        "%(default)g)",
     )
 
     sub.add_parser(
@@ -461,8 +463,11 @@ def _run_check(args: argparse.Namespace) -> int:
     from mavctl.service.check import evaluate, format_report, requirements
     from mavctl.service.check_runner import run_check
 
-    if not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise ParamsError(f"--seconds: must be > 0 (got {args.seconds})")
+    if not (math.isfinite(args.seconds) and args.seconds >= CHECK_SECONDS_MIN):
+        raise ParamsError(
+            f"--seconds: must be at least {CHECK_SECONDS_MIN:g} s, two HEARTBEAT periods "
+            f"(got {args.seconds})"
+        )
     gains = load_gains(resolve_params_path(args.gains, "gains"))
     try:
         obs = run_check(args.vehicle, args.seconds)

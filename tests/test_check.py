@@ -129,6 +129,8 @@ def test_hil_state_quaternion_carries_the_state_instead_of_the_pair():
     rep = evaluate(healthy(times=times), NEEDS)
     assert rep.ok, format_report(rep)
     assert {r.source for r in rep.rows[:2]} == {"HIL_STATE_QUATERNION"}
+    # one message for the pair: fewer bytes needed on the line
+    assert rep.needed_bytes_s < evaluate(healthy(), NEEDS).needed_bytes_s
 
 
 def test_a_stream_that_stopped_fails_though_its_mean_rate_was_high():
@@ -241,7 +243,8 @@ def test_check_against_a_silent_port_fails_in_bounded_time(mode):
 
 
 def test_check_refuses_bad_arguments():
-    assert _check(["--seconds", "0"], 10.0).returncode == 2
+    short = _check(["--seconds", "1"], 10.0)  # under two HEARTBEAT periods
+    assert short.returncode == 2 and "--seconds: must be at least 2 s" in short.stderr
     bad = _check(["--vehicle", str(Path("/dev/mavctl-no-such-tty")) + ",57600"], 10.0)
     assert bad.returncode == 2 and "cannot open" in bad.stderr
 

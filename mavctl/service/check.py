@@ -241,6 +241,7 @@ INTERFACE_APPLIES = {
 
 
 def applies(interface: str, obs: Observation) -> bool:
+    """Whether the interface's rows are checked for this vehicle (INTERFACE_APPLIES)."""
     return INTERFACE_APPLIES[interface](obs.autopilot)
 
 
@@ -270,6 +271,17 @@ def _check_one(obs: Observation, need: StreamNeed, name: str) -> Row:
     return Row(need, hz, name, True, "")
 
 
+def rotors_bytes_s(rows: Sequence[Row]) -> float:
+    """The bytes/s [bytes/s] the rotors interface's messages take at their needed rates,
+    each message (the one measured: HIL_STATE_QUATERNION counts once for the pair) at its
+    largest packet."""
+    needed: dict[str, float] = {}
+    for r in rows:
+        if r.need.interface == ROTORS:
+            needed[r.source] = max(needed.get(r.source, 0.0), r.need.needed_hz)
+    return sum(hz * wire_bytes(name) for name, hz in needed.items())
+
+
 def check_echo(obs: Observation) -> tuple[bool, str]:
     """The disarmed command: every ACTUATOR_OUTPUT_STATUS meanwhile all zero, and the
     vehicle not armed. (ok, the failure reason)."""
@@ -292,7 +304,7 @@ def evaluate(obs: Observation, needs: Sequence[StreamNeed]) -> CheckReport:
     heard = obs.autopilot is not None
     rows = tuple(check_stream(obs, n) for n in needs if heard and applies(n.interface, obs))
     echo_ok, echo_reason = check_echo(obs) if heard else (False, "")
-    needed_bytes = sum(n.needed_hz * wire_bytes(n.message) for n in needs if n.interface == ROTORS)
+    needed_bytes = rotors_bytes_s(rows)
     bytes_in_s = obs.bytes_in / span
     capacity = obs.capacity_bytes_s
     reasons = {

@@ -107,8 +107,8 @@ class _Session:
                 self.vehicle, self.autopilot = src, msg.autopilot
             else:
                 return
-        if src[0] != self.vehicle[0]:
-            return
+        if src[0] != self.vehicle[0] or (kind == "HEARTBEAT" and src != self.vehicle):
+            return  # another system, or another component's heartbeat (a gimbal, a camera)
         self.times.setdefault(kind, []).append(now)
         if kind in self.asked:
             self.answered.add(kind)
