@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from relay import pty_bridge
-from test_service import ENV, ROOT, procs  # noqa: F401 - the fixture
+from test_service import ENV, ROOT
 
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink
