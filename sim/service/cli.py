@@ -27,8 +27,9 @@ from sim.plant.disturbances import (
     SinusoidalDisturbance,
     UniformDisturbance,
 )
+from sim.service.autopilots import AUTOPILOTS
 from sim.service.link import DEFAULT_ENDPOINT, PEER_TIMEOUT_S, RunResult, run, stop_on_signals
-from sim.service.vehicle import DEFAULT_HOME, SimVehicle
+from sim.service.vehicle import DEFAULT_HOME
 
 __all__ = ["build_parser", "main"]
 
@@ -74,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
         "0.002 for quanser_hover; lockstep: whole ms)",
     )
     add("--lockstep", action="store_true", help="advance one step per matching command")
+    add(
+        "--autopilot",
+        default="none",
+        choices=sorted(AUTOPILOTS),
+        help="none (default): the state out, rotor commands in; px4: a PX4 multicopter "
+        "flown with SET_ATTITUDE_TARGET in OFFBOARD (dt default 0.01 in lockstep, state 50 Hz)",
+    )
     add(
         "--command-timeout",
         type=float,
@@ -211,9 +219,14 @@ def main(argv: list[str] | None = None) -> int:
         home = _parse_home(args.home)
         airframe = load_airframe(resolve_params_path(args.airframe, "airframes"))
         rig = airframe.rig
+        autopilot = AUTOPILOTS[args.autopilot]
+        if args.dt is None:
+            args.dt = autopilot.lockstep_dt_s if args.lockstep else autopilot.real_time_dt_s
         if args.dt is None:
             args.dt = 1.0 / rig.measurement_rate_hz if rig is not None else 0.001
             _check(args)
+        if args.state_rate is None:
+            args.state_rate = autopilot.state_rate_hz
         if args.state_rate is None:
             args.state_rate = rig.measurement_rate_hz if rig is not None else 250.0
     except (ParamsError, _UsageError) as exc:
@@ -236,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     try:
-        vehicle = SimVehicle(
+        vehicle = autopilot.vehicle(
             airframe,
             dt_s=args.dt,
             lockstep=args.lockstep,
@@ -257,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
             trace.close()
         return 2
     mode = "lockstep" if args.lockstep else "real time"
+    mode += "" if args.autopilot == "none" else f", autopilot {args.autopilot}"
     print(
         f"mavctl sim: {airframe.name} ({airframe.nr} rotors) on {args.endpoint} as "
         f"{args.sysid}/{args.compid}, {mode}, dt {vehicle.dt_s * 1e3:g} ms, "

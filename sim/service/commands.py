@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from mavctl.link.dialect import mavlink
-from sim.service.streams import STREAM_OF_MESSAGE_ID, Message
+from sim.service.streams import Message
 
 if TYPE_CHECKING:
     from sim.service.vehicle import SimVehicle
@@ -51,9 +51,9 @@ def ack(v: SimVehicle, msg: Message, result: int) -> Message:
     )
 
 
-def _stream_of(param: float) -> str | None:
+def _stream_of(v: SimVehicle, param: float) -> str | None:
     mid = _message_id(param)
-    return STREAM_OF_MESSAGE_ID.get(mid) if mid is not None else None
+    return v.stream_of_message_id.get(mid) if mid is not None else None
 
 
 def set_message_interval(v: SimVehicle, msg: Message, wall_s: float) -> list[Message]:
@@ -63,7 +63,7 @@ def set_message_interval(v: SimVehicle, msg: Message, wall_s: float) -> list[Mes
 
 
 def _set_interval(v: SimVehicle, param1: float, param2: float) -> int:
-    name = _stream_of(param1)
+    name = _stream_of(v, param1)
     if name not in v.schedules:
         return mavlink.MAV_RESULT_UNSUPPORTED
     if not math.isfinite(param2) or param2 != round(param2) or param2 < -1:
@@ -90,7 +90,7 @@ def get_message_interval(v: SimVehicle, msg: Message, wall_s: float) -> list[Mes
 
 def request_message(v: SimVehicle, msg: Message, wall_s: float) -> list[Message]:
     """MAV_CMD_REQUEST_MESSAGE -> COMMAND_ACK + that stream's message(s) once."""
-    name = _stream_of(msg.param1)
+    name = _stream_of(v, msg.param1)
     if name not in v.schedules:
         return [ack(v, msg, mavlink.MAV_RESULT_UNSUPPORTED)]
     return [ack(v, msg, mavlink.MAV_RESULT_ACCEPTED), *v.emit(name, wall_s)]

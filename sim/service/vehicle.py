@@ -69,13 +69,8 @@ from sim.plant.quanser_rig import QuanserRig
 from sim.service import streams
 from sim.service.commands import COMMANDS, ack
 from sim.service.streams import (
-    OTHER_STREAMS,
     RIG_SENSORS,
     SENSORS,
-    STATE_STREAMS,
-    STREAM_BY_NAME,
-    STREAM_OF_MESSAGE_ID,
-    STREAM_ORDER,
     STREAMS,
     Message,
     Schedule,
@@ -151,6 +146,9 @@ class SimVehicle:
     publication) and ``idle(now)`` whenever nothing arrives (``next_wall_event()`` says
     when it next has something to do). ``announce(now)`` greets a new peer.
     """
+
+    # the telemetry streams in publication order (a simulated autopilot replaces rows)
+    STREAM_TABLE: ClassVar[tuple[streams.Stream, ...]] = STREAMS
 
     def __init__(
         self,
@@ -263,7 +261,9 @@ class SimVehicle:
         self.defer_rest = False
         self._rest_due = False  # publish_rest() has streams to send
 
-        intervals = {s.name: s.default_interval_us for s in STREAMS}
+        # the stream table (a personality replaces or adds rows: self._set_streams)
+        self._set_streams(self.STREAM_TABLE)
+        intervals = {s.name: s.default_interval_us for s in self.stream_table}
         intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
         self.sensors = SENSORS
         if self.rig is not None:  # encoders only: no IMU; the state no fresher than a sample
@@ -273,6 +273,23 @@ class SimVehicle:
         self.default_intervals_us = intervals  # stream name -> default interval [us], -1 off
         # stream name -> its schedule (SET_MESSAGE_INTERVAL in sim.service.commands sets them)
         self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
+
+    def _set_streams(self, table: Sequence[streams.Stream]) -> None:
+        """The vehicle's stream table, in publication order (the state streams first)."""
+        self.stream_table = tuple(table)
+        # the generic table: the module's own dict (what patches it reaches the vehicle)
+        generic = self.stream_table == STREAMS
+        self.streams_by_name = (
+            streams.STREAM_BY_NAME if generic else {s.name: s for s in self.stream_table}
+        )
+        self.stream_of_message_id = {
+            mid: s.name for s in self.stream_table for mid in s.message_ids
+        }
+        self.stream_order = tuple(s.name for s in self.stream_table)
+        self.state_streams = tuple(s.name for s in self.stream_table if s.carries_state)
+        self.other_streams = tuple(s.name for s in self.stream_table if not s.carries_state)
+        self.message_handlers: dict[str, Handler] = _MESSAGE_HANDLERS
+        self.commands = COMMANDS
 
     # ------------------------------------------------------------------ read-only state
 
@@ -336,7 +353,7 @@ class SimVehicle:
 
     def interval_us(self, message_id: int) -> int | None:
         """Current interval [us] of the stream of a message id (-1 off), None if unknown."""
-        name = STREAM_OF_MESSAGE_ID.get(message_id)
+        name = self.stream_of_message_id.get(message_id)
         return None if name not in self.schedules else self.schedules[name].interval_us
 
     def measured_state(self) -> VehicleState:
@@ -384,7 +401,7 @@ class SimVehicle:
         self.stats.messages_in += 1
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
             return []  # our own echo
-        handler = _MESSAGE_HANDLERS.get(msg.get_type())
+        handler = self.message_handlers.get(msg.get_type())
         return [] if handler is None else handler(self, msg, wall_s)
 
     def idle(self, wall_s: float) -> list[Message]:
@@ -438,7 +455,7 @@ class SimVehicle:
         """COMMAND_LONG / COMMAND_INT addressed to this vehicle (or broadcast)."""
         if not self._for_me(msg):
             return []
-        handler = COMMANDS.get(msg.command)
+        handler = self.commands.get(msg.command)
         if handler is None:
             return [ack(self, msg, mavlink.MAV_RESULT_UNSUPPORTED)]
         return handler(self, msg, wall_s)
@@ -518,12 +535,16 @@ class SimVehicle:
             self.fail_rotor(i, f)
             text = f"rotor {i} failed: stuck at {self.plant.failed_rotors[i - 1]:.2f} N"
             out.append(self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text))
-        self.plant.advance(self.rotor_commands, self.dt_s)
+        self._integrate()
         self._k += 1
         self.stats.steps = self._k
         if self.trace is not None:
             self._trace_row()
         return out + self._publish(wall_s)
+
+    def _integrate(self) -> None:
+        """One step of dt_s of the plant under the rotor commands being applied."""
+        self.plant.advance(self.rotor_commands, self.dt_s)
 
     def _trace_row(self) -> None:
         x = self.plant.state()
@@ -538,7 +559,7 @@ class SimVehicle:
         defer = self.defer_rest and self.lockstep
         self._rest_due = defer
         self._state_wall, self._resends = wall_s, 0  # a new t_k (lockstep: first sent now)
-        return self._emit_due(STATE_STREAMS if defer else STREAM_ORDER, wall_s)
+        return self._emit_due(self.state_streams if defer else self.stream_order, wall_s)
 
     def publish_rest(self, wall_s: float) -> list[Message]:
         """defer_rest: the other streams due at the step just published (after the state was
@@ -547,7 +568,7 @@ class SimVehicle:
         if not self._rest_due:
             return []
         self._rest_due = False
-        return self._emit_due(OTHER_STREAMS, wall_s)
+        return self._emit_due(self.other_streams, wall_s)
 
     def _emit_due(self, names: tuple[str, ...], wall_s: float) -> list[Message]:
         """The messages of those of the streams `names` that are due at the current time."""
@@ -562,7 +583,7 @@ class SimVehicle:
     def emit(self, name: str, wall_s: float) -> list[Message]:
         """The message(s) of one stream at the current sim time (its encoder in the table);
         notes the wall time of the last state and heartbeat sent (lockstep re-sends)."""
-        stream = STREAM_BY_NAME[name]
+        stream = self.streams_by_name[name]
         if stream.carries_state:
             self._last_state_wall = wall_s
         elif name == "HEARTBEAT":
