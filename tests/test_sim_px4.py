@@ -13,15 +13,22 @@ import math
 import signal
 import time
 
+import numpy as np
 import pytest
 from test_service import ROOT, procs  # noqa: F401  (the fixture)
 
+from mavctl.core.effectiveness import gamma_matrix
 from mavctl.core.so3 import euler_zyx_from_quat, quat_from_euler_zyx
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.vehicle_link import AttitudeTarget, attitude_target_message
 from mavctl.model.loader import load_airframe
-from sim.plant.px4_inner_loop import hover_thrust
+from sim.plant.px4_inner_loop import (
+    Px4Gains,
+    attitude_rate_setpoint,
+    hover_thrust,
+    mix_matrix,
+)
 from sim.service.px4_personality import FORCE_ARM_DISARM, Px4Vehicle
 
 QUAD = load_airframe(ROOT / "params/airframes/quad_x.toml")
@@ -88,6 +95,39 @@ def fly(v: Px4Vehicle, seconds: float, thrust: float, q=LEVEL) -> list:
     for _ in range(round(seconds / v.dt_s)):
         out += v.handle(setpoint(v.t_us // 1000, thrust, q), 0.0)
     return out
+
+
+def test_allocation_is_px4s_normalised_quad_x_mixer():
+    """The hand-written PX4 quad X mixer (rotor order and spins of quad_x.toml, FLU axes):
+    thrust 1 per motor, +-1/sqrt(2) per unit roll/pitch torque, +-1 per unit yaw torque;
+    and the wrench it achieves is decoupled (B M diagonal)."""
+    r = 1.0 / math.sqrt(2.0)
+    expected = [  # [thrust, roll, pitch, yaw] -> u_i
+        [1.0, r, -r, 1.0],  # 1 front left, cw
+        [1.0, r, r, -1.0],  # 2 back left, ccw
+        [1.0, -r, r, 1.0],  # 3 back right, cw
+        [1.0, -r, -r, -1.0],  # 4 front right, ccw
+    ]
+    M = mix_matrix(QUAD)
+    np.testing.assert_allclose(M, expected, atol=1e-9)
+    W = QUAD.actuator.f_max_N * gamma_matrix(QUAD) @ M
+    np.testing.assert_allclose(W - np.diag(W.diagonal()), 0.0, atol=1e-9)
+    assert W[0, 0] == pytest.approx(4 * QUAD.actuator.f_max_N)  # thrust 1: every motor full
+
+
+def test_attitude_p_gains_act_as_px4_documents():
+    """A small roll error e gives MC_ROLL_P e; a pure yaw error MC_YAW_P e (MC_YAW_WEIGHT
+    "has no impact on the yaw gain"); errors are taken the short way round."""
+    g = Px4Gains()
+    e = math.radians(2.0)
+    w = attitude_rate_setpoint(LEVEL, quat_from_euler_zyx(e, 0.0, 0.0), g)
+    assert w == pytest.approx((6.5 * e, 0.0, 0.0), rel=1e-3, abs=1e-9)
+    w = attitude_rate_setpoint(LEVEL, quat_from_euler_zyx(0.0, 0.0, e), g)
+    assert w == pytest.approx((0.0, 0.0, 2.8 * e), rel=1e-3, abs=1e-9)
+    q = quat_from_euler_zyx(0.0, 0.0, math.radians(170.0))
+    w_pos = attitude_rate_setpoint(LEVEL, q, g)
+    w_neg = attitude_rate_setpoint(LEVEL, tuple(-c for c in q), g)  # same attitude
+    assert w_pos == pytest.approx(w_neg) and w_pos[2] > 0.0
 
 
 def test_hover_thrust_is_mpc_thr_hover_and_holds_a_hover():
@@ -377,3 +417,12 @@ def test_default_sim_is_unchanged_by_the_option():
     v = SimVehicle(QUAD)
     (hb,) = v.emit("HEARTBEAT", 0.0)
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+
+
+def test_body_rate_feed_forward_is_added_to_the_attitude_p():
+    v = lockstep_offboard(altitude_m=5.0)
+    out = v.handle(setpoint(0, hover_thrust(QUAD), rates=(0.0, 0.0, 0.5)), 0.0)  # FLU yaw
+    # within the step the vehicle starts yawing: the P term pulls back by a few mrad/s
+    assert v.inner.rate_setpoint == pytest.approx((0.0, 0.0, 0.5), abs=0.01)
+    (tgt,) = of_type(out, "ATTITUDE_TARGET")
+    assert tgt.body_yaw_rate == pytest.approx(-0.5, abs=0.01)  # FRD on the link
