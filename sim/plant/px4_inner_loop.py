@@ -64,7 +64,9 @@ class Px4Gains:
     """PX4's attitude and rate gains (parameter name in each comment, PX4 default values).
 
     The rate gains are multiplied by the K multipliers (MC_*RATE_K) as PX4 does:
-    P, I, D each times K. Rates in [rad/s] (PX4 stores the limits in deg/s)."""
+    P, I, D each times K. Rates in [rad/s] (PX4 stores the limits in deg/s). MC_ROLL_P /
+    MC_PITCH_P 6.5 is the default of PX4's releases (mc_att_control_params.c); a recent main
+    lowers it to 4.0 and adds an attitude reference model (MC_REF_W_N), not modelled here."""
 
     att_p: Vec3 = (6.5, 6.5, 2.8)  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P
     yaw_weight: float = 0.4  # MC_YAW_WEIGHT

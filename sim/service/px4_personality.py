@@ -39,7 +39,8 @@ Commander rules (PX4 parameter names and defaults in :func:`px4_params`)
     in the air is refused without the force code 21196. Offboard loss (real time: no
     setpoint for COM_OF_LOSS_T in OFFBOARD) -> Hold at the current position (COM_OBL_RC_ACT
     default 0 = Position mode, which needs RC; with no RC PX4's failsafe falls back to Hold).
-    Auto disarm: landed for COM_DISARM_LAND after having flown.
+    Auto disarm: landed for COM_DISARM_LAND after having flown. The vehicle boots in Hold
+    (COM_FLTMODE_BOOT default 4 = Hold).
 """
 
 from __future__ import annotations
@@ -76,12 +77,12 @@ __all__ = [
 ]
 
 FORCE_ARM_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (PX4, ArduPilot)
-# The Table I quad (J = 0.02/0.02/0.03 kg m^2) is slower in roll and yaw than the vehicles
-# PX4's default rate gains are tuned for: with MC_*RATE_K = 1 a 10 deg roll step overshoots
-# 12 % and settles in 0.8 s, yaw creeps. Tuned as a PX4 user would, with the K multipliers
-# only: MC_ROLLRATE_K = MC_PITCHRATE_K = 2 (overshoot 2 %, within 0.2 deg by 0.35 s: the
-# attitude P's 1/6.5 s then dominates), MC_YAWRATE_K = 4 (a 10 deg yaw step without
-# overshoot in about 1 s).
+# The Table I quad (J = 0.02/0.02/0.03 kg m^2, f_max 4.3 N, arm 0.2 m) is slower in roll and
+# yaw than the vehicles PX4's default rate gains are tuned for: with MC_*RATE_K = 1 a 10 deg
+# roll step peaks at 11.2 deg and is within 0.2 deg only after 1.0 s, yaw overshoots 17 %.
+# Tuned as a PX4 user would, with the K multipliers only: MC_ROLLRATE_K = MC_PITCHRATE_K = 2
+# (peak 10.18 deg, within 0.2 deg from 0.31 s; the 90 % rise, 0.27 s, is the attitude P's
+# 1/6.5 s either way), MC_YAWRATE_K = 4 (a 10 deg yaw step without overshoot in about 1 s).
 PX4_GAINS = Px4Gains(rate_k=(2.0, 2.0, 4.0))
 
 
