@@ -426,3 +426,18 @@ def test_body_rate_feed_forward_is_added_to_the_attitude_p():
     assert v.inner.rate_setpoint == pytest.approx((0.0, 0.0, 0.5), abs=0.01)
     (tgt,) = of_type(out, "ATTITUDE_TARGET")
     assert tgt.body_yaw_rate == pytest.approx(-0.5, abs=0.01)  # FRD on the link
+
+
+def test_set_mode_message_params_by_index_and_every_command_acked():
+    v = Px4Vehicle(QUAD, dt_s=0.001)
+    v.start(0.0)
+    v.handle(setpoint(0, 0.0), 0.0)
+    out = v.handle(GCS.set_mode_encode(1, CUSTOM, OFFBOARD_MODE), 0.1)
+    assert texts(out) == ["mode changed to Offboard"] and custom_mode(v) == OFFBOARD_MODE
+    out = v.handle(GCS.param_request_read_encode(1, 1, b"", 1), 0.0)
+    (p,) = of_type(out, "PARAM_VALUE")
+    assert p.param_index == 1 and p.param_id == "COM_OF_LOSS_T" and p.param_value == 1.0
+    out = v.handle(cmd(mavlink.MAV_CMD_NAV_TAKEOFF), 0.0)
+    assert ack_of(out, mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_UNSUPPORTED
+    result, said = set_mode(v, 4, 4)  # AUTO.MISSION: not simulated
+    assert result == mavlink.MAV_RESULT_UNSUPPORTED and said
