@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from test_service import ROOT, procs  # noqa: F401  (the fixture)
+from test_service import ROOT
 
 from mavctl.core.effectiveness import gamma_matrix
 from mavctl.core.so3 import euler_zyx_from_quat, quat_from_euler_zyx
@@ -354,7 +354,7 @@ class Companion:
         raise AssertionError(f"vehicle time did not reach {until_s} s; {self.texts}")
 
 
-def _take_off_and_hold(procs, lockstep: bool) -> None:  # noqa: F811
+def _take_off_and_hold(procs, lockstep: bool) -> None:
     port = free_udp_port()
     args = ["sim", "--autopilot", "px4", "--endpoint", f"udpin:127.0.0.1:{port}"]
     procs.start("sim", args + (["--lockstep"] if lockstep else []))
@@ -400,11 +400,11 @@ def _take_off_and_hold(procs, lockstep: bool) -> None:  # noqa: F811
     assert "Traceback" not in out, out
 
 
-def test_process_takes_off_and_holds_height_real_time(procs):  # noqa: F811
+def test_process_takes_off_and_holds_height_real_time(procs):
     _take_off_and_hold(procs, lockstep=False)
 
 
-def test_process_takes_off_and_holds_height_lockstep(procs):  # noqa: F811
+def test_process_takes_off_and_holds_height_lockstep(procs):
     _take_off_and_hold(procs, lockstep=True)
 
 
