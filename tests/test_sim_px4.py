@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from test_service import ROOT
+from test_service import ROOT, Gcs
 
 from mavctl.core.effectiveness import gamma_matrix
 from mavctl.core.so3 import euler_zyx_from_quat, quat_from_euler_zyx
@@ -441,3 +441,34 @@ def test_set_mode_message_params_by_index_and_every_command_acked():
     assert ack_of(out, mavlink.MAV_CMD_NAV_TAKEOFF) == mavlink.MAV_RESULT_UNSUPPORTED
     result, said = set_mode(v, 4, 4)  # AUTO.MISSION: not simulated
     assert result == mavlink.MAV_RESULT_UNSUPPORTED and said
+
+
+def test_mavctl_run_attitude_interface_flies_the_px4_sim_in_lockstep(procs):
+    """End to end: `mavctl run --vehicle-interface attitude --lockstep` (the companion side,
+    mavctl.service.companion) against `mavctl sim --autopilot px4 --lockstep`: the GCS sets
+    a target and arms; mavctl switches the vehicle to OFFBOARD, arms it, and flies it there."""
+    port, gcs_port = free_udp_port(), free_udp_port()
+    procs.start(
+        "sim", ["sim", "--autopilot", "px4", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{port}"]
+    )
+    procs.start(
+        "ctl",
+        ["run", "--lockstep", "--vehicle-interface", "attitude"]
+        + ["--vehicle", f"udpout:127.0.0.1:{port}", "--gcs", f"udpin:127.0.0.1:{gcs_port}"],
+    )
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
+        gcs.target(1.0, 1.0, -1.0)  # NED
+        ack = gcs.arm()
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, gcs.texts
+        at_6s = gcs.recv(["LOCAL_POSITION_NED"], 60, cond=lambda m: m.time_boot_ms >= 6000)
+        assert at_6s is not None, procs.output("sim")
+        err = math.dist((at_6s.x, at_6s.y, at_6s.z), (1.0, 1.0, -1.0))
+        assert err < 0.05, f"{err:.3f} m from the target at 6 s; {gcs.texts}"
+        assert "vehicle: mode changed to Offboard" in gcs.texts, gcs.texts
+    finally:
+        gcs.conn.close()
+        procs.kill("ctl", signal.SIGTERM)
+        procs.kill("sim", signal.SIGTERM)
+    assert "0 malformed, 0 handler errors" in procs.output("sim")
