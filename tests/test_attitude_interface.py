@@ -108,11 +108,28 @@ def test_companion_asks_for_offboard_then_arming_then_lets_a_pilot_take_over():
     assert left and (A.MAV_CMD_DO_SET_MODE, 1.0) not in _commands(out)
     out, left = c.update(True, now + 10 * REQUEST_S)
     assert not left and not [m for m in _commands(out) if m[0] != A.MAV_CMD_SET_MESSAGE_INTERVAL]
-    # our side disarms (the GCS): the vehicle is asked to disarm; later arming starts over
+    # our side disarmed after that: the pilot's vehicle is not asked to disarm
     out, _ = c.update(False, now + 11 * REQUEST_S)
-    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) in _commands(out)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) not in _commands(out)
+    # armed anew by the GCS: OFFBOARD asked for again
     out, _ = c.update(True, now + 12 * REQUEST_S)
     assert (A.MAV_CMD_DO_SET_MODE, 1.0) in _commands(out)
+
+
+def test_companion_disarms_the_vehicle_after_our_landing():
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=True))
+    assert c.update(True, 0.0)[1] is False and c.in_control
+    out, left = c.update(False, 1.0)  # landed: our side disarmed
+    assert not left and (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) in _commands(out)
+    # rate-limited: asked again every REQUEST_S until it disarms
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) not in _commands(c.update(False, 1.1)[0])
+    out, _ = c.update(False, 1.0 + REQUEST_S)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) in _commands(out)
+    c.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=False))
+    out, _ = c.update(False, 1.0 + 2 * REQUEST_S)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) not in _commands(out)
 
 
 def test_companion_reads_the_hover_thrust_parameter():

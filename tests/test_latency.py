@@ -25,8 +25,9 @@ from test_service import Gcs, Procs, assert_no_errors
 
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.experiments.demo import free_udp_port
-from mavctl.service.app import LATENCY_MAX_S
+from mavctl.service.app import LATENCY_MAX_S as _LATENCY_MAX_S
 
+LATENCY_MAX_S = _LATENCY_MAX_S["rotors"]
 # the README's bounds for a flight on a delayed link ("Faults and bad input")
 HOVER_RMS_M = 0.1  # the 2 m hover, position error RMS over 3 s
 STEP_SETTLED_M = 0.1  # 6 s after a 5 m step north: within this of the target

@@ -1,7 +1,9 @@
 """`mavctl demo`: the whole product on loopback, as a user would run it.
 
 Starts `mavctl sim --lockstep` and `mavctl run --lockstep` as separate processes on free
-loopback ports and acts as the ground station: waits for the vehicle, sends a take-off
+loopback ports (`--real-time`: without --lockstep; `--autopilot px4`: the simulated
+vehicle is a PX4 personality and mavctl flies it with `--vehicle-interface attitude`) and
+acts as the ground station: waits for the vehicle, sends a take-off
 target and arms, flies a square of waypoints by streaming position + velocity targets
 (SET_POSITION_TARGET_LOCAL_NED, straight segments at constant speed from
 mavctl.core.trajectory), descends, disarms once on the ground, then stops both processes and
@@ -23,6 +25,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from mavctl.core.trajectory import Trajectory
@@ -32,6 +35,11 @@ from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 # position-only + velocity + yaw (ignore accel, force, yaw rate): bits 6-9 and 11
 _MASK_POS_VEL_YAW = 0b101111000000
 _ACCEPT_M = 0.3  # waypoint acceptance radius [m]
+_AUTOPILOT_DISARM_S = 10.0  # after landing, the autopilot disarms within this wall time [s]
+
+
+# --autopilot of the simulated vehicle -> the --vehicle-interface mavctl flies it with
+AUTOPILOT_INTERFACE = {"none": "rotors", "px4": "attitude"}
 
 
 class DemoError(RuntimeError):
@@ -91,8 +99,16 @@ class Demo:
         alt_m: float,
         speed_m_s: float,
         timeout_s: float,
+        autopilot: str = "none",
+        lockstep: bool = True,
+        via: Callable[[int], int] | None = None,
     ) -> None:
+        """via: given the simulator's UDP port, the port the controller sends to instead
+        (a relay in between, for tests); None: straight to the simulator."""
         self.out = out
+        self.via = via
+        self.autopilot = autopilot
+        self.lockstep = lockstep
         self.airframe = airframe
         self.seed = seed
         self.traj, self.wps = square_mission(side_m, alt_m, speed_m_s)
@@ -110,7 +126,9 @@ class Demo:
                 py
                 + [
                     "sim",
-                    "--lockstep",
+                    *(["--lockstep"] if self.lockstep else []),
+                    "--autopilot",
+                    self.autopilot,
                     "--endpoint",
                     f"udpin:127.0.0.1:{p_vehicle}",
                     "--airframe",
@@ -126,9 +144,11 @@ class Demo:
                 py
                 + [
                     "run",
-                    "--lockstep",
+                    *(["--lockstep"] if self.lockstep else []),
+                    "--vehicle-interface",
+                    AUTOPILOT_INTERFACE[self.autopilot],
                     "--vehicle",
-                    f"udpout:127.0.0.1:{p_vehicle}",
+                    f"udpout:127.0.0.1:{self.via(p_vehicle) if self.via else p_vehicle}",
                     "--gcs",
                     f"udpin:127.0.0.1:{p_gcs}",
                     "--airframe",
@@ -166,6 +186,15 @@ class Demo:
             msg = gcs.recv_match(type=types, blocking=True, timeout=0.2)
             if msg is not None:
                 return msg
+        return None
+
+    def _wait_text(self, gcs, start: str, timeout_s: float) -> str | None:
+        """The first STATUSTEXT beginning with `start` within timeout_s [s of wall time]."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            msg = self._recv(gcs, "STATUSTEXT", max(0.1, end - time.monotonic()))
+            if msg is not None and msg.text.startswith(start):
+                return msg.text
         return None
 
     def _command(self, gcs, command: int, *params: float):
@@ -268,6 +297,11 @@ class Demo:
         ack = self._command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError(f"disarm refused after landing: {ack}")
+        if self.autopilot != "none":  # the autopilot itself disarmed (mavctl asked it to)
+            said = self._wait_text(gcs, "vehicle: Disarmed", _AUTOPILOT_DISARM_S)
+            if said is None:
+                raise DemoError(f"the autopilot did not disarm within {_AUTOPILOT_DISARM_S} s")
+            print(f"demo: {said}", flush=True)
         print(
             f"demo: landed and disarmed after {tm:.1f} s of flight "
             f"({time.monotonic() - wall0:.1f} s wall time)",
@@ -358,9 +392,29 @@ def main(argv: list[str] | None = None) -> int:
         default=180.0,
         help="give up after this wall time [s] (default 180)",
     )
+    parser.add_argument(
+        "--autopilot",
+        default="none",
+        choices=sorted(AUTOPILOT_INTERFACE),
+        help="the simulated vehicle's autopilot: none (mavctl sends rotor commands) or px4 "
+        "(a PX4 personality flown with --vehicle-interface attitude) (default none)",
+    )
+    parser.add_argument(
+        "--real-time", action="store_true", help="both processes in real time (default lockstep)"
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
-    demo = Demo(out, args.airframe, args.seed, args.side, args.alt, args.speed, args.timeout)
+    demo = Demo(
+        out,
+        args.airframe,
+        args.seed,
+        args.side,
+        args.alt,
+        args.speed,
+        args.timeout,
+        autopilot=args.autopilot,
+        lockstep=not args.real_time,
+    )
     try:
         summary = demo.run()
     except DemoError as exc:

@@ -19,8 +19,8 @@ STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each
   will act, tau = SRTT + the sample's age here (`delay_s`, mavctl.core.predictor), and every
   command is stamped with that instant: the rotor-failure detector compares each output
   report with the command acting at the report's time_usec. One-way latency (SRTT / 2) over
-  LATENCY_MAX_S: STATUSTEXT WARNING and Hold (`_check_latency`). A sample older than the
-  last one (reordered on the way) is dropped, counted in `late_states`.
+  the interface's LATENCY_MAX_S: STATUSTEXT WARNING and Hold (`_check_latency`). A sample
+  older than the last one (reordered on the way) is dropped, counted in `late_states`.
 - A report with every rotor stopped at once while they should turn is the vehicle's cut
   (its watchdog, after a stall or a link cut), not failures (mavctl.service.faults): told
   to the GCS once, counted in `rotor_cuts`; the armed commands that follow restart them.
@@ -112,9 +112,11 @@ STEP_FAIL_S = 0.05  # a controller step failing this long terminates the flight 
 STEP_FAIL_LOG_S = 1.0  # at most one traceback (and STATUSTEXT) per this wall time [s]
 VEHICLE_HEARTBEAT_S = 1.0  # HEARTBEAT to the vehicle every this wall time [s]
 STALL_S = 0.2  # vehicle time not moving for this wall time: telemetry says stalled [s]
-# the largest one-way latency of the vehicle link flown within the README's bounds (the
-# sweep of tests/test_latency.py); beyond it: STATUSTEXT WARNING and Hold [s]
-LATENCY_MAX_S = 0.04
+# the largest one-way latency of the vehicle link flown within the README's bounds, per
+# vehicle interface (rotors: the sweep of tests/test_latency.py, the predictor's horizon;
+# attitude: the demo square through the PX4 personality, tests/test_attitude_flight.py);
+# beyond it: STATUSTEXT WARNING and Hold [s]
+LATENCY_MAX_S = {"rotors": 0.04, "attitude": 0.075}
 LATENCY_OK_FRACTION = 0.8  # the warning clears below this fraction of LATENCY_MAX_S
 
 VEHICLE_INTERFACES = ("rotors", "attitude")  # --vehicle-interface
@@ -136,7 +138,7 @@ COUNTERS: dict[str, str] = {
     "rotor_failures": "rotors declared failed",
     "rotor_cuts": "times the vehicle stopped every rotor at once (its watchdog): no failure",
     "link_losses": "vehicle link losses",
-    "latency_warnings": "times the link's one-way latency (RTT / 2) went over LATENCY_MAX_S",
+    "latency_warnings": "times the link's one-way latency (RTT / 2) went over its maximum",
     # signing and --gcs-sysid (mavctl.link.security.GcsGuard / enable_signing)
     "unsigned_rejected": "unsigned packets dropped (signing on)",
     "badsig_rejected": "packets with a wrong signature dropped",
@@ -266,7 +268,8 @@ class ControllerApp:
         # the vehicle link's round trip (TIMESYNC, on `now`: wall time in both modes)
         self.timesync = TimesyncClient()
         self._rtt_told_at_losses: int | None = None  # link_losses when the RTT was told
-        self.latency_high = False  # RTT / 2 over LATENCY_MAX_S (until below the OK fraction)
+        self.latency_high = False  # RTT / 2 over latency_max_s (until below the OK fraction)
+        self.latency_max_s = LATENCY_MAX_S[vehicle_interface]
         self._answered_armed = False
         self._veh_hb_next = 0.0  # wall time of the next HEARTBEAT to the vehicle
         self._t_next_ctl = -math.inf
@@ -376,8 +379,8 @@ class ControllerApp:
         return out
 
     def _check_latency(self, now: float) -> list:
-        """The link's one-way latency (smoothed RTT / 2) over LATENCY_MAX_S: STATUSTEXT
-        WARNING, logged, an armed vehicle switched to Hold (AUTO.LOITER: no new setpoints
+        """The link's one-way latency (smoothed RTT / 2) over the interface's LATENCY_MAX_S:
+        STATUSTEXT WARNING, logged, an armed vehicle switched to Hold (AUTO.LOITER: no new setpoints
         flown on a prediction this long), and no rotor declared failed meanwhile (which
         command acted when is no longer known well enough: a quad would land on a false
         declaration); told again once it is back below LATENCY_OK_FRACTION of it (the mode
@@ -386,16 +389,17 @@ class ControllerApp:
         if not math.isfinite(srtt):
             return []
         one_way = srtt / 2.0
-        if not self.latency_high and one_way > LATENCY_MAX_S:
+        if not self.latency_high and one_way > self.latency_max_s:
             self.latency_high = True
             self.counters["latency_warnings"] += 1
-            text = f"Link latency {one_way * 1e3:.0f} ms > {LATENCY_MAX_S * 1e3:.0f} ms: holding"
+            limit_ms = self.latency_max_s * 1e3
+            text = f"Link latency {one_way * 1e3:.0f} ms > {limit_ms:.0f} ms: holding"
             log.warning(text)
             if self.autopilot.armed and self.state is not None:
                 if self.autopilot.mode is not Mode.AUTO_LOITER:
                     self.autopilot.set_mode(Mode.AUTO_LOITER, self.state, now)
             return [self._text(mavlink.MAV_SEVERITY_WARNING, text)]
-        if self.latency_high and one_way < LATENCY_OK_FRACTION * LATENCY_MAX_S:
+        if self.latency_high and one_way < LATENCY_OK_FRACTION * self.latency_max_s:
             self.latency_high = False
             text = f"Link latency back to {one_way * 1e3:.0f} ms"
             log.info(text)

@@ -13,7 +13,8 @@ SET_ATTITUDE_TARGET stream mavctl sends (mavctl.core.attitude_setpoint). mavctl:
 - once it had the vehicle in the offboard mode, armed: if the vehicle leaves it (a pilot
   took over, a failsafe fired), it stops asking and commanding and tells the caller
   (`left`): the controller then disarms its own side and tells the GCS; it never asks for
-  the mode again until the GCS arms it again.
+  the mode, for arming or for disarming again until the GCS arms it again (a vehicle in a
+  pilot's hands is not disarmed from here).
 
 Which autopilot: its HEARTBEAT.autopilot picks the row of FACES (the offboard mode's
 custom_mode and how to ask for it, the hover-thrust parameter). Pure: messages and `now`
@@ -71,6 +72,7 @@ class Companion:
         self.streams_seen: set[int] = set()
         self.had_control = False  # it was in the offboard mode, armed, under us
         self.gave_up = False  # it left: no request until the GCS arms us again
+        self._wanted = False  # our armed state at the last update
         self._next: dict[str, float] = {}  # request kind -> wall time of the next one
 
     # ------------------------------------------------------------------ inputs
@@ -107,17 +109,20 @@ class Companion:
         if self.face is None:
             return [], False
         out = self._setup_requests(now)
+        if want_armed and not self._wanted:  # armed anew by the GCS: ask again
+            self.gave_up = False
+        self._wanted = want_armed
         left = False
         if self.in_control and want_armed:
             self.had_control = True
-        elif self.had_control and want_armed and not self.in_control:
+        elif self.had_control and not self.in_control and not self.gave_up:
             self.had_control, self.gave_up, left = False, True, True
+        if self.gave_up:  # not ours any more: no mode, no arming, no disarming
+            return out, left
         if not want_armed:
-            self.gave_up = self.had_control = False
+            self.had_control = False
             if self.vehicle_armed:
                 out += self._due("disarm", now, self._arm_message(False))
-            return out, left
-        if self.gave_up:
             return out, left
         if not self.in_offboard:
             out += self._due("mode", now, self._mode_message())

@@ -1,0 +1,103 @@
+"""The attitude interface end to end: `mavctl run --vehicle-interface attitude` flies
+`mavctl sim --autopilot px4` (PX4's attitude and rate loops) through the demo's ground
+station (mavctl.experiments.demo): mavctl requests the streams, streams setpoints, switches
+the autopilot to OFFBOARD and arms it itself, and disarms it after landing. Real processes
+on loopback, bounded in time."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+from relay import Faults, UdpRelay
+from test_service import assert_no_errors
+
+from mavctl.experiments.demo import Demo, free_udp_port
+from mavctl.service.app import LATENCY_MAX_S
+
+# the demo square's bounds for this interface (README, "Vehicle interfaces")
+CLOSEST_M = 0.05  # every waypoint passed within this [m]
+TRACKING_M = 0.6  # position never further than this from the streamed command [m]
+
+
+def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None):
+    relays: list[UdpRelay] = []
+
+    def via(sim_port: int) -> int:
+        relays.append(UdpRelay(sim_port, up=faults, down=faults, seed=3))
+        return relays[-1].port
+
+    demo = Demo(
+        tmp_path, "quad_x", 0, 4.0, 2.0, 1.0, 150.0, "px4", lockstep, via if faults else None
+    )
+    try:
+        summary = demo.run()  # raises DemoError if a waypoint is missed or nothing disarms
+    finally:
+        for r in relays:
+            r.close()
+    stats = json.loads((tmp_path / "controller.json").read_text())
+    assert_no_errors(tmp_path / "controller.json")
+    sim_log = (tmp_path / "sim.log").read_text()
+    return summary, stats, sim_log
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real-time"])
+def test_demo_square_through_the_px4_personality(tmp_path, lockstep):
+    summary, stats, sim_log = _fly_square(tmp_path, lockstep)
+    assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
+    assert summary["max_tracking_error_m"] < TRACKING_M
+    # mavctl did the companion's part: OFFBOARD, arming, and the disarm after landing
+    for said in ("mode changed to Offboard", "Armed by external command", "Disarmed by"):
+        assert said in sim_log, sim_log
+    assert stats["counters"]["latency_warnings"] == 0
+
+
+def test_demo_square_over_a_radio_like_link(tmp_path):
+    """50 ms one-way with 0-5 ms jitter each way, real time (a telemetry radio)."""
+    faults = Faults(delay_s=0.05, jitter_s=0.005)
+    summary, stats, _ = _fly_square(tmp_path, lockstep=False, faults=faults)
+    assert stats["vehicle_rtt_ms"]["mean"] > 100.0  # the delay was there
+    assert 0.05 < LATENCY_MAX_S["attitude"]  # within the documented maximum: no warning
+    assert stats["counters"]["latency_warnings"] == 0
+    assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
+    assert summary["max_tracking_error_m"] < TRACKING_M
+
+
+def test_autopilot_leaving_offboard_is_not_fought(procs, tmp_path):
+    """Real time, a 2 m hover through the PX4 personality; the commands towards it are cut
+    for 1.5 s (over its COM_OF_LOSS_T of 1 s): PX4 leaves OFFBOARD for its failsafe, Hold.
+    mavctl stops commanding, tells the GCS, and once the link is back asks for nothing
+    (no OFFBOARD, no disarm): the vehicle stays in Hold, flying, in the autopilot's hands."""
+    from test_restart import _hover
+    from test_service import Gcs
+
+    sim_port = free_udp_port()
+    relay = UdpRelay(sim_port)
+    sim_url = f"udpin:127.0.0.1:{sim_port}"
+    procs.start("sim", ["sim", "--autopilot", "px4", "--endpoint", sim_url])
+    gcs_port = free_udp_port()
+    procs.start(
+        "ctl",
+        ["run", "--vehicle-interface", "attitude", "--vehicle", f"udpout:127.0.0.1:{relay.port}"]
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}", "--stats-json", str(tmp_path / "stats.json")],
+    )
+    gcs = Gcs(gcs_port)
+    try:
+        assert gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+        _hover(gcs, 2.0)
+        relay.up = Faults(loss=1.0)
+        threading.Timer(1.5, setattr, (relay, "up", Faults())).start()
+        left = gcs.recv(["STATUSTEXT"], 5, cond=lambda m: "left OFFBOARD" in m.text)
+        assert left is not None, gcs.texts
+        gcs.recv(["STATUSTEXT"], 4.0, cond=lambda m: False)  # the link back; 4 s more
+        last = gcs.recv(["LOCAL_POSITION_NED"], 2)
+    finally:
+        gcs.conn.close()
+        relay.close()
+        procs.stop_all()
+    sim_log = procs.output("sim")
+    assert sim_log.count("mode changed to Offboard") == 1, sim_log  # never asked again
+    assert "Hold" in sim_log and "Disarmed" not in sim_log, sim_log
+    assert last is not None and abs(last.z + 2.0) < 0.5  # still flying, held by PX4
+    assert_no_errors(tmp_path / "stats.json")
