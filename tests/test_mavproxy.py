@@ -97,15 +97,25 @@ def _dist(m, target) -> float:
     return math.dist((m.x, m.y, m.z), target)
 
 
-def test_mavproxy_uploads_and_flies_a_mission(procs, tmp_path):
+# the simulated vehicle's --autopilot -> the --vehicle-interface mavctl flies it with
+INTERFACES = {"none": "rotors", "px4": "attitude"}
+
+
+@pytest.mark.parametrize("autopilot", sorted(INTERFACES))
+def test_mavproxy_uploads_and_flies_a_mission(procs, tmp_path, autopilot):
+    """Also through the PX4 personality (`mavctl sim --autopilot px4`), flown with the
+    attitude interface: the GCS face is the same."""
     assert HAVE_MAVPROXY, "MAVProxy is not installed (CI: pip install --no-deps MAVProxy==1.8.75)"
     veh, gcs, obs_port = free_udp_port(), free_udp_port(), free_udp_port()
-    procs.mavctl("sim", ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh}"])
+    sim = ["sim", "--lockstep", "--autopilot", autopilot, "--endpoint", f"udpin:127.0.0.1:{veh}"]
+    procs.mavctl("sim", sim)
     procs.mavctl(
         "ctl",
         [
             "run",
             "--lockstep",
+            "--vehicle-interface",
+            INTERFACES[autopilot],
             "--vehicle",
             f"udpout:127.0.0.1:{veh}",
             "--gcs",
