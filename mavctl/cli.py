@@ -479,7 +479,7 @@ def _run_check(args: argparse.Namespace) -> int:
         )
     gains = load_gains(resolve_params_path(args.gains, "gains"))
     try:
-        obs = run_check(args.vehicle, args.seconds)
+        obs = run_check(args.vehicle, args.seconds, attitude_rate_hz=gains.position_rate_hz)
     except (OSError, ValueError) as exc:  # no such device, a malformed URL
         raise ParamsError(f"--vehicle {args.vehicle}: cannot open: {exc}") from None
     report = evaluate(obs, requirements(gains))

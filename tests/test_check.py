@@ -172,7 +172,7 @@ def test_a_serial_line_too_slow_for_the_state_fails():
 
 
 def test_a_px4_heartbeat_reports_the_attitude_rows_with_their_rates():
-    # a PX4 autopilot streaming its state at 50 Hz, no output echo (it ignores our commands)
+    # a PX4 autopilot streaming its state at 200 Hz, no output echo (it ignores our commands)
     times = {
         "ATTITUDE_QUATERNION": ticks(200.0),
         "LOCAL_POSITION_NED": ticks(200.0),
@@ -185,7 +185,7 @@ def test_a_px4_heartbeat_reports_the_attitude_rows_with_their_rates():
     assert all(r.ok and r.measured_hz == pytest.approx(200.0) for r in att)
     assert rep.supported == (ATTITUDE,)
     text = format_report(rep)
-    assert "attitude (attitude needs ATTITUDE_QUATERNION, LOCAL_POSITION_NED streams)" in text
+    assert "  interfaces         attitude\n" in text
 
 
 # --------------------------------------------------------------------------- processes
@@ -233,6 +233,24 @@ def test_check_against_the_simulator_passes_and_never_arms(procs, tmp_path):  # 
     assert counters["commands_armed"] == 0
     assert counters["commands_applied"] == sent > 0  # it took every disarmed command
     assert counters["watchdog_cuts"] == 0 and counters["disarms"] == 0
+
+
+def test_check_against_the_px4_personality_passes_with_the_attitude_interface(procs):
+    """`mavctl sim --autopilot px4` streams its state at 50 Hz; the check asks for the
+    gains' position rate (100 Hz) as mavctl run does, measures it and passes for
+    --vehicle-interface attitude."""
+    port = free_udp_port()
+    procs.start("sim", ["sim", "--autopilot", "px4", "--endpoint", f"udpin:127.0.0.1:{port}"])
+    done = _check(["--vehicle", f"udpout:127.0.0.1:{port}", "--seconds", "3"], 30.0)
+    out = done.stdout
+    assert done.returncode == 0, out + done.stderr
+    assert out.splitlines()[-1] == (
+        "PASS: mavctl can fly this vehicle with --vehicle-interface attitude"
+    )
+    assert "PX4 (MAV_AUTOPILOT 12)" in out
+    measured = dict(re.findall(r"attitude\s+(\w+)\s+([\d.]+) Hz\s+100 Hz\s+ok", out))
+    assert measured.keys() == {"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"}, out
+    assert all(95.0 < float(hz) < 105.0 for hz in measured.values()), measured
 
 
 @pytest.mark.parametrize("mode", ["udpout", "udpin"])

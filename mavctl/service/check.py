@@ -403,15 +403,8 @@ def format_report(rep: CheckReport) -> str:
         f"rates: {rep.needed_bytes_s:.0f} bytes/s)",
         f"  bytes sent         {rep.bytes_out_s:.0f} bytes/s",
         f"  link capacity      {cap}",
-        f"  interfaces         {', '.join(rep.supported) or 'none'}" + _attitude_note(obs, rep),
+        f"  interfaces         {', '.join(rep.supported) or 'none'}",
         "",
         rep.verdict,
     ]
     return "\n".join(lines)
-
-
-def _attitude_note(obs: Observation, rep: CheckReport) -> str:
-    """A PX4 / ArduPilot heartbeat: what the attitude interface needs."""
-    if not flies_attitude(obs.autopilot):
-        return ""
-    return " (attitude needs ATTITUDE_QUATERNION, LOCAL_POSITION_NED streams)"

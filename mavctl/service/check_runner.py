@@ -28,12 +28,14 @@ from mavctl.link.round_trip import TimesyncClient
 from mavctl.link.vehicle_link import wait_readable
 from mavctl.service.app import SYS_ID, VEHICLE_SIDE_COMP_ID, rotor_command
 from mavctl.service.check import Observation, link_capacity_bytes_s
+from mavctl.service.companion import FACES, STREAMED
 
 __all__ = ["run_check"]
 
 HEARTBEAT_PERIOD_S = 1.0  # our HEARTBEAT to the vehicle [s]
 TIMESYNC_PERIOD_S = 0.05  # a TIMESYNC request this often [s]: enough samples for a p99
 REQUEST_PERIOD_S = 0.5  # REQUEST_MESSAGE again after this without an answer [s]
+STREAM_SETTLE_S = 0.5  # after SET_MESSAGE_INTERVAL, wait this long before measuring [s]
 REQUEST_TRIES = 6
 REQUESTED = ("AUTOPILOT_VERSION", "EXTENDED_SYS_STATE")
 ECHO_S = 1.0  # the disarmed command is sent for the last this long of the window [s]
@@ -168,11 +170,19 @@ _ON_MESSAGE = {
 }
 
 
-def run_check(url: str, seconds: float, clock: Callable[[], float] = time.monotonic) -> Observation:
-    """Check the vehicle at `url` (module docstring); listens `seconds` [s]."""
+def run_check(
+    url: str,
+    seconds: float,
+    clock: Callable[[], float] = time.monotonic,
+    attitude_rate_hz: float | None = None,
+) -> Observation:
+    """Check the vehicle at `url` (module docstring); listens `seconds` [s]. An autopilot
+    the attitude interface flies (mavctl.service.companion.FACES) is first asked for the
+    state streams at `attitude_rate_hz` [Hz] (the gains' position rate), as `mavctl run
+    --vehicle-interface attitude` asks for them."""
     conn = open_link(url, SYS_ID, VEHICLE_SIDE_COMP_ID)
     try:
-        return _check(_Session(conn, clock), url, seconds)
+        return _check(_Session(conn, clock), url, seconds, attitude_rate_hz)
     finally:
         try:
             conn.close()
@@ -180,7 +190,7 @@ def run_check(url: str, seconds: float, clock: Callable[[], float] = time.monoto
             pass
 
 
-def _check(s: _Session, url: str, seconds: float) -> Observation:
+def _check(s: _Session, url: str, seconds: float, attitude_rate_hz: float | None) -> Observation:
     t0 = s.clock()
     while s.vehicle is None and s.clock() - t0 < seconds:
         s.heartbeat(s.clock())
@@ -188,6 +198,30 @@ def _check(s: _Session, url: str, seconds: float) -> Observation:
     start = s.clock()
     if s.vehicle is None:
         return Observation(url, seconds, start_s=t0, end_s=start)
+    if s.autopilot in FACES and attitude_rate_hz:  # the streams the attitude interface asks
+        interval_us = round(1e6 / attitude_rate_hz)
+        sysid, compid = s.vehicle
+        for mid in STREAMED:
+            s.send(
+                s.enc.command_long_encode(
+                    sysid,
+                    compid,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    mid,
+                    interval_us,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )  # fmt: skip
+            )
+        settle = s.clock() + STREAM_SETTLE_S
+        while s.clock() < settle:
+            s.heartbeat(s.clock())
+            s.receive(WAIT_S)
+        start = s.clock()
     s._listen_s = start
     bytes_in0, bytes_out0 = s.enc.total_bytes_received, s.enc.total_bytes_sent
     end = start + seconds
