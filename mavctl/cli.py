@@ -366,7 +366,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     import logging
     from dataclasses import replace
 
-    from mavctl.service.runner import ControllerService, apply_rt_priority
+    from mavctl.service.runner import ControllerService, LinkTooSlow, apply_rt_priority
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -403,21 +403,24 @@ def _run_controller(args: argparse.Namespace) -> int:
     params = ParameterServer(
         gains, load_service_settings(service_path), SYS_ID, COMP_ID, encoding=PARAM_ENCODING
     )
-    service = ControllerService(
-        airframe,
-        gains,
-        args.law,
-        args.vehicle,
-        args.gcs,
-        args.lockstep,
-        parse_home(args.home),
-        gcs_rate_hz=args.gcs_rate,
-        link_timeout_s=args.link_timeout,
-        tlog_path=args.tlog,
-        params=params,
-        signing_key=signing_key,
-        gcs_sysids=args.gcs_sysid,
-    )
+    try:
+        service = ControllerService(
+            airframe,
+            gains,
+            args.law,
+            args.vehicle,
+            args.gcs,
+            args.lockstep,
+            parse_home(args.home),
+            gcs_rate_hz=args.gcs_rate,
+            link_timeout_s=args.link_timeout,
+            tlog_path=args.tlog,
+            params=params,
+            signing_key=signing_key,
+            gcs_sysids=args.gcs_sysid,
+        )
+    except LinkTooSlow as exc:  # a serial line too slow for the rotor commands: exit 2
+        raise ParamsError(str(exc)) from None
     store = Path(args.param_store)
     service.autopilot.storage = (store / "gains.toml", store / "service.toml")
     try:

@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 from mavctl.core.state import VehicleState  # noqa: E402
 from mavctl.link import fastlink  # noqa: E402
+from mavctl.link.bandwidth import Flow, frame_bytes, serial_baud  # noqa: E402
 from mavctl.link.dialect import mavlink  # noqa: E402
 from mavctl.link.frames import (  # noqa: E402
     quat_gb_from_ned_frd,
@@ -45,6 +46,8 @@ from mavctl.link.geodesy import Home, ned_from_global  # noqa: E402
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls length
+N_OUTPUTS = 32  # ACTUATOR_OUTPUT_STATUS.actuator length
+OUTPUT_LOCKSTEP_BIT = 1 << 31  # ACTUATOR_OUTPUT_STATUS.active bit 31 (no rotor): lockstep
 
 
 class RotorCommand(NamedTuple):
@@ -56,15 +59,47 @@ class RotorCommand(NamedTuple):
     lockstep: bool
 
 
-def send_state(mav, t_s: float, state: VehicleState) -> None:
-    """Send one state sample (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) at vehicle time t_s."""
+def send_state(mav, t_s: float, state: VehicleState, position: bool = True) -> None:
+    """Send one state sample at vehicle time t_s: LOCAL_POSITION_NED (if `position`) first,
+    then ATTITUDE_QUATERNION (the position first, so that a receiver holding the position
+    between position samples has it when the attitude completes the sample)."""
     t_ms = int(round(t_s * 1000.0))
+    if position:
+        r = vec_ned_from_g(state.r_G)
+        v = vec_ned_from_g(state.v_G)
+        mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
     q = quat_ned_frd_from_gb(state.q_GB)
     w = vec_frd_from_flu(state.Omega_B)
-    r = vec_ned_from_g(state.r_G)
-    v = vec_ned_from_g(state.v_G)
     mav.attitude_quaternion_send(t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2])
-    mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
+
+
+def _hil_actuator_controls(enc, t_us: int, controls, armed: bool, lockstep: bool):
+    padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
+    mode, flags = ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
+    return enc.hil_actuator_controls_encode(int(t_us), padded, mode, flags)
+
+
+def _actuator_output_status(enc, t_us: int, controls, armed: bool, lockstep: bool):
+    active = ((1 << len(controls)) - 1) if armed else 0
+    padded = list(controls) + [0.0] * (N_OUTPUTS - len(controls))
+    return enc.actuator_output_status_encode(
+        int(t_us), active | (OUTPUT_LOCKSTEP_BIT if lockstep else 0), padded
+    )
+
+
+# the command message by name -> its encoder (enc, t_us, controls, armed, lockstep)
+COMMAND_ENCODERS = {
+    "HIL_ACTUATOR_CONTROLS": _hil_actuator_controls,
+    "ACTUATOR_OUTPUT_STATUS": _actuator_output_status,
+}
+
+
+def rotor_command_message(
+    enc, t_us: int, controls: tuple[float, ...], armed: bool, lockstep: bool, kind: str
+):
+    """The rotor command `kind` (a COMMAND_ENCODERS name) for the state at t_us [us];
+    controls in [0, 1], one per rotor."""
+    return COMMAND_ENCODERS[kind](enc, t_us, controls, armed, lockstep)
 
 
 def send_rotor_commands(
@@ -80,7 +115,8 @@ def send_rotor_commands(
 
 
 def decode_rotor_commands(msg, nr: int) -> RotorCommand | None:
-    """HIL_ACTUATOR_CONTROLS or SET_ACTUATOR_CONTROL_TARGET (group 0) -> RotorCommand.
+    """HIL_ACTUATOR_CONTROLS, ACTUATOR_OUTPUT_STATUS (the compact command) or
+    SET_ACTUATOR_CONTROL_TARGET (group 0) -> RotorCommand.
 
     Returns None for anything else. Non-finite controls become 0 (rotor stopped); values
     are clipped to [0, 1].
@@ -89,13 +125,16 @@ def decode_rotor_commands(msg, nr: int) -> RotorCommand | None:
     if kind == "HIL_ACTUATOR_CONTROLS":
         armed = bool(msg.mode & ARMED_FLAG)
         lockstep = bool(msg.flags & LOCKSTEP_FLAG)
+        values = msg.controls
+    elif kind == "ACTUATOR_OUTPUT_STATUS":  # the compact command (module docstring)
+        armed = bool(msg.active & ~OUTPUT_LOCKSTEP_BIT)
+        lockstep = bool(msg.active & OUTPUT_LOCKSTEP_BIT)
+        values = msg.actuator
     elif kind == "SET_ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0:
-        armed, lockstep = True, False
+        armed, lockstep, values = True, False, msg.controls
     else:
         return None
-    controls = tuple(
-        0.0 if not c > 0.0 else 1.0 if c > 1.0 else float(c) for c in msg.controls[:nr]
-    )
+    controls = tuple(0.0 if not c > 0.0 else 1.0 if c > 1.0 else float(c) for c in values[:nr])
     return RotorCommand(int(msg.time_usec), controls, armed, lockstep)
 
 
@@ -106,17 +145,22 @@ def _finite_or_zero(x: float) -> float:
 class StateAssembler:
     """Builds one consistent VehicleState from the vehicle's state messages.
 
-    ATTITUDE_QUATERNION and LOCAL_POSITION_NED are paired by their time_boot_ms; a
+    Pairs (hold_position False, the default): ATTITUDE_QUATERNION and LOCAL_POSITION_NED
+    are paired by their time_boot_ms, in either order. Held position (hold_position True,
+    a serial vehicle link, where the position comes at the position rate): every
+    ATTITUDE_QUATERNION completes a sample with the latest LOCAL_POSITION_NED not newer
+    than it (the vehicle sends the position first when both are due). A
     HIL_STATE_QUATERNION is a complete sample by itself. `feed` returns the new state when
     a sample completes, else None; a complete sample that is not finite (attitude, position
     or velocity) is dropped and noted in `rejected`. Rates sent as NaN (not measured) are
     reported in `rates_measured` and passed on as 0 (the controller then estimates them).
     """
 
-    def __init__(self, home: Home | None = None) -> None:
+    def __init__(self, home: Home | None = None, hold_position: bool = False) -> None:
         self.home = home
-        self._att = None
-        self._pos = None
+        self.hold_position = hold_position
+        self._att = None  # pairs: an attitude waiting for its position
+        self._pos = None  # pairs: a position waiting for its attitude; held: the latest
         self.rates_measured = True
         self.last: VehicleState | None = None
         # (t_s, reason) of the last complete sample dropped as not finite; the caller
@@ -125,18 +169,34 @@ class StateAssembler:
 
     def feed(self, msg) -> VehicleState | None:
         kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION" and self.home is not None:
+            return self._from_hil_state(msg)
+        if self.hold_position:
+            return self._feed_held(kind, msg)
         if kind == "ATTITUDE_QUATERNION":
             self._att = msg
         elif kind == "LOCAL_POSITION_NED":
             self._pos = msg
-        elif kind == "HIL_STATE_QUATERNION" and self.home is not None:
-            return self._from_hil_state(msg)
         else:
             return None
         a, p = self._att, self._pos
         if a is None or p is None or a.time_boot_ms != p.time_boot_ms:
             return None
         self._att = self._pos = None
+        return self._from_pair(a, p)
+
+    def _feed_held(self, kind: str, msg) -> VehicleState | None:
+        if kind == "LOCAL_POSITION_NED":
+            if self._pos is None or msg.time_boot_ms >= self._pos.time_boot_ms:
+                self._pos = msg  # a late (reordered) older position is not taken
+            return None
+        p = self._pos
+        if kind != "ATTITUDE_QUATERNION" or p is None or p.time_boot_ms > msg.time_boot_ms:
+            return None
+        return self._from_pair(msg, p)
+
+    def _from_pair(self, a, p) -> VehicleState | None:
+        """The sample at a's time from an ATTITUDE_QUATERNION a and a LOCAL_POSITION_NED p."""
         rates = (a.rollspeed, a.pitchspeed, a.yawspeed)
         self.rates_measured = all(math.isfinite(x) for x in rates)
         q = (a.q1, a.q2, a.q3, a.q4)
@@ -204,3 +264,67 @@ def wait_readable(fds: list, timeout_s: float, poll_s: float = 0.0) -> bool:
     except (OSError, ValueError):
         time.sleep(min(max(0.0, timeout_s), 0.01))
         return False
+
+
+# ---------------------------------------------------------------------- the byte rates
+
+SERIAL_POSITION_RATE_HZ = 100.0  # serial: LOCAL_POSITION_NED at the position loop's rate
+# a representative sample: every field non-zero, so nothing is trimmed that a flight keeps
+_SAMPLE = VehicleState(
+    t_s=12.345,
+    r_G=(1.5, -2.5, 3.5),
+    v_G=(0.25, -0.5, 0.75),
+    q_GB=(0.9, 0.1, -0.2, 0.3),
+    Omega_B=(0.1, -0.2, 0.3),
+)
+_ENC = mavlink.MAVLink(None, 1, 1)
+
+
+class LinkProfile(NamedTuple):
+    """How the vehicle link is spoken on one kind of transport (module docstring)."""
+
+    command: str  # the rotor command message (a COMMAND_ENCODERS name)
+    hold_position: bool  # the controller holds the position between position samples
+    position_rate_hz: float | None  # the vehicle's LOCAL_POSITION_NED rate; None: every state
+
+
+DATAGRAM = LinkProfile("HIL_ACTUATOR_CONTROLS", False, None)  # UDP, TCP
+SERIAL = LinkProfile("ACTUATOR_OUTPUT_STATUS", True, SERIAL_POSITION_RATE_HZ)  # "DEVICE,BAUD"
+
+
+def link_profile(url: str) -> LinkProfile:
+    """The profile of a pymavlink connection string: SERIAL for "DEVICE,BAUD", else
+    DATAGRAM."""
+    return SERIAL if serial_baud(url) is not None else DATAGRAM
+
+
+def state_flows(state_rate_hz: float, position_rate_hz: float) -> list[Flow]:
+    """The state messages [B/s]: ATTITUDE_QUATERNION at state_rate_hz, LOCAL_POSITION_NED
+    at position_rate_hz [Hz] (frames of a sample with every field non-zero)."""
+    box: list = []
+
+    class _Box:
+        def __getattr__(self, name):
+            encode = getattr(_ENC, name[: -len("_send")] + "_encode")
+            return lambda *a: box.append(encode(*a))
+
+    send_state(_Box(), _SAMPLE.t_s, _SAMPLE)
+    pos, att = box
+    return [
+        Flow("LOCAL_POSITION_NED", frame_bytes(pos), position_rate_hz),
+        Flow("ATTITUDE_QUATERNION", frame_bytes(att), state_rate_hz),
+    ]
+
+
+def controller_flows(nr: int, command_rate_hz: float, kind: str) -> list[Flow]:
+    """What the controller sends on the vehicle link [B/s]: the rotor command `kind` for nr
+    rotors (each at 0.5: none trimmed) at command_rate_hz [Hz], and the runner's HEARTBEAT
+    (1 Hz) and TIMESYNC request (10 Hz)."""
+    cmd = rotor_command_message(_ENC, 12_345_000, (0.5,) * nr, True, True, kind)
+    heartbeat = _ENC.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    timesync = _ENC.timesync_encode(0, 1_700_000_000_000_000_000)
+    return [
+        Flow(kind, frame_bytes(cmd), command_rate_hz),
+        Flow("HEARTBEAT", frame_bytes(heartbeat), 1.0),
+        Flow("TIMESYNC", frame_bytes(timesync), 10.0),
+    ]

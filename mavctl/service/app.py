@@ -11,7 +11,8 @@ Vehicle side (mavctl.link.vehicle_link): ATTITUDE_QUATERNION + LOCAL_POSITION_NE
 HIL_STATE_QUATERNION) are assembled into a state, checked (mavctl.service.state_check), their
 rates estimated when not measured (mavctl.service.rate_estimator); ACTUATOR_OUTPUT_STATUS feeds
 the rotor-failure detector (mavctl.service.faults), HEARTBEAT says whether the vehicle is armed,
-STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each second.
+STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS (a serial link: the compact
+ACTUATOR_OUTPUT_STATUS, vehicle_link.SERIAL), a HEARTBEAT each second.
 - The link's round trip is measured continuously with TIMESYNC (mavctl.link.round_trip, on
   `now`, wall time also in lockstep): `timesync.rtt`, in --stats-json (`vehicle_rtt_ms`) and
   the exit summary, and told to the GCS once per link-up ("Vehicle link: RTT x.x ms").
@@ -67,7 +68,12 @@ from mavctl.core.state import Setpoint, VehicleState
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import TimesyncClient
-from mavctl.link.vehicle_link import ARMED_FLAG, LOCKSTEP_FLAG, N_CONTROLS, StateAssembler
+from mavctl.link.vehicle_link import (
+    DATAGRAM,
+    LinkProfile,
+    StateAssembler,
+    rotor_command_message,
+)
 from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
 from mavctl.service.loop_stats import LoopStats
 from mavctl.service.rate_estimator import rate_estimator_for
@@ -146,12 +152,13 @@ class Out(NamedTuple):
 GuardFactory = Callable[[Any, dict], Any]  # (encoder, counters) -> object with screen(msg)
 
 
-def rotor_command(enc, t_s: float, controls, armed: bool, lockstep: bool):
-    """HIL_ACTUATOR_CONTROLS answering the state at t_s [s]; controls in [0, 1]
+def rotor_command(
+    enc, t_s: float, controls, armed: bool, lockstep: bool, kind: str = DATAGRAM.command
+):
+    """The rotor command `kind` (HIL_ACTUATOR_CONTROLS, or the serial link's compact
+    ACTUATOR_OUTPUT_STATUS) answering the state at t_s [s]; controls in [0, 1]
     (mavctl.link.vehicle_link's protocol)."""
-    padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
-    mode, flags = ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
-    return enc.hil_actuator_controls_encode(int(round(t_s * 1e6)), padded, mode, flags)
+    return rotor_command_message(enc, int(round(t_s * 1e6)), controls, armed, lockstep, kind)
 
 
 class ControllerApp:
@@ -179,8 +186,10 @@ class ControllerApp:
         guard: GuardFactory | None = None,
         timer: Callable[[], float] | None = None,
         on_gcs_accepted: Callable[[Any], None] | None = None,
+        vehicle_profile: LinkProfile = DATAGRAM,
     ) -> None:
         self.airframe = airframe
+        self.vehicle_profile = vehicle_profile
         self.act = airframe.actuator
         self.law = law
         self.ctl = FlightController(airframe, gains, law)
@@ -195,7 +204,7 @@ class ControllerApp:
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.autopilot.set_state_rate(gcs_rate_hz)
         self.vehicle_enc = mavlink.MAVLink(None, SYS_ID, VEHICLE_SIDE_COMP_ID)
-        self.assembler = StateAssembler(home)
+        self.assembler = StateAssembler(home, hold_position=vehicle_profile.hold_position)
         # the airframe's [sensors]: always (no rate sensor, an encoder rig) or only for
         # samples without a rate (NaN fields); designed for the control period, as Quanser's
         # 500 Hz lab controllers do
@@ -366,7 +375,12 @@ class ControllerApp:
     # ------------------------------------------------------------------ control
     def _command(self, t_s: float):
         return rotor_command(
-            self.vehicle_enc, t_s, self._controls, self.autopilot.armed, self.lockstep
+            self.vehicle_enc,
+            t_s,
+            self._controls,
+            self.autopilot.armed,
+            self.lockstep,
+            self.vehicle_profile.command,
         )
 
     def _control(

@@ -36,11 +36,12 @@ import time
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.controller import Law
 from mavctl.link import fastlink
+from mavctl.link.bandwidth import byte_rate, serial_refusal, serial_summary
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.geodesy import Home
 from mavctl.link.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.link.tlog import TlogWriter
-from mavctl.link.vehicle_link import wait_readable
+from mavctl.link.vehicle_link import controller_flows, link_profile, wait_readable
 from mavctl.service.app import COMP_ID, SYS_ID, VEHICLE_SIDE_COMP_ID, ControllerApp
 
 log = logging.getLogger("mavctl.run")
@@ -48,6 +49,17 @@ log = logging.getLogger("mavctl.run")
 LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next sample before sleeping [s]
 SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 GCS_MSGS_PER_TURN = 100  # at most this many GCS messages handled per loop turn
+
+
+class LinkTooSlow(ValueError):
+    """The vehicle link is a serial line that cannot carry what the controller sends."""
+
+
+def vehicle_link_rate(airframe: Airframe, gains: Gains, vehicle_url: str) -> float:
+    """What the controller sends on the vehicle link [B/s]: its rotor command (the link's
+    profile, mavctl.link.vehicle_link) at the attitude rate, HEARTBEAT and TIMESYNC."""
+    kind = link_profile(vehicle_url).command
+    return byte_rate(controller_flows(airframe.nr, gains.attitude_rate_hz, kind))
 
 
 def apply_rt_priority(priority: int) -> bool:
@@ -85,6 +97,11 @@ class ControllerService:
         gcs_sysids: frozenset[int] | None = None,
     ) -> None:
         self.lockstep = lockstep
+        rate = vehicle_link_rate(airframe, gains, vehicle_url)
+        refusal = serial_refusal(vehicle_url, rate)
+        if refusal is not None:
+            raise LinkTooSlow(refusal)
+        log.info("%s on %s", serial_summary(vehicle_url, rate), vehicle_url)
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
@@ -103,6 +120,7 @@ class ControllerService:
             guard=lambda enc, counters: GcsGuard(self.gcs, signing_key, gcs_sysids, enc, counters),
             timer=time.perf_counter,
             on_gcs_accepted=self.tlog.received if self.tlog else None,
+            vehicle_profile=link_profile(vehicle_url),
         )
         self.stop = False
 

@@ -18,8 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from mavctl.core.config import Airframe
+from mavctl.link.bandwidth import byte_rate, serial_refusal, serial_summary
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.geodesy import Home
+from mavctl.link.vehicle_link import SERIAL, link_profile
 from mavctl.model.loader import ParamsError, load_airframe, resolve_params_path
 from sim.plant.disturbances import (
     Disturbance,
@@ -28,6 +30,7 @@ from sim.plant.disturbances import (
     UniformDisturbance,
 )
 from sim.service.link import DEFAULT_ENDPOINT, PEER_TIMEOUT_S, RunResult, run, stop_on_signals
+from sim.service.streams import SERIAL_INTERVALS_US
 from sim.service.vehicle import DEFAULT_HOME, SimVehicle
 
 __all__ = ["build_parser", "main"]
@@ -88,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HZ",
         help="real time: rate of the ATTITUDE_QUATERNION + LOCAL_POSITION_NED pair (default "
         "250, or an emulated rig's measurement rate)",
+    )
+    add(
+        "--position-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="rate of LOCAL_POSITION_NED within the state, on sim time (default: with every "
+        "state; a serial endpoint: 100, the position loop's rate, to fit the line)",
     )
     add(
         "--home",
@@ -151,6 +162,8 @@ def _check(args: argparse.Namespace) -> None:
     finite("--command-timeout", args.command_timeout, strict=True)
     if args.state_rate is not None:
         finite("--state-rate", args.state_rate, strict=True)
+    if args.position_rate is not None:
+        finite("--position-rate", args.position_rate, strict=True)
     if args.duration is not None:
         finite("--duration", args.duration, strict=True)
     if args.seed < 0:
@@ -219,6 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ParamsError, _UsageError) as exc:
         print(f"mavctl sim: error: {exc}", file=sys.stderr)
         return 2
+    profile = link_profile(args.endpoint)
+    if args.position_rate is None:
+        args.position_rate = profile.position_rate_hz
     trace = None
     if args.trace_csv:
         try:
@@ -227,14 +243,6 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as exc:
             print(f"mavctl sim: error: --trace-csv: {exc}", file=sys.stderr)
             return 2
-    try:
-        conn = open_link(args.endpoint, args.sysid, args.compid, udp_timeout=PEER_TIMEOUT_S)
-    except Exception as exc:
-        print(f"mavctl sim: error: cannot open --endpoint {args.endpoint}: {exc}", file=sys.stderr)
-        if trace is not None:
-            trace.close()
-        return 2
-
     try:
         vehicle = SimVehicle(
             airframe,
@@ -249,10 +257,22 @@ def main(argv: list[str] | None = None) -> int:
             trace=trace,
             seed=args.seed,
             rotor_failures=_rotor_failures(args.fail_rotor),
+            position_rate_hz=args.position_rate,
+            stream_intervals_us=SERIAL_INTERVALS_US if profile is SERIAL else None,
         )
+        rate = byte_rate(vehicle.link_flows())
+        refusal = serial_refusal(args.endpoint, rate)
+        if refusal is not None:  # the line cannot carry the streams: what it would need
+            raise _UsageError(refusal)
     except (ValueError, _UsageError) as exc:
         print(f"mavctl sim: error: {exc}", file=sys.stderr)
-        conn.close()
+        if trace is not None:
+            trace.close()
+        return 2
+    try:
+        conn = open_link(args.endpoint, args.sysid, args.compid, udp_timeout=PEER_TIMEOUT_S)
+    except Exception as exc:
+        print(f"mavctl sim: error: cannot open --endpoint {args.endpoint}: {exc}", file=sys.stderr)
         if trace is not None:
             trace.close()
         return 2
@@ -260,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"mavctl sim: {airframe.name} ({airframe.nr} rotors) on {args.endpoint} as "
         f"{args.sysid}/{args.compid}, {mode}, dt {vehicle.dt_s * 1e3:g} ms, "
-        f"disturbance {args.disturbance} (seed {args.seed})",
+        f"disturbance {args.disturbance} (seed {args.seed}); "
+        f"{serial_summary(args.endpoint, rate)}",
         flush=True,
     )
     try:

@@ -19,12 +19,15 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
                                    counters (malformed datagrams, handler, pack, send errors).
     ATTITUDE                50 Hz  MAVLink roll, pitch, yaw
     (mavctl.link.frames.euler_ned_from_quat).
-    ATTITUDE_QUATERNION +   lockstep: every step; real time: --state-rate (250 Hz). The
-    LOCAL_POSITION_NED      state sample, sent by vehicle_link.send_state (one pair, one
-                            time_boot_ms; message id 31 or 32 sets the pair's interval).
+    LOCAL_POSITION_NED +    lockstep: every step; real time: --state-rate (250 Hz). The
+    ATTITUDE_QUATERNION     state sample, sent by vehicle_link.send_state (one time_boot_ms;
+                            message id 31 or 32 sets the sample's interval). The position
+                            only at --position-rate if set (a serial link: 100 Hz,
+                            vehicle_link.SERIAL), on sim time, first when both are due.
     HIGHRES_IMU             250 Hz specific force R^T (vdot + g e3) in FRD [m/s^2] (at rest
                                    on the ground: (0, 0, -g)), gyro = body rates FRD, a
                                    constant local magnetic field, ISA pressure and altitude.
+                                   A serial link: 50 Hz (SERIAL_INTERVALS_US).
     ACTUATOR_OUTPUT_STATUS  50 Hz  the rotors' actual normalised outputs u_i / u_max (after the
                                    motor lag and any injected failure: what ESC telemetry
                                    reports), `active` = bitmask of the nr rotors.
@@ -114,6 +117,7 @@ class StreamSource(Protocol):
     @property
     def error_count(self) -> int: ...
     def measured_state(self) -> VehicleState: ...
+    def position_due(self) -> bool: ...
     def specific_force_frd(self) -> tuple[float, float, float]: ...
 
 
@@ -200,9 +204,10 @@ def specific_force_frd(plant: Multirotor | QuanserRig, g: float) -> tuple[float,
 
 
 def encode_state(v: StreamSource) -> list[Message]:
-    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED of the measured state (vehicle_link)."""
+    """LOCAL_POSITION_NED (when the position is due) + ATTITUDE_QUATERNION of the measured
+    state (vehicle_link)."""
     box = _Outbox(v.enc)
-    send_state(box, v.t_s, v.measured_state())
+    send_state(box, v.t_s, v.measured_state(), position=v.position_due())
     return box.msgs
 
 
@@ -329,6 +334,8 @@ STREAMS: tuple[Stream, ...] = (
         encode_extended_sys_state,
     ),
 )
+# a serial vehicle link (vehicle_link.SERIAL): the defaults that differ, to fit the line
+SERIAL_INTERVALS_US: dict[str, int] = {"HIGHRES_IMU": 20_000}
 STREAM_BY_NAME: dict[str, Stream] = {s.name: s for s in STREAMS}
 STREAM_OF_MESSAGE_ID: dict[int, str] = {mid: s.name for s in STREAMS for mid in s.message_ids}
 STREAM_ORDER = tuple(s.name for s in STREAMS)  # the publication order

@@ -16,10 +16,13 @@ Commands
     answer is never mistaken for a request), ts1 echoed.
 
 Rotor commands
-    HIL_ACTUATOR_CONTROLS (and SET_ACTUATOR_CONTROL_TARGET group 0, real time only) decoded
-    by vehicle_link.decode_rotor_commands: controls[i] in [0, 1] (NaN -> 0) is mapped to the
-    rotor command u_i = airframe.actuator.command_for_control(c_i), the inverse of the map the
-    controller uses; disarmed (no MAV_MODE_FLAG_SAFETY_ARMED) commands every rotor to 0.
+    HIL_ACTUATOR_CONTROLS or, on a serial link, the compact ACTUATOR_OUTPUT_STATUS
+    (vehicle_link.SERIAL; both accepted on any link), and SET_ACTUATOR_CONTROL_TARGET group
+    0 (real time only), decoded by vehicle_link.decode_rotor_commands: controls[i] in
+    [0, 1] (NaN -> 0) is mapped to the rotor command u_i =
+    airframe.actuator.command_for_control(c_i), the inverse of the map the controller uses;
+    disarmed (no MAV_MODE_FLAG_SAFETY_ARMED; ACTUATOR_OUTPUT_STATUS: no rotor bit in
+    `active`) commands every rotor to 0.
 
 Real time (default)
     The runner (:func:`sim.service.link.run`) calls :meth:`SimVehicle.step` every dt of wall
@@ -30,7 +33,7 @@ Real time (default)
 
 Lockstep (--lockstep)
     The vehicle publishes the state at t_k and advances one step of --dt (a whole number of
-    ms) only when the HIL_ACTUATOR_CONTROLS with the lockstep flag and time_usec ==
+    ms) only when the rotor command with the lockstep flag and time_usec ==
     round(t_k 1e6) arrives; any other rotor command (stale or future time, no lockstep flag,
     SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
     time the state messages of t_k are sent again (a lost datagram or a restarted controller
@@ -51,7 +54,7 @@ Lockstep (--lockstep)
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import ClassVar, TextIO
 
@@ -59,10 +62,11 @@ import numpy as np
 
 from mavctl.core.config import Airframe
 from mavctl.core.state import VehicleState
+from mavctl.link.bandwidth import Flow, full_frame_bytes
 from mavctl.link.dialect import mav_type_for, mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import RoundTrip
-from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands
+from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands, state_flows
 from sim.plant.disturbances import Disturbance, NoDisturbance
 from sim.plant.multirotor import Multirotor
 from sim.plant.quanser_rig import QuanserRig
@@ -167,6 +171,8 @@ class SimVehicle:
         initial_altitude_m: float = 0.0,
         seed: int = 0,
         rotor_failures: Sequence[tuple[float, int, float | None]] = (),
+        position_rate_hz: float | None = None,
+        stream_intervals_us: Mapping[str, int] | None = None,
     ) -> None:
         """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
         (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
@@ -176,7 +182,11 @@ class SimVehicle:
         file receiving one CSV row per physics step; initial_altitude_m: start this high
         [m] with the rotors at hover speed (0: resting on the ground, rotors stopped);
         seed: the encoder-glitch generator of an emulated rig; rotor_failures: (sim time
-        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject.
+        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject;
+        position_rate_hz: LOCAL_POSITION_NED's rate on sim time [Hz] (None: with every
+        state; a serial link: vehicle_link.SERIAL's); stream_intervals_us: default
+        intervals [us] that differ from the table's (a serial link:
+        streams.SERIAL_INTERVALS_US).
 
         An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
         bench, :class:`sim.plant.quanser_rig.QuanserRig`: the state pair carries its encoder
@@ -194,6 +204,8 @@ class SimVehicle:
             raise ValueError(f"command_timeout_s must be > 0 (got {command_timeout_s})")
         if not 0.0 < state_rate_hz <= 1e6:
             raise ValueError(f"state_rate_hz must be in (0, 1e6] (got {state_rate_hz})")
+        if position_rate_hz is not None and not 0.0 < position_rate_hz <= 1e6:
+            raise ValueError(f"position_rate_hz must be in (0, 1e6] (got {position_rate_hz})")
         self.airframe = airframe
         self.nr = airframe.nr
         self.dt_us = dt_us
@@ -263,6 +275,10 @@ class SimVehicle:
         self._rest_due = False  # publish_rest() has streams to send
 
         intervals = {s.name: s.default_interval_us for s in STREAMS}
+        for name, iv in (stream_intervals_us or {}).items():
+            if name not in intervals:
+                raise ValueError(f"no stream {name!r}")
+            intervals[name] = iv
         intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
         self.sensors = SENSORS
         if self.rig is not None:  # encoders only: no IMU; the state no fresher than a sample
@@ -272,6 +288,13 @@ class SimVehicle:
         self.default_intervals_us = intervals  # stream name -> default interval [us], -1 off
         # stream name -> its schedule (SET_MESSAGE_INTERVAL in sim.service.commands sets them)
         self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
+        # the position within the state: on its own schedule (None: with every state); the
+        # sim time it was last included, so a re-sent state of that time includes it again
+        self.position_rate_hz = position_rate_hz
+        self._position = (
+            None if position_rate_hz is None else Schedule(round(1e6 / position_rate_hz))
+        )
+        self._position_t_us = -1
 
     # ------------------------------------------------------------------ read-only state
 
@@ -422,10 +445,39 @@ class SimVehicle:
             out += self._resend_state(wall_s)
         return out
 
+    def position_due(self) -> bool:
+        """Whether the state at the current sim time carries LOCAL_POSITION_NED: always
+        without a position rate; else when its schedule is due on sim time, and again for a
+        re-sent state of that time (lockstep: a re-send repeats the sample)."""
+        if self._position is None or self.t_us == self._position_t_us:
+            return True
+        if self._position.due(self.t_us):
+            self._position_t_us = self.t_us
+            return True
+        return False
+
+    def link_flows(self) -> list[Flow]:
+        """What this vehicle sends on its link at the default intervals [B/s each]: the
+        state (vehicle_link.state_flows: representative frames) and, as an upper bound,
+        every other stream on and the TIMESYNC answers (10 Hz) untrimmed."""
+        state_hz = 1e6 / self.default_intervals_us["STATE"]
+        flows = state_flows(state_hz, self.position_rate_hz or state_hz)
+        timesync = [self.enc.timesync_encode(1, 1)]
+        for name, iv in self.default_intervals_us.items():
+            stream = STREAM_BY_NAME[name]
+            if name == "STATE" or iv <= 0:
+                continue
+            rate_hz = state_hz if stream.carries_state else 1e6 / iv
+            msgs = stream.encode(self)
+            flows += [Flow(name, full_frame_bytes(m), rate_hz) for m in msgs]
+        flows += [Flow("TIMESYNC", full_frame_bytes(m), 10.0) for m in timesync]
+        return flows
+
     # ------------------------------------------------------------------ received messages
 
     def _on_rotor_message(self, msg: Message, wall_s: float) -> list[Message]:
-        """HIL_ACTUATOR_CONTROLS (any target) or SET_ACTUATOR_CONTROL_TARGET (addressed)."""
+        """HIL_ACTUATOR_CONTROLS or ACTUATOR_OUTPUT_STATUS (any target) or
+        SET_ACTUATOR_CONTROL_TARGET (addressed)."""
         if msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(msg):
             return []
         cmd = decode_rotor_commands(msg, self.nr)
@@ -588,6 +640,7 @@ Handler = Callable[[SimVehicle, Message, float], list[Message]]
 # received message type -> handler (anything else is ignored)
 _MESSAGE_HANDLERS: dict[str, Handler] = {
     "HIL_ACTUATOR_CONTROLS": SimVehicle._on_rotor_message,
+    "ACTUATOR_OUTPUT_STATUS": SimVehicle._on_rotor_message,  # the serial link's command
     "SET_ACTUATOR_CONTROL_TARGET": SimVehicle._on_rotor_message,
     "COMMAND_LONG": SimVehicle._on_command_message,
     "COMMAND_INT": SimVehicle._on_command_message,
