@@ -35,6 +35,7 @@ __all__ = ["Counts", "Faults", "UdpRelay", "pty_bridge"]
 
 HOST = "127.0.0.1"
 POLL_S = 0.01  # the thread checks for close() at least this often [s]
+BRIDGE_BURST_S = 2e-3  # pty_bridge with a baud rate: the most a line passes at once [s worth]
 
 
 @dataclass(frozen=True)
@@ -170,20 +171,37 @@ class UdpRelay:
 
 
 @contextmanager
-def pty_bridge(tap: Callable[[bytes], None] | None = None) -> Iterator[list[str]]:
+def pty_bridge(
+    tap: Callable[[bytes], None] | None = None,
+    baud: int | None = None,
+    counts: dict[str, int] | None = None,
+) -> Iterator[list[str]]:
     """Two serial devices wired together (as socat pty,raw pty,raw would do): yields their
     two names. tap, if given, sees every chunk written on the second device (the bytes its
-    user sends), before the bridge passes it on. Stopped and closed on exit."""
+    user sends), before the bridge passes it on. baud, if given, makes each direction a
+    line of that rate with 8N1: at most baud / 10 bytes per second pass (a token bucket of
+    BRIDGE_BURST_S worth of bytes), the rest queues. counts, if given, gets the bytes passed
+    on from each device, keyed by its name. Stopped and closed on exit."""
     fds = [pty.openpty() for _ in range(2)]
     for _, slave in fds:
         tty.setraw(slave)
     names = [os.ttyname(slave) for _, slave in fds]
     stop = threading.Event()
+    rate = None if baud is None else baud / 10.0  # [B/s] each way
+    if counts is not None:
+        counts.update(dict.fromkeys(names, 0))
 
     def bridge() -> None:
         (ma, _), (mb, _) = fds
+        peer = {ma: mb, mb: ma}
+        name = {ma: names[0], mb: names[1]}
+        queue = {ma: bytearray(), mb: bytearray()}  # read from fd, not yet passed on
+        credit = dict.fromkeys(queue, 0.0)  # [B] the line may pass now
+        burst = 0.0 if rate is None else max(rate * BRIDGE_BURST_S, 1.0)
+        last = time.monotonic()
         while not stop.is_set():
-            ready, _, _ = select.select([ma, mb], [], [], 0.05)
+            waiting = any(queue.values())
+            ready, _, _ = select.select([ma, mb], [], [], 2e-4 if waiting else 0.05)
             for fd in ready:
                 try:
                     data = os.read(fd, 65536)
@@ -191,7 +209,26 @@ def pty_bridge(tap: Callable[[bytes], None] | None = None) -> Iterator[list[str]
                     continue
                 if fd == mb and tap is not None:
                     tap(data)
-                os.write(mb if fd == ma else ma, data)
+                queue[fd] += data
+            now = time.monotonic()
+            for fd, q in queue.items():
+                if rate is None:
+                    n = len(q)
+                else:  # the line's budget grows at `rate`, up to one burst
+                    credit[fd] = min(credit[fd] + (now - last) * rate, burst)
+                    n = min(len(q), int(credit[fd]))
+                    credit[fd] -= n
+                if n:
+                    try:
+                        written = os.write(peer[fd], bytes(q[:n]))
+                    except OSError:
+                        written = n  # the other side is gone: like a broken line
+                    if rate is not None:
+                        credit[fd] += n - written
+                    del q[:written]
+                    if counts is not None:
+                        counts[name[fd]] += written
+            last = now
 
     thread = threading.Thread(target=bridge, daemon=True)
     thread.start()

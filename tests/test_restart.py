@@ -57,12 +57,11 @@ class CommandLog:
 
     def feed(self, data: bytes) -> None:
         msgs = self._parser.parse_buffer(data) or []
-        for m in msgs:
-            if m.get_type() == "HIL_ACTUATOR_CONTROLS":
-                cmd = decode_rotor_commands(m, QUAD.nr)
-                if cmd is not None:
-                    with self._lock:
-                        self.commands.append(Sent(time.monotonic(), cmd.armed))
+        for m in msgs:  # any kind (UDP: HIL_ACTUATOR_CONTROLS; serial: ACTUATOR_OUTPUT_STATUS)
+            cmd = decode_rotor_commands(m, QUAD.nr)
+            if cmd is not None:
+                with self._lock:
+                    self.commands.append(Sent(time.monotonic(), cmd.armed))
 
     def since(self, wall_s: float) -> list[Sent]:
         with self._lock:

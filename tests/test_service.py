@@ -220,16 +220,31 @@ def test_lockstep_udp_reaches_target_and_is_deterministic(procs, tmp_path):
     assert a == b  # bit-identical trajectories for the same seed
 
 
+SERIAL_BAUD = 921600
+
+
 @pytest.fixture
 def pty_pair():
-    """Two serial devices wired together (as socat pty,raw pty,raw would do)."""
-    with pty_bridge() as names:
-        yield names
+    """Two serial devices wired together (as socat pty,raw pty,raw would do), each way a
+    line of SERIAL_BAUD with 8N1 (relay.pty_bridge); yields the names and the bytes each
+    device's user sent."""
+    counts: dict[str, int] = {}
+    with pty_bridge(baud=SERIAL_BAUD, counts=counts) as names:
+        yield names, counts
 
 
 def test_lockstep_flight_over_a_serial_link(procs, tmp_path, pty_pair):
-    dev_sim, dev_ctl = pty_pair
-    _fly_to_target(procs, tmp_path, f"{dev_sim},921600", f"{dev_ctl},921600", seed=1)
+    """The lockstep flight over a line throttled to 921600 baud flies as over UDP, and each
+    way sends at most 75 % of what the line carries per second of vehicle time."""
+    (dev_sim, dev_ctl), sent = pty_pair
+    url = f"{{}},{SERIAL_BAUD}"
+    trace = _fly_to_target(procs, tmp_path, url.format(dev_sim), url.format(dev_ctl), seed=1)
+    t_end = float(_rows(trace, math.inf)[-1][0])  # vehicle time flown [s]
+    line = SERIAL_BAUD / 10  # [B/s] each way
+    for who, dev in (("simulator", dev_sim), ("controller", dev_ctl)):
+        per_s = sent[dev] / t_end
+        print(f"{who}: {per_s / 1e3:.1f} kB/s of vehicle time ({per_s / line:.0%} of the line)")
+        assert 0 < per_s <= 0.75 * line, (who, per_s)
 
 
 def _as_received(state: VehicleState) -> VehicleState:
