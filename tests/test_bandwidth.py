@@ -135,3 +135,36 @@ def test_run_and_sim_refuse_a_115200_baud_line():
     assert ctl["dev"] == dev_ctl and float(ctl["kBs"]) == pytest.approx(want / 1e3, abs=0.05)
     assert int(ctl["baud"]) == pytest.approx(want * 10, abs=1)
     assert sim["dev"] == dev_sim and float(sim["kBs"]) > 44.0  # at least the attitude, 1 kHz
+
+
+def test_a_resent_state_between_position_samples_carries_the_last_position():
+    """Serial profile, lockstep: at t = 3 ms (no position due) a re-sent state is the
+    LOCAL_POSITION_NED of t = 0 again, unchanged, then the attitude of t = 3 ms; a
+    controller that starts then (no position yet) assembles the state at 3 ms from it."""
+    from mavctl.link.vehicle_link import StateAssembler
+
+    v = SimVehicle(
+        QUAD,
+        lockstep=True,
+        position_rate_hz=SERIAL.position_rate_hz,
+        stream_intervals_us=SERIAL_INTERVALS_US,
+    )
+    v.defer_rest = True
+    enc = mavlink.MAVLink(None, 1, 1)
+    first = v.start(0.0)
+    assert [m.get_type() for m in first][:2] == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"]
+    out = first
+    for _ in range(3):
+        out = v.handle(
+            rotor_command_message(enc, v.t_us, (0.5,) * 4, True, True, SERIAL.command), 0.0
+        )
+    assert [m.get_type() for m in out] == ["ATTITUDE_QUATERNION"]  # t = 3 ms: attitude only
+    resent = [m for m in v.idle(1.0) if m.get_type() != "HEARTBEAT"]
+    assert [(m.get_type(), m.time_boot_ms) for m in resent] == [
+        ("LOCAL_POSITION_NED", 0),
+        ("ATTITUDE_QUATERNION", 3),
+    ]
+    assert resent[0].z == first[0].z
+    new = StateAssembler(hold_position=True)
+    states = [new.feed(m) for m in resent]
+    assert states[0] is None and states[1].t_s == pytest.approx(0.003)

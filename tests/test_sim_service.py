@@ -105,7 +105,7 @@ def fly_lockstep(v: SimVehicle, n: int, controls, armed: bool = True) -> list:
 def test_lockstep_advances_only_on_the_matching_command():
     v = SimVehicle(AIRFRAME, lockstep=True)
     first = v.start(0.0)
-    assert types(first)[:2] == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"]
+    assert types(first)[:2] == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
     assert {"HEARTBEAT", "SYS_STATUS", "HIGHRES_IMU"} <= set(types(first))
     hover = hover_controls()
     # stale / future time, no lockstep flag, a non-lockstep kind: nothing happens
@@ -121,7 +121,7 @@ def test_lockstep_advances_only_on_the_matching_command():
     out = v.handle(rotor_msg(0, hover), 0.0)
     assert v.steps == 1 and v.t_us == 1000
     assert [m.time_boot_ms for m in out[:2]] == [1, 1]
-    assert types(out[:2]) == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"]
+    assert types(out[:2]) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
     # the same time_usec again is stale
     assert v.handle(rotor_msg(0, hover), 0.0) == []
     assert v.steps == 1
@@ -138,10 +138,10 @@ def test_lockstep_resends_state_and_heartbeat_on_the_wall_clock():
     v.start(100.0)
     assert v.idle(100.0 + 0.4 * RESEND_WALL_S) == []
     assert types(v.idle(100.0 + 1.01 * RESEND_WALL_S)) == [
-        "LOCAL_POSITION_NED",
         "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
     ]
-    assert types(v.idle(101.0)) == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HEARTBEAT"]
+    assert types(v.idle(101.0)) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HEARTBEAT"]
     assert v.next_wall_event() == pytest.approx(101.0 + RESEND_WALL_S)
     assert v.t_us == 0  # the wall clock never moves the sim
     assert "LOCAL_POSITION_NED" in types(v.announce(101.1))
@@ -689,7 +689,7 @@ def test_deferred_streams_are_the_same_messages_after_the_state():
     exactly what the vehicle publishes without deferring."""
     plain, deferred = lockstep_vehicle(), SimVehicle(AIRFRAME, lockstep=True)
     deferred.defer_rest = True
-    assert types(deferred.start(0.0)) == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"]
+    assert types(deferred.start(0.0)) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
     assert "HIGHRES_IMU" in types(deferred.publish_rest(0.0))
     assert deferred.publish_rest(0.0) == []  # once per published step
     hover = hover_controls()
@@ -698,7 +698,7 @@ def test_deferred_streams_are_the_same_messages_after_the_state():
         a = plain.handle(rotor_msg(plain.t_us, hover), 0.0)
         state = deferred.handle(rotor_msg(deferred.t_us, hover), 0.0)
         rest = deferred.publish_rest(0.0)
-        assert types(state) == ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"]
+        assert types(state) == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]
         assert [m.to_dict() for m in state + rest] == [m.to_dict() for m in a]
         seen_rest |= set(types(rest))
     assert {"HIGHRES_IMU", "ATTITUDE", "ACTUATOR_OUTPUT_STATUS"} <= seen_rest

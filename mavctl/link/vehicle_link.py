@@ -59,18 +59,27 @@ class RotorCommand(NamedTuple):
     lockstep: bool
 
 
-def send_state(mav, t_s: float, state: VehicleState, position: bool = True) -> None:
-    """Send one state sample at vehicle time t_s: LOCAL_POSITION_NED (if `position`) first,
-    then ATTITUDE_QUATERNION (the position first, so that a receiver holding the position
-    between position samples has it when the attitude completes the sample)."""
+def send_state(
+    mav, t_s: float, state: VehicleState, position: bool = True, position_first: bool = False
+) -> None:
+    """Send one state sample at vehicle time t_s: ATTITUDE_QUATERNION, and
+    LOCAL_POSITION_NED if `position` (after it; before it with position_first, as a vehicle
+    sending the position at a lower rate does, so that a receiver holding the position has
+    it when the attitude completes the sample)."""
     t_ms = int(round(t_s * 1000.0))
-    if position:
-        r = vec_ned_from_g(state.r_G)
-        v = vec_ned_from_g(state.v_G)
-        mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
     q = quat_ned_frd_from_gb(state.q_GB)
     w = vec_frd_from_flu(state.Omega_B)
+    r = vec_ned_from_g(state.r_G)
+    v = vec_ned_from_g(state.v_G)
+
+    def send_position() -> None:
+        mav.local_position_ned_send(t_ms, r[0], r[1], r[2], v[0], v[1], v[2])
+
+    if position and position_first:
+        send_position()
     mav.attitude_quaternion_send(t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2])
+    if position and not position_first:
+        send_position()
 
 
 def _hil_actuator_controls(enc, t_us: int, controls, armed: bool, lockstep: bool):
@@ -308,7 +317,7 @@ def state_flows(state_rate_hz: float, position_rate_hz: float) -> list[Flow]:
             encode = getattr(_ENC, name[: -len("_send")] + "_encode")
             return lambda *a: box.append(encode(*a))
 
-    send_state(_Box(), _SAMPLE.t_s, _SAMPLE)
+    send_state(_Box(), _SAMPLE.t_s, _SAMPLE, position_first=True)
     pos, att = box
     return [
         Flow("LOCAL_POSITION_NED", frame_bytes(pos), position_rate_hz),

@@ -41,7 +41,12 @@ from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.geodesy import Home
 from mavctl.link.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.link.tlog import TlogWriter
-from mavctl.link.vehicle_link import controller_flows, link_profile, wait_readable
+from mavctl.link.vehicle_link import (
+    COMMAND_ENCODERS,
+    controller_flows,
+    link_profile,
+    wait_readable,
+)
 from mavctl.service.app import COMP_ID, SYS_ID, VEHICLE_SIDE_COMP_ID, ControllerApp
 
 log = logging.getLogger("mavctl.run")
@@ -145,7 +150,7 @@ class ControllerService:
     def send_vehicle(self, msgs) -> None:
         mav = self.vehicle.mav
         for m in msgs:
-            if m.get_type() == "HIL_ACTUATOR_CONTROLS" and isinstance(mav, mavlink.MAVLink):
+            if m.get_type() in COMMAND_ENCODERS and isinstance(mav, mavlink.MAVLink):
                 fastlink.send(mav, m)  # the fast pack, on the critical path
             else:
                 mav.send(m)

@@ -19,11 +19,11 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
                                    counters (malformed datagrams, handler, pack, send errors).
     ATTITUDE                50 Hz  MAVLink roll, pitch, yaw
     (mavctl.link.frames.euler_ned_from_quat).
-    LOCAL_POSITION_NED +    lockstep: every step; real time: --state-rate (250 Hz). The
-    ATTITUDE_QUATERNION     state sample, sent by vehicle_link.send_state (one time_boot_ms;
-                            message id 31 or 32 sets the sample's interval). The position
-                            only at --position-rate if set (a serial link: 100 Hz,
-                            vehicle_link.SERIAL), on sim time, first when both are due.
+    ATTITUDE_QUATERNION +   lockstep: every step; real time: --state-rate (250 Hz). The
+    LOCAL_POSITION_NED      state sample, sent by vehicle_link.send_state (one time_boot_ms;
+                            message id 31 or 32 sets the sample's interval). With
+                            --position-rate (a serial link: 100 Hz, vehicle_link.SERIAL)
+                            the position only at that rate on sim time, sent first.
     HIGHRES_IMU             250 Hz specific force R^T (vdot + g e3) in FRD [m/s^2] (at rest
                                    on the ground: (0, 0, -g)), gyro = body rates FRD, a
                                    constant local magnetic field, ISA pressure and altitude.
@@ -102,6 +102,7 @@ class StreamSource(Protocol):
     home: Home
     nr: int
     mav_type: int
+    position_rate_hz: float | None  # LOCAL_POSITION_NED's rate (None: with every state)
     sensors: int  # SYS_STATUS sensor bits present (and enabled)
 
     @property
@@ -204,10 +205,11 @@ def specific_force_frd(plant: Multirotor | QuanserRig, g: float) -> tuple[float,
 
 
 def encode_state(v: StreamSource) -> list[Message]:
-    """LOCAL_POSITION_NED (when the position is due) + ATTITUDE_QUATERNION of the measured
-    state (vehicle_link)."""
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED of the measured state (vehicle_link); with a
+    position rate, the position only when due, and first."""
     box = _Outbox(v.enc)
-    send_state(box, v.t_s, v.measured_state(), position=v.position_due())
+    held = v.position_rate_hz is not None
+    send_state(box, v.t_s, v.measured_state(), v.position_due(), position_first=held)
     return box.msgs
 
 

@@ -37,7 +37,10 @@ Lockstep (--lockstep)
     round(t_k 1e6) arrives; any other rotor command (stale or future time, no lockstep flag,
     SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
     time the state messages of t_k are sent again (a lost datagram or a restarted controller
-    cannot hang the run) and a HEARTBEAT at least every 1 s of wall time.
+    cannot hang the run) and a HEARTBEAT at least every 1 s of wall time. With a position
+    rate (a serial link), a re-send between position samples carries the last
+    LOCAL_POSITION_NED again, unchanged, before the attitude: a new controller has a
+    position to hold, and the one holding it gets the same sample.
     Adaptive re-send: the round trip of a state is measured from its first sending to the
     matching command (Karn's rule: not for a state sent more than once), smoothed as TCP
     does (:class:`mavctl.link.round_trip.RoundTrip`), and the state is sent again after
@@ -295,6 +298,7 @@ class SimVehicle:
             None if position_rate_hz is None else Schedule(round(1e6 / position_rate_hz))
         )
         self._position_t_us = -1
+        self._position_msg: Message | None = None  # the last LOCAL_POSITION_NED sent first
 
     # ------------------------------------------------------------------ read-only state
 
@@ -617,13 +621,21 @@ class SimVehicle:
             self._last_state_wall = wall_s
         elif name == "HEARTBEAT":
             self._last_hb_wall = wall_s
-        return stream.encode(self)
+        out = stream.encode(self)
+        if name == "STATE" and out[0].get_type() == "LOCAL_POSITION_NED":  # sent first
+            self._position_msg = out[0]
+        return out
 
     def _resend_state(self, wall_s: float) -> list[Message]:
         """Lockstep: the state of t_k sent again (counted; the re-send timeout backs off)."""
         self._resends += 1
         self.stats.state_resends += 1
-        return self._state_messages(wall_s)
+        out = self._state_messages(wall_s)
+        if self._position_msg is not None and out[0].get_type() != "LOCAL_POSITION_NED":
+            # between position samples: the last one again, unchanged (a new controller has
+            # none to hold; the one holding it gets the same values: the same sample)
+            out.insert(0, self._position_msg)
+        return out
 
     def _state_messages(self, wall_s: float) -> list[Message]:
         """The state at t_k: the pair, plus HIL_STATE_QUATERNION if that stream is on."""
