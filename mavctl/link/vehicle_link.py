@@ -1,23 +1,53 @@
 """The vehicle link: what the controller and the vehicle (simulated or real) say to each other.
 
-Both processes encode and decode through this module, so the two sides cannot disagree.
+Both processes encode and decode through this module, so the two sides cannot disagree. The
+link has two profiles (LinkProfile), chosen by the connection string (`link_profile`):
+DATAGRAM for UDP and TCP, SERIAL for "DEVICE,BAUD", where the bytes have to fit the line.
 
-Vehicle -> controller, one state sample at vehicle time t:
-    ATTITUDE_QUATERNION  time_boot_ms, q (NED <- FRD), body rates (FRD) [rad/s]
-    LOCAL_POSITION_NED   the same time_boot_ms, x y z [m], vx vy vz [m/s] (NED)
+Vehicle -> controller, one state sample at vehicle time t (the same time_boot_ms [ms]):
+    ATTITUDE_QUATERNION  q (NED <- FRD), body rates (FRD) [rad/s]; every state
+    LOCAL_POSITION_NED   x y z [m], vx vy vz [m/s] (NED)
+      DATAGRAM: with every state, after the attitude (a pair, matched by time, either order)
+      SERIAL:   at SERIAL_POSITION_RATE_HZ (100 Hz, the position loop's rate at the flight
+                gains) on vehicle time, sent before the attitude of the same t; the
+                controller holds the latest position not newer than the attitude, so a
+                sample between position samples carries the last one (StateAssembler,
+                hold_position). A lockstep re-send between position samples repeats the
+                last position unchanged (sim.service.vehicle).
   or, alternatively, HIL_STATE_QUATERNION (time_usec, attitude, rates, lat/lon/alt about
   the home origin, velocity in cm/s). A rate field sent as NaN means "not measured".
 
-Controller -> vehicle:
-    HIL_ACTUATOR_CONTROLS  time_usec = t of the state sample it answers [us];
-                           controls[i] = u_i / u_max in [0, 1] for rotor i (the airframe's
-                           rotor order; unused entries 0); mode has MAV_MODE_FLAG_SAFETY_ARMED
-                           when armed (disarmed: the rotors stop); flags bit 0 = lockstep.
-  SET_ACTUATOR_CONTROL_TARGET (group 0, controls in [0, 1]) is accepted by the vehicle too.
+Controller -> vehicle, one rotor command per state sample (the attitude rate):
+    DATAGRAM: HIL_ACTUATOR_CONTROLS  time_usec = t of the state sample it answers [us];
+        controls[i] = u_i / u_max in [0, 1] for rotor i (the airframe's rotor order;
+        unused entries 0); mode has MAV_MODE_FLAG_SAFETY_ARMED when armed (disarmed: the
+        rotors stop); flags bit 0 = lockstep.
+    SERIAL: ACTUATOR_OUTPUT_STATUS, the compact command  time_usec as above [us];
+        actuator[i] = u_i / u_max in [0, 1] (unused entries 0, trimmed off the frame);
+        active = the rotors' bits (1 << nr) - 1 when armed, none when disarmed (the rotors
+        stop), bit 31 (OUTPUT_LOCKSTEP_BIT, no rotor) = lockstep. Its fields are ordered
+        time, active, actuator: MAVLink 2 trims the unused outputs, 12 + 4 nr payload
+        bytes, where HIL_ACTUATOR_CONTROLS always packs all 81 (its non-zero mode is last).
+  The vehicle accepts either on any link, and SET_ACTUATOR_CONTROL_TARGET (group 0,
+  controls in [0, 1]) too.
+
+Byte rates (mavctl.link.bandwidth: MAVLink 2 frames as pymavlink packs them, 12 bytes of
+framing, trailing zeros trimmed), flight gains (attitude 1 kHz, position 100 Hz), quad_x:
+    frames: ATTITUDE_QUATERNION 44 B, LOCAL_POSITION_NED 40 B, HIL_ACTUATOR_CONTROLS 93 B,
+    ACTUATOR_OUTPUT_STATUS command 24 + 4 nr B (quad 40, hexa 48, octo 56)
+    DATAGRAM  out 93.3 kB/s (HIL_ACTUATOR_CONTROLS, HEARTBEAT, TIMESYNC); in: the state
+              84 kB/s, with `mavctl sim`'s telemetry (HIGHRES_IMU 250 Hz, ATTITUDE and
+              ACTUATOR_OUTPUT_STATUS 50 Hz, ...) 112.7 kB/s at most
+    SERIAL    out 40.3 kB/s (octo 56.3); in: the state 48 kB/s, with the telemetry
+              (HIGHRES_IMU at 50 Hz on a serial link) 61.7 kB/s at most
+A 921600-baud line with 8N1 carries 92.16 kB/s each way: SERIAL uses 44 % out (octo 61 %)
+and at most 67 % in. Both processes compute what they send (`controller_flows`,
+`state_flows`) and refuse a serial line that cannot carry it
+(bandwidth.serial_refusal).
 
 Lockstep: the vehicle publishes the state at t_k and advances one step only after the
-HIL_ACTUATOR_CONTROLS with time_usec = t_k and the lockstep flag arrives. The state pair
-carries time_boot_ms, so a lockstep step is a whole number of milliseconds.
+rotor command with time_usec = t_k and the lockstep flag arrives. The state carries
+time_boot_ms, so a lockstep step is a whole number of milliseconds.
 
 Frames are converted only through mavctl.link.frames.
 """
