@@ -60,11 +60,17 @@ class LinkTooSlow(ValueError):
     """The vehicle link is a serial line that cannot carry what the controller sends."""
 
 
-def vehicle_link_rate(airframe: Airframe, gains: Gains, vehicle_url: str) -> float:
+def vehicle_link_rate(
+    airframe: Airframe, gains: Gains, vehicle_url: str, interface: str = "rotors"
+) -> float:
     """What the controller sends on the vehicle link [B/s]: its rotor command (the link's
-    profile, mavctl.link.vehicle_link) at the attitude rate, HEARTBEAT and TIMESYNC."""
-    kind = link_profile(vehicle_url).command
-    return byte_rate(controller_flows(airframe.nr, gains.attitude_rate_hz, kind))
+    profile, mavctl.link.vehicle_link) at the attitude rate, or (the attitude interface)
+    SET_ATTITUDE_TARGET at the position rate; HEARTBEAT and TIMESYNC."""
+    if interface == "attitude":
+        kind, rate_hz = "SET_ATTITUDE_TARGET", gains.position_rate_hz
+    else:
+        kind, rate_hz = link_profile(vehicle_url).command, gains.attitude_rate_hz
+    return byte_rate(controller_flows(airframe.nr, rate_hz, kind))
 
 
 def apply_rt_priority(priority: int) -> bool:
@@ -100,9 +106,10 @@ class ControllerService:
         params=None,
         signing_key: bytes | None = None,
         gcs_sysids: frozenset[int] | None = None,
+        vehicle_interface: str = "rotors",
     ) -> None:
         self.lockstep = lockstep
-        rate = vehicle_link_rate(airframe, gains, vehicle_url)
+        rate = vehicle_link_rate(airframe, gains, vehicle_url, vehicle_interface)
         refusal = serial_refusal(vehicle_url, rate)
         if refusal is not None:
             raise LinkTooSlow(refusal)
@@ -125,6 +132,7 @@ class ControllerService:
             guard=lambda enc, counters: GcsGuard(self.gcs, signing_key, gcs_sysids, enc, counters),
             timer=time.perf_counter,
             on_gcs_accepted=self.tlog.received if self.tlog else None,
+            vehicle_interface=vehicle_interface,
             vehicle_profile=link_profile(vehicle_url),
         )
         self.stop = False
