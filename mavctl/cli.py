@@ -399,7 +399,7 @@ def _run_controller(args: argparse.Namespace) -> int:
     import logging
     from dataclasses import replace
 
-    from mavctl.service.runner import ControllerService, apply_rt_priority
+    from mavctl.service.runner import ControllerService, LinkTooSlow, apply_rt_priority
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -436,22 +436,25 @@ def _run_controller(args: argparse.Namespace) -> int:
     params = ParameterServer(
         gains, load_service_settings(service_path), SYS_ID, COMP_ID, encoding=PARAM_ENCODING
     )
-    service = ControllerService(
-        airframe,
-        gains,
-        args.law,
-        args.vehicle,
-        args.gcs,
-        args.lockstep,
-        parse_home(args.home),
-        gcs_rate_hz=args.gcs_rate,
-        link_timeout_s=args.link_timeout,
-        tlog_path=args.tlog,
-        params=params,
-        signing_key=signing_key,
-        gcs_sysids=args.gcs_sysid,
-        vehicle_interface=args.vehicle_interface,
-    )
+    try:
+        service = ControllerService(
+            airframe,
+            gains,
+            args.law,
+            args.vehicle,
+            args.gcs,
+            args.lockstep,
+            parse_home(args.home),
+            gcs_rate_hz=args.gcs_rate,
+            link_timeout_s=args.link_timeout,
+            tlog_path=args.tlog,
+            params=params,
+            signing_key=signing_key,
+            gcs_sysids=args.gcs_sysid,
+            vehicle_interface=args.vehicle_interface,
+        )
+    except LinkTooSlow as exc:  # a serial line too slow for the rotor commands: exit 2
+        raise ParamsError(str(exc)) from None
     store = Path(args.param_store)
     service.autopilot.storage = (store / "gains.toml", store / "service.toml")
     try:
@@ -482,7 +485,9 @@ def _run_check(args: argparse.Namespace) -> int:
         obs = run_check(args.vehicle, args.seconds, attitude_rate_hz=gains.position_rate_hz)
     except (OSError, ValueError) as exc:  # no such device, a malformed URL
         raise ParamsError(f"--vehicle {args.vehicle}: cannot open: {exc}") from None
-    report = evaluate(obs, requirements(gains))
+    from mavctl.link.vehicle_link import link_profile
+
+    report = evaluate(obs, requirements(gains, link_profile(args.vehicle)))
     print(format_report(report), flush=True)
     return 0 if report.ok else 1
 

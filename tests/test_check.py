@@ -268,13 +268,21 @@ def test_check_refuses_bad_arguments():
 
 
 def test_check_over_a_serial_line_too_slow_for_the_vehicle_fails(procs):  # noqa: F811
-    # a pty pair passes bytes at any speed: the baud only sets the capacity checked
+    # a pty pair passes bytes at any speed: the baud only sets the capacity checked. On a
+    # serial line the simulator sends the position at 100 Hz (vehicle_link.SERIAL): at
+    # 921600 baud the check passes, at 691200 the needed streams take over 80 % of it
     with pty_bridge() as (dev_sim, dev_check):
         procs.start("sim", ["sim", "--endpoint", f"{dev_sim},921600", "--state-rate", "1000"])
         done = _check(["--vehicle", f"{dev_check},921600", "--seconds", "3"], 30.0)
+        procs.kill("sim", signal.SIGTERM)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "rotors     LOCAL_POSITION_NED          100.0 Hz     100 Hz  ok" in done.stdout
+    with pty_bridge() as (dev_sim, dev_check):
+        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},691200", "--state-rate", "1000"])
+        done = _check(["--vehicle", f"{dev_check},691200", "--seconds", "3"], 30.0)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "link capacity      92160 bytes/s (baud / 10)" in done.stdout
+    assert "link capacity      69120 bytes/s (baud / 10)" in done.stdout
     assert done.stdout.splitlines()[-1].startswith(
-        "FAIL: serial line too slow: the needed streams take 103061 bytes/s, over 80% of its "
-        "92160 bytes/s"
+        "FAIL: serial line too slow: the needed streams take 67061 bytes/s, over 80% of its "
+        "69120 bytes/s"
     ), done.stdout

@@ -11,7 +11,8 @@ Vehicle side (mavctl.link.vehicle_link): ATTITUDE_QUATERNION + LOCAL_POSITION_NE
 HIL_STATE_QUATERNION) are assembled into a state, checked (mavctl.service.state_check), their
 rates estimated when not measured (mavctl.service.rate_estimator); ACTUATOR_OUTPUT_STATUS feeds
 the rotor-failure detector (mavctl.service.faults), HEARTBEAT says whether the vehicle is armed,
-STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS, a HEARTBEAT each second.
+STATUSTEXT is forwarded to the GCS. Out: HIL_ACTUATOR_CONTROLS (a serial link: the compact
+ACTUATOR_OUTPUT_STATUS, vehicle_link.SERIAL), a HEARTBEAT each second.
 - The link's round trip is measured continuously with TIMESYNC (mavctl.link.round_trip, on
   `now`, wall time also in lockstep): `timesync.rtt`, in --stats-json (`vehicle_rtt_ms`) and
   the exit summary, and told to the GCS once per link-up ("Vehicle link: RTT x.x ms").
@@ -79,12 +80,12 @@ from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import TimesyncClient
 from mavctl.link.vehicle_link import (
-    ARMED_FLAG,
-    LOCKSTEP_FLAG,
-    N_CONTROLS,
+    DATAGRAM,
     AttitudeTarget,
+    LinkProfile,
     StateAssembler,
     attitude_target_message,
+    rotor_command_message,
 )
 from mavctl.service.companion import Companion
 from mavctl.service.faults import DetectorSettings, RotorFailureDetector, thrust_from_output
@@ -168,12 +169,13 @@ class Out(NamedTuple):
 GuardFactory = Callable[[Any, dict], Any]  # (encoder, counters) -> object with screen(msg)
 
 
-def rotor_command(enc, t_s: float, controls, armed: bool, lockstep: bool):
-    """HIL_ACTUATOR_CONTROLS answering the state at t_s [s]; controls in [0, 1]
+def rotor_command(
+    enc, t_s: float, controls, armed: bool, lockstep: bool, kind: str = DATAGRAM.command
+):
+    """The rotor command `kind` (HIL_ACTUATOR_CONTROLS, or the serial link's compact
+    ACTUATOR_OUTPUT_STATUS) answering the state at t_s [s]; controls in [0, 1]
     (mavctl.link.vehicle_link's protocol)."""
-    padded = list(controls) + [0.0] * (N_CONTROLS - len(controls))
-    mode, flags = ARMED_FLAG if armed else 0, LOCKSTEP_FLAG if lockstep else 0
-    return enc.hil_actuator_controls_encode(int(round(t_s * 1e6)), padded, mode, flags)
+    return rotor_command_message(enc, int(round(t_s * 1e6)), controls, armed, lockstep, kind)
 
 
 class ControllerApp:
@@ -202,10 +204,12 @@ class ControllerApp:
         timer: Callable[[], float] | None = None,
         on_gcs_accepted: Callable[[Any], None] | None = None,
         vehicle_interface: str = "rotors",
+        vehicle_profile: LinkProfile = DATAGRAM,
     ) -> None:
         if vehicle_interface not in VEHICLE_INTERFACES:
             raise ValueError(f"vehicle interface must be one of {VEHICLE_INTERFACES}")
         self.airframe = airframe
+        self.vehicle_profile = vehicle_profile
         self.act = airframe.actuator
         self.law = law
         self.ctl = FlightController(airframe, gains, law)
@@ -231,7 +235,7 @@ class ControllerApp:
         self.vehicle_enc = mavlink.MAVLink(None, SYS_ID, VEHICLE_SIDE_COMP_ID)
         if self.attitude_law is not None:
             self.companion = Companion(self.vehicle_enc, gains.position_rate_hz)
-        self.assembler = StateAssembler(home)
+        self.assembler = StateAssembler(home, hold_position=vehicle_profile.hold_position)
         # the airframe's [sensors]: always (no rate sensor, an encoder rig) or only for
         # samples without a rate (NaN fields); designed for the control period, as Quanser's
         # 500 Hz lab controllers do
@@ -411,7 +415,12 @@ class ControllerApp:
         if self.attitude_law is not None:
             return self._attitude_command(t_s)
         return rotor_command(
-            self.vehicle_enc, t_s, self._controls, self.autopilot.armed, self.lockstep
+            self.vehicle_enc,
+            t_s,
+            self._controls,
+            self.autopilot.armed,
+            self.lockstep,
+            self.vehicle_profile.command,
         )
 
     def _attitude_command(self, t_s: float):

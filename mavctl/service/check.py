@@ -11,7 +11,8 @@ the interfaces the vehicle supports and one verdict. :func:`format_report` print
 Interfaces
     rotors     (mavctl.link.vehicle_link, what `mavctl sim` speaks): the state
                (ATTITUDE_QUATERNION + LOCAL_POSITION_NED, or HIL_STATE_QUATERNION) at the
-               gains' attitude rate, ACTUATOR_OUTPUT_STATUS fast enough for the rotor-failure
+               gains' attitude rate (a serial link: the position at the gains' position
+               rate, vehicle_link.SERIAL), ACTUATOR_OUTPUT_STATUS fast enough for the rotor-failure
                detector, HEARTBEAT at MAVLink's 1 Hz, EXTENDED_SYS_STATE (streamed or on
                REQUEST_MESSAGE: the takeover decision needs it), and the disarmed command
                echoed as all-zero outputs.
@@ -43,6 +44,7 @@ from dataclasses import dataclass, field
 
 from mavctl.core.config import Gains
 from mavctl.link.dialect import mavlink
+from mavctl.link.vehicle_link import DATAGRAM, LinkProfile
 
 __all__ = [
     "CheckReport",
@@ -93,13 +95,20 @@ class StreamNeed:
     alternative: str | None = None
 
 
-def requirements(gains: Gains) -> tuple[StreamNeed, ...]:
-    """The table of what each interface needs, for these gains (their loop rates)."""
+def requirements(gains: Gains, profile: LinkProfile = DATAGRAM) -> tuple[StreamNeed, ...]:
+    """The table of what each interface needs, for these gains (their loop rates) and the
+    link's profile (mavctl.link.vehicle_link: on a serial link the rotors interface holds
+    the position between position samples, so LOCAL_POSITION_NED is needed at the
+    position rate only)."""
     att, pos = gains.attitude_rate_hz, gains.position_rate_hz
     state = "state sample, the gains' attitude rate"
+    if profile.hold_position:
+        pos_hz, pos_why = pos, "held position, the gains' position rate"
+    else:
+        pos_hz, pos_why = att, state
     return (
         StreamNeed("ATTITUDE_QUATERNION", att, ROTORS, state, "HIL_STATE_QUATERNION"),
-        StreamNeed("LOCAL_POSITION_NED", att, ROTORS, state, "HIL_STATE_QUATERNION"),
+        StreamNeed("LOCAL_POSITION_NED", pos_hz, ROTORS, pos_why, "HIL_STATE_QUATERNION"),
         StreamNeed("ACTUATOR_OUTPUT_STATUS", OUTPUT_STATUS_HZ, ROTORS, "rotor-failure detector"),
         StreamNeed("HEARTBEAT", HEARTBEAT_HZ, ROTORS, "armed state"),
         StreamNeed("EXTENDED_SYS_STATE", ON_REQUEST, ROTORS, "landed state (takeover)"),

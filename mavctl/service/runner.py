@@ -36,11 +36,17 @@ import time
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.controller import Law
 from mavctl.link import fastlink
+from mavctl.link.bandwidth import byte_rate, serial_refusal, serial_summary
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.geodesy import Home
 from mavctl.link.security import GcsGuard, restrict_udpout_to_loopback
 from mavctl.link.tlog import TlogWriter
-from mavctl.link.vehicle_link import wait_readable
+from mavctl.link.vehicle_link import (
+    COMMAND_ENCODERS,
+    controller_flows,
+    link_profile,
+    wait_readable,
+)
 from mavctl.service.app import COMP_ID, SYS_ID, VEHICLE_SIDE_COMP_ID, ControllerApp
 
 log = logging.getLogger("mavctl.run")
@@ -48,6 +54,23 @@ log = logging.getLogger("mavctl.run")
 LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next sample before sleeping [s]
 SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 GCS_MSGS_PER_TURN = 100  # at most this many GCS messages handled per loop turn
+
+
+class LinkTooSlow(ValueError):
+    """The vehicle link is a serial line that cannot carry what the controller sends."""
+
+
+def vehicle_link_rate(
+    airframe: Airframe, gains: Gains, vehicle_url: str, interface: str = "rotors"
+) -> float:
+    """What the controller sends on the vehicle link [B/s]: its rotor command (the link's
+    profile, mavctl.link.vehicle_link) at the attitude rate, or (the attitude interface)
+    SET_ATTITUDE_TARGET at the position rate; HEARTBEAT and TIMESYNC."""
+    if interface == "attitude":
+        kind, rate_hz = "SET_ATTITUDE_TARGET", gains.position_rate_hz
+    else:
+        kind, rate_hz = link_profile(vehicle_url).command, gains.attitude_rate_hz
+    return byte_rate(controller_flows(airframe.nr, rate_hz, kind))
 
 
 def apply_rt_priority(priority: int) -> bool:
@@ -86,6 +109,11 @@ class ControllerService:
         vehicle_interface: str = "rotors",
     ) -> None:
         self.lockstep = lockstep
+        rate = vehicle_link_rate(airframe, gains, vehicle_url, vehicle_interface)
+        refusal = serial_refusal(vehicle_url, rate)
+        if refusal is not None:
+            raise LinkTooSlow(refusal)
+        log.info("%s on %s", serial_summary(vehicle_url, rate), vehicle_url)
         self.vehicle = open_link(vehicle_url, SYS_ID, VEHICLE_SIDE_COMP_ID)
         self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
@@ -105,6 +133,7 @@ class ControllerService:
             timer=time.perf_counter,
             on_gcs_accepted=self.tlog.received if self.tlog else None,
             vehicle_interface=vehicle_interface,
+            vehicle_profile=link_profile(vehicle_url),
         )
         self.stop = False
 
@@ -129,7 +158,7 @@ class ControllerService:
     def send_vehicle(self, msgs) -> None:
         mav = self.vehicle.mav
         for m in msgs:
-            if m.get_type() == "HIL_ACTUATOR_CONTROLS" and isinstance(mav, mavlink.MAVLink):
+            if m.get_type() in COMMAND_ENCODERS and isinstance(mav, mavlink.MAVLink):
                 fastlink.send(mav, m)  # the fast pack, on the critical path
             else:
                 mav.send(m)

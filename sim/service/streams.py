@@ -20,11 +20,14 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
     ATTITUDE                50 Hz  MAVLink roll, pitch, yaw
     (mavctl.link.frames.euler_ned_from_quat).
     ATTITUDE_QUATERNION +   lockstep: every step; real time: --state-rate (250 Hz). The
-    LOCAL_POSITION_NED      state sample, sent by vehicle_link.send_state (one pair, one
-                            time_boot_ms; message id 31 or 32 sets the pair's interval).
+    LOCAL_POSITION_NED      state sample, sent by vehicle_link.send_state (one time_boot_ms;
+                            message id 31 or 32 sets the sample's interval). With
+                            --position-rate (a serial link: 100 Hz, vehicle_link.SERIAL)
+                            the position only at that rate on sim time, sent first.
     HIGHRES_IMU             250 Hz specific force R^T (vdot + g e3) in FRD [m/s^2] (at rest
                                    on the ground: (0, 0, -g)), gyro = body rates FRD, a
                                    constant local magnetic field, ISA pressure and altitude.
+                                   A serial link: 50 Hz (SERIAL_INTERVALS_US).
     ACTUATOR_OUTPUT_STATUS  50 Hz  the rotors' actual normalised outputs u_i / u_max (after the
                                    motor lag and any injected failure: what ESC telemetry
                                    reports), `active` = bitmask of the nr rotors.
@@ -99,6 +102,7 @@ class StreamSource(Protocol):
     home: Home
     nr: int
     mav_type: int
+    position_rate_hz: float | None  # LOCAL_POSITION_NED's rate (None: with every state)
     sensors: int  # SYS_STATUS sensor bits present (and enabled)
 
     @property
@@ -114,6 +118,7 @@ class StreamSource(Protocol):
     @property
     def error_count(self) -> int: ...
     def measured_state(self) -> VehicleState: ...
+    def position_due(self) -> bool: ...
     def specific_force_frd(self) -> tuple[float, float, float]: ...
 
 
@@ -200,9 +205,11 @@ def specific_force_frd(plant: Multirotor | QuanserRig, g: float) -> tuple[float,
 
 
 def encode_state(v: StreamSource) -> list[Message]:
-    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED of the measured state (vehicle_link)."""
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED of the measured state (vehicle_link); with a
+    position rate, the position only when due, and first."""
     box = _Outbox(v.enc)
-    send_state(box, v.t_s, v.measured_state())
+    held = v.position_rate_hz is not None
+    send_state(box, v.t_s, v.measured_state(), v.position_due(), position_first=held)
     return box.msgs
 
 
@@ -329,6 +336,8 @@ STREAMS: tuple[Stream, ...] = (
         encode_extended_sys_state,
     ),
 )
+# a serial vehicle link (vehicle_link.SERIAL): the defaults that differ, to fit the line
+SERIAL_INTERVALS_US: dict[str, int] = {"HIGHRES_IMU": 20_000}
 STREAM_BY_NAME: dict[str, Stream] = {s.name: s for s in STREAMS}
 STREAM_OF_MESSAGE_ID: dict[int, str] = {mid: s.name for s in STREAMS for mid in s.message_ids}
 STREAM_ORDER = tuple(s.name for s in STREAMS)  # the publication order

@@ -16,10 +16,13 @@ Commands
     answer is never mistaken for a request), ts1 echoed.
 
 Rotor commands
-    HIL_ACTUATOR_CONTROLS (and SET_ACTUATOR_CONTROL_TARGET group 0, real time only) decoded
-    by vehicle_link.decode_rotor_commands: controls[i] in [0, 1] (NaN -> 0) is mapped to the
-    rotor command u_i = airframe.actuator.command_for_control(c_i), the inverse of the map the
-    controller uses; disarmed (no MAV_MODE_FLAG_SAFETY_ARMED) commands every rotor to 0.
+    HIL_ACTUATOR_CONTROLS or, on a serial link, the compact ACTUATOR_OUTPUT_STATUS
+    (vehicle_link.SERIAL; both accepted on any link), and SET_ACTUATOR_CONTROL_TARGET group
+    0 (real time only), decoded by vehicle_link.decode_rotor_commands: controls[i] in
+    [0, 1] (NaN -> 0) is mapped to the rotor command u_i =
+    airframe.actuator.command_for_control(c_i), the inverse of the map the controller uses;
+    disarmed (no MAV_MODE_FLAG_SAFETY_ARMED; ACTUATOR_OUTPUT_STATUS: no rotor bit in
+    `active`) commands every rotor to 0.
 
 Real time (default)
     The runner (:func:`sim.service.link.run`) calls :meth:`SimVehicle.step` every dt of wall
@@ -30,11 +33,14 @@ Real time (default)
 
 Lockstep (--lockstep)
     The vehicle publishes the state at t_k and advances one step of --dt (a whole number of
-    ms) only when the HIL_ACTUATOR_CONTROLS with the lockstep flag and time_usec ==
+    ms) only when the rotor command with the lockstep flag and time_usec ==
     round(t_k 1e6) arrives; any other rotor command (stale or future time, no lockstep flag,
     SET_ACTUATOR_CONTROL_TARGET) is ignored and counted. While it waits, every 0.1 s of wall
     time the state messages of t_k are sent again (a lost datagram or a restarted controller
-    cannot hang the run) and a HEARTBEAT at least every 1 s of wall time.
+    cannot hang the run) and a HEARTBEAT at least every 1 s of wall time. With a position
+    rate (a serial link), a re-send between position samples carries the last
+    LOCAL_POSITION_NED again, unchanged, before the attitude: a new controller has a
+    position to hold, and the one holding it gets the same sample.
     Adaptive re-send: the round trip of a state is measured from its first sending to the
     matching command (Karn's rule: not for a state sent more than once), smoothed as TCP
     does (:class:`mavctl.link.round_trip.RoundTrip`), and the state is sent again after
@@ -51,7 +57,7 @@ Lockstep (--lockstep)
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import ClassVar, TextIO
 
@@ -59,10 +65,11 @@ import numpy as np
 
 from mavctl.core.config import Airframe
 from mavctl.core.state import VehicleState
+from mavctl.link.bandwidth import Flow, full_frame_bytes
 from mavctl.link.dialect import mav_type_for, mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import RoundTrip
-from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands
+from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands, state_flows
 from sim.plant.disturbances import Disturbance, NoDisturbance
 from sim.plant.multirotor import Multirotor
 from sim.plant.quanser_rig import QuanserRig
@@ -166,6 +173,8 @@ class SimVehicle:
         initial_altitude_m: float = 0.0,
         seed: int = 0,
         rotor_failures: Sequence[tuple[float, int, float | None]] = (),
+        position_rate_hz: float | None = None,
+        stream_intervals_us: Mapping[str, int] | None = None,
     ) -> None:
         """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
         (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
@@ -175,7 +184,11 @@ class SimVehicle:
         file receiving one CSV row per physics step; initial_altitude_m: start this high
         [m] with the rotors at hover speed (0: resting on the ground, rotors stopped);
         seed: the encoder-glitch generator of an emulated rig; rotor_failures: (sim time
-        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject.
+        [s], rotor 1..nr, stuck thrust [N] or None = its thrust then) to inject;
+        position_rate_hz: LOCAL_POSITION_NED's rate on sim time [Hz] (None: with every
+        state; a serial link: vehicle_link.SERIAL's); stream_intervals_us: default
+        intervals [us] that differ from the table's (a serial link:
+        streams.SERIAL_INTERVALS_US).
 
         An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
         bench, :class:`sim.plant.quanser_rig.QuanserRig`: the state pair carries its encoder
@@ -193,6 +206,8 @@ class SimVehicle:
             raise ValueError(f"command_timeout_s must be > 0 (got {command_timeout_s})")
         if not 0.0 < state_rate_hz <= 1e6:
             raise ValueError(f"state_rate_hz must be in (0, 1e6] (got {state_rate_hz})")
+        if position_rate_hz is not None and not 0.0 < position_rate_hz <= 1e6:
+            raise ValueError(f"position_rate_hz must be in (0, 1e6] (got {position_rate_hz})")
         self.airframe = airframe
         self.nr = airframe.nr
         self.dt_us = dt_us
@@ -264,6 +279,9 @@ class SimVehicle:
         # the stream table (a personality replaces or adds rows: self._set_streams)
         self._set_streams(self.STREAM_TABLE)
         intervals = {s.name: s.default_interval_us for s in self.stream_table}
+        for name, iv in (stream_intervals_us or {}).items():
+            if name in intervals:  # a personality may have no such stream
+                intervals[name] = iv
         intervals["STATE"] = dt_us if lockstep else max(1, round(1e6 / state_rate_hz))
         self.sensors = SENSORS
         if self.rig is not None:  # encoders only: no IMU; the state no fresher than a sample
@@ -273,6 +291,14 @@ class SimVehicle:
         self.default_intervals_us = intervals  # stream name -> default interval [us], -1 off
         # stream name -> its schedule (SET_MESSAGE_INTERVAL in sim.service.commands sets them)
         self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
+        # the position within the state: on its own schedule (None: with every state); the
+        # sim time it was last included, so a re-sent state of that time includes it again
+        self.position_rate_hz = position_rate_hz
+        self._position = (
+            None if position_rate_hz is None else Schedule(round(1e6 / position_rate_hz))
+        )
+        self._position_t_us = -1
+        self._position_msg: Message | None = None  # the last LOCAL_POSITION_NED sent first
 
     def _set_streams(self, table: Sequence[streams.Stream]) -> None:
         """The vehicle's stream table, in publication order (the state streams first)."""
@@ -440,10 +466,39 @@ class SimVehicle:
             out += self._resend_state(wall_s)
         return out
 
+    def position_due(self) -> bool:
+        """Whether the state at the current sim time carries LOCAL_POSITION_NED: always
+        without a position rate; else when its schedule is due on sim time, and again for a
+        re-sent state of that time (lockstep: a re-send repeats the sample)."""
+        if self._position is None or self.t_us == self._position_t_us:
+            return True
+        if self._position.due(self.t_us):
+            self._position_t_us = self.t_us
+            return True
+        return False
+
+    def link_flows(self) -> list[Flow]:
+        """What this vehicle sends on its link at the default intervals [B/s each]: the
+        state (vehicle_link.state_flows: representative frames) and, as an upper bound,
+        every other stream on and the TIMESYNC answers (10 Hz) untrimmed."""
+        state_hz = 1e6 / self.default_intervals_us["STATE"]
+        flows = state_flows(state_hz, self.position_rate_hz or state_hz)
+        timesync = [self.enc.timesync_encode(1, 1)]
+        for name, iv in self.default_intervals_us.items():
+            stream = self.streams_by_name[name]
+            if name == "STATE" or iv <= 0:
+                continue
+            rate_hz = state_hz if stream.carries_state else 1e6 / iv
+            msgs = stream.encode(self)
+            flows += [Flow(name, full_frame_bytes(m), rate_hz) for m in msgs]
+        flows += [Flow("TIMESYNC", full_frame_bytes(m), 10.0) for m in timesync]
+        return flows
+
     # ------------------------------------------------------------------ received messages
 
     def _on_rotor_message(self, msg: Message, wall_s: float) -> list[Message]:
-        """HIL_ACTUATOR_CONTROLS (any target) or SET_ACTUATOR_CONTROL_TARGET (addressed)."""
+        """HIL_ACTUATOR_CONTROLS or ACTUATOR_OUTPUT_STATUS (any target) or
+        SET_ACTUATOR_CONTROL_TARGET (addressed)."""
         if msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(msg):
             return []
         cmd = decode_rotor_commands(msg, self.nr)
@@ -588,13 +643,21 @@ class SimVehicle:
             self._last_state_wall = wall_s
         elif name == "HEARTBEAT":
             self._last_hb_wall = wall_s
-        return stream.encode(self)
+        out = stream.encode(self)
+        if name == "STATE" and out[0].get_type() == "LOCAL_POSITION_NED":  # sent first
+            self._position_msg = out[0]
+        return out
 
     def _resend_state(self, wall_s: float) -> list[Message]:
         """Lockstep: the state of t_k sent again (counted; the re-send timeout backs off)."""
         self._resends += 1
         self.stats.state_resends += 1
-        return self._state_messages(wall_s)
+        out = self._state_messages(wall_s)
+        if self._position_msg is not None and out[0].get_type() != "LOCAL_POSITION_NED":
+            # between position samples: the last one again, unchanged (a new controller has
+            # none to hold; the one holding it gets the same values: the same sample)
+            out.insert(0, self._position_msg)
+        return out
 
     def _state_messages(self, wall_s: float) -> list[Message]:
         """The state at t_k: the pair, plus HIL_STATE_QUATERNION if that stream is on."""
@@ -611,6 +674,7 @@ Handler = Callable[[SimVehicle, Message, float], list[Message]]
 # received message type -> handler (anything else is ignored)
 _MESSAGE_HANDLERS: dict[str, Handler] = {
     "HIL_ACTUATOR_CONTROLS": SimVehicle._on_rotor_message,
+    "ACTUATOR_OUTPUT_STATUS": SimVehicle._on_rotor_message,  # the serial link's command
     "SET_ACTUATOR_CONTROL_TARGET": SimVehicle._on_rotor_message,
     "COMMAND_LONG": SimVehicle._on_command_message,
     "COMMAND_INT": SimVehicle._on_command_message,
