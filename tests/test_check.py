@@ -49,8 +49,8 @@ def ticks(hz: float, t0: float = 0.0, t1: float = T) -> tuple[float, ...]:
 
 
 def healthy(**kw) -> Observation:
-    """A vehicle that has all the rotors interface needs (what `mavctl sim --state-rate
-    1000` does), with `kw` replaced."""
+    """A vehicle that has all the rotors interface needs (more than `mavctl sim`'s 250 Hz
+    state), with `kw` replaced."""
     times = {
         "ATTITUDE_QUATERNION": ticks(1000.0),
         "LOCAL_POSITION_NED": ticks(1000.0),
@@ -112,12 +112,12 @@ def test_a_healthy_vehicle_passes_with_the_rotors_interface():
 
 
 def test_a_too_slow_state_stream_fails_with_its_rate():
-    times = {**healthy().times, "LOCAL_POSITION_NED": ticks(250.0)}
+    times = {**healthy().times, "LOCAL_POSITION_NED": ticks(100.0)}
     rep = evaluate(healthy(times=times), NEEDS)
     assert not rep.ok
-    assert rep.verdict.startswith("FAIL: LOCAL_POSITION_NED at 250 Hz, needs 1000 Hz")
+    assert rep.verdict.startswith("FAIL: LOCAL_POSITION_NED at 100 Hz, needs 250 Hz")
     # just inside the tolerance passes
-    times = {**healthy().times, "LOCAL_POSITION_NED": ticks(950.0)}
+    times = {**healthy().times, "LOCAL_POSITION_NED": ticks(240.0)}
     assert evaluate(healthy(times=times), NEEDS).ok
 
 
@@ -203,8 +203,7 @@ def test_check_against_the_simulator_passes_and_never_arms(procs, tmp_path):  # 
     stats = tmp_path / "sim.json"
     procs.start(
         "sim",
-        ["sim", "--endpoint", f"udpin:127.0.0.1:{port}", "--state-rate", "1000"]
-        + ["--stats-json", str(stats)],
+        ["sim", "--endpoint", f"udpin:127.0.0.1:{port}", "--stats-json", str(stats)],
     )
     done = _check(["--vehicle", f"udpout:127.0.0.1:{port}", "--seconds", "3"], 30.0)
     out = done.stdout
@@ -221,7 +220,9 @@ def test_check_against_the_simulator_passes_and_never_arms(procs, tmp_path):  # 
         "ACTUATOR_OUTPUT_STATUS",
         "HEARTBEAT",
     }, out
-    assert measured["ATTITUDE_QUATERNION"] > 900.0 and measured["LOCAL_POSITION_NED"] > 900.0
+    # the simulator's default 250 Hz, what the rotors interface is flown on
+    assert 240.0 < measured["ATTITUDE_QUATERNION"] < 260.0, measured
+    assert 240.0 < measured["LOCAL_POSITION_NED"] < 260.0, measured
     assert 40.0 < measured["ACTUATOR_OUTPUT_STATUS"] < 60.0  # the sim's 50 Hz
     assert re.search(r"EXTENDED_SYS_STATE\s+answered\s+on request\s+ok", out), out
     assert "version            not reported" in out  # the sim has no AUTOPILOT_VERSION
@@ -270,19 +271,22 @@ def test_check_refuses_bad_arguments():
 def test_check_over_a_serial_line_too_slow_for_the_vehicle_fails(procs):  # noqa: F811
     # a pty pair passes bytes at any speed: the baud only sets the capacity checked. On a
     # serial line the simulator sends the position at 100 Hz (vehicle_link.SERIAL): at
-    # 921600 baud the check passes, at 691200 the needed streams take over 80 % of it
+    # 921600 baud the check passes; a check told the line is 230400 baud finds the needed
+    # streams (attitude 250 Hz, position 100 Hz, outputs, heartbeat) over 80 % of it
     with pty_bridge() as (dev_sim, dev_check):
-        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},921600", "--state-rate", "1000"])
+        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},921600"])
         done = _check(["--vehicle", f"{dev_check},921600", "--seconds", "3"], 30.0)
         procs.kill("sim", signal.SIGTERM)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "rotors     LOCAL_POSITION_NED          100.0 Hz     100 Hz  ok" in done.stdout
+    assert re.search(r"rotors\s+LOCAL_POSITION_NED\s+(99|100)\.\d Hz\s+100 Hz\s+ok", done.stdout), (
+        done.stdout
+    )
     with pty_bridge() as (dev_sim, dev_check):
-        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},691200", "--state-rate", "1000"])
-        done = _check(["--vehicle", f"{dev_check},691200", "--seconds", "3"], 30.0)
+        procs.start("sim", ["sim", "--endpoint", f"{dev_sim},921600"])
+        done = _check(["--vehicle", f"{dev_check},230400", "--seconds", "3"], 30.0)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "link capacity      69120 bytes/s (baud / 10)" in done.stdout
+    assert "link capacity      23040 bytes/s (baud / 10)" in done.stdout
     assert done.stdout.splitlines()[-1].startswith(
-        "FAIL: serial line too slow: the needed streams take 67061 bytes/s, over 80% of its "
-        "69120 bytes/s"
+        "FAIL: serial line too slow: the needed streams take 22061 bytes/s, over 80% of its "
+        "23040 bytes/s"
     ), done.stdout

@@ -60,6 +60,10 @@ __all__ = [
 ]
 
 ROTORS, ATTITUDE = "rotors", "attitude"
+# the rotors interface's state: what it is flown on and tested at (mavctl sim's default
+# --state-rate); the 1 kHz attitude loop flies the latest sample predicted forward by its
+# age (mavctl.core.predictor), so it needs no sample per step [Hz]
+ROTORS_STATE_MIN_HZ = 250.0
 INTERFACES = (ROTORS, ATTITUDE)  # the verdict names the first one supported
 RATE_TOLERANCE = 0.9  # a stream passes at this fraction of its needed rate
 STALE_PERIODS = 5.0  # a stream whose last message is older than this many periods ...
@@ -100,8 +104,8 @@ def requirements(gains: Gains, profile: LinkProfile = DATAGRAM) -> tuple[StreamN
     link's profile (mavctl.link.vehicle_link: on a serial link the rotors interface holds
     the position between position samples, so LOCAL_POSITION_NED is needed at the
     position rate only)."""
-    att, pos = gains.attitude_rate_hz, gains.position_rate_hz
-    state = "state sample, the gains' attitude rate"
+    att, pos = min(gains.attitude_rate_hz, ROTORS_STATE_MIN_HZ), gains.position_rate_hz
+    state = f"state sample, at least {ROTORS_STATE_MIN_HZ:g} Hz or the attitude rate"
     if profile.hold_position:
         pos_hz, pos_why = pos, "held position, the gains' position rate"
     else:
