@@ -159,8 +159,8 @@ def test_a_stall_at_10_m_ends_flying_above_5_m(procs, tmp_path, kind, seconds):
     assert counters["rotor_failures"] == 0, texts
     heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
     assert min(heights) > 5.0, f"fell to {min(heights):.2f} m; {texts}"
-    # still flying: above 5 m at the end, having climbed back (it may overshoot 10 m)
-    assert 5.0 < heights[-1] < 12.0 and heights[-1] > min(heights) + 1.0, heights[-1]
+    # still flying at the end, back near 10 m (it may overshoot by about 1 m first)
+    assert 9.0 < heights[-1] < 12.0, f"ended at {heights[-1]:.2f} m; {texts}"
     if kind == "stop":  # the reports of the cut reached the controller: told as a cut
         assert counters["rotor_cuts"] == 1, texts
         assert any("not failed" in t for t in texts), texts
