@@ -134,11 +134,7 @@ def encode_px4_heartbeat(v: Any) -> list[Message]:
     status = mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY
     if v.failsafe:
         status = mavlink.MAV_STATE_CRITICAL
-    return [
-        v.enc.heartbeat_encode(
-            v.mav_type, mavlink.MAV_AUTOPILOT_PX4, base, v.mode.custom_mode, status, 3
-        )
-    ]
+    return [v.enc.heartbeat_encode(v.mav_type, v.AUTOPILOT, base, v.mode.custom_mode, status, 3)]
 
 
 def encode_attitude_target(v: Any) -> list[Message]:
@@ -179,12 +175,21 @@ class Px4Vehicle(SimVehicle):
     whole number of ms (the inner loop sub-steps at RATE_PERIOD_S = 1 ms inside it)."""
 
     STREAM_TABLE: ClassVar[tuple[Stream, ...]] = _px4_streams()
+    # what a personality built on this one changes (sim.service.ardupilot_personality)
+    NAME: ClassVar[str] = "px4"  # --autopilot
+    AUTOPILOT: ClassVar[int] = mavlink.MAV_AUTOPILOT_PX4  # HEARTBEAT.autopilot
+    SUB_STEP_US: ClassVar[int] = round(RATE_PERIOD_S * 1e6)  # the inner loop's period [us]
+    DISARM_DELAY_PARAM: ClassVar[str] = "COM_DISARM_LAND"  # auto disarm after landing [s]
+    AUTO_DISARM_TEXT: ClassVar[str] = "Disarmed by auto disarm on land"
+    MODE_SETPOINT: ClassVar[dict[str, Callable[..., AttitudeSetpoint | None]]]  # set below
+    COMMANDS: ClassVar[dict[int, Callable[..., list[Message]]]]
+    MESSAGE_HANDLERS: ClassVar[dict[str, Callable[..., list[Message]]]]
 
     def __init__(
         self,
         airframe: Airframe,
         *,
-        gains: Px4Gains = PX4_GAINS,
+        gains: Any = PX4_GAINS,
         state_rate_hz: float = 50.0,
         **kwargs: Any,
     ) -> None:
@@ -194,18 +199,21 @@ class Px4Vehicle(SimVehicle):
         state pair's rate [Hz] (PX4 ONBOARD: 50)."""
         super().__init__(airframe, state_rate_hz=state_rate_hz, **kwargs)
         if self.rig is not None:
-            raise ValueError("--autopilot px4 flies a multirotor airframe, not the emulated rig")
-        if self.dt_us % 1000:
-            raise ValueError(f"--autopilot px4: dt_s must be a whole number of ms ({self.dt_s})")
-        self.message_handlers = _PX4_MESSAGE_HANDLERS
-        self.commands = _PX4_COMMANDS
+            raise ValueError(f"--autopilot {self.NAME} flies a multirotor airframe, not the rig")
+        if self.dt_us % self.SUB_STEP_US:
+            step_ms = self.SUB_STEP_US / 1000
+            raise ValueError(
+                f"--autopilot {self.NAME}: dt_s must be a multiple of {step_ms} ms ({self.dt_s})"
+            )
+        self.message_handlers = self.MESSAGE_HANDLERS
+        self.commands = self.COMMANDS
         state_iv = self.schedules["STATE"].interval_us
         self.default_intervals_us["ATTITUDE_TARGET"] = state_iv
         self.schedules["ATTITUDE_TARGET"] = Schedule(state_iv)
-        self.inner = Px4InnerLoop(airframe, gains)
-        self.params = px4_params(airframe, gains)
+        self.inner = self.make_inner_loop(airframe, gains)
+        self.params = self.make_params(airframe, gains)
         self.param_names = tuple(self.params)
-        self.mode: Px4Mode = HOLD
+        self.mode: Any = self.BOOT_MODE
         self.failsafe = False  # in the offboard-loss failsafe (cleared by a mode change)
         self.failsafes = 0  # offboard-loss failsafes taken
         self._px4_armed = False
@@ -218,6 +226,18 @@ class Px4Vehicle(SimVehicle):
         self._took_off = False
         self._landed_since_us: int | None = None
         self._pending: list[Message] = []  # STATUSTEXTs raised inside a step
+
+    BOOT_MODE: ClassVar[Any] = HOLD
+
+    @staticmethod
+    def make_inner_loop(airframe: Airframe, gains: Any) -> Any:
+        """The autopilot's attitude and rate loops (here PX4's)."""
+        return Px4InnerLoop(airframe, gains)
+
+    @staticmethod
+    def make_params(airframe: Airframe, gains: Any) -> dict[str, float]:
+        """The parameters PARAM_VALUE reports, by name."""
+        return px4_params(airframe, gains)
 
     # ------------------------------------------------------------------ read-only state
 
@@ -356,7 +376,8 @@ class Px4Vehicle(SimVehicle):
 
     def _integrate(self) -> None:
         """The inner loop at 1 kHz inside the step, each sub-step holding its commands."""
-        for _ in range(self.dt_us // 1000):
+        dt_sub_s = self.SUB_STEP_US / 1e6
+        for _ in range(self.dt_us // self.SUB_STEP_US):
             x = self.plant.state()
             sp = self._setpoint(x) if self._px4_armed else None
             self.flying = sp
@@ -364,13 +385,13 @@ class Px4Vehicle(SimVehicle):
                 self._u = self._zero
                 self.inner.reset()
             else:
-                self._u = self.inner.update(sp, x, self.plant.landed, RATE_PERIOD_S)
-            self.plant.advance(self.rotor_commands, RATE_PERIOD_S)
+                self._u = self.inner.update(sp, x, self.plant.landed, dt_sub_s)
+            self.plant.advance(self.rotor_commands, dt_sub_s)
         self._auto_disarm()
 
     def _setpoint(self, x: Any) -> AttitudeSetpoint | None:
         """What the current mode flies (None: motors off, e.g. Hold or Land on the ground)."""
-        return _MODE_SETPOINT[self.mode.name](self, x)
+        return self.MODE_SETPOINT[self.mode.name](self, x)
 
     def _offboard_setpoint(self, x: Any) -> AttitudeSetpoint | None:
         sp = self._sp
@@ -387,7 +408,7 @@ class Px4Vehicle(SimVehicle):
         return hold_setpoint(x, self._hold_r, self._hold_yaw, self.airframe, land=True)
 
     def _auto_disarm(self) -> None:
-        """COM_DISARM_LAND: disarm once landed that long after having flown."""
+        """COM_DISARM_LAND (DISARM_DELAY_PARAM): disarm once landed that long after flying."""
         if not self._px4_armed:
             return
         if not self.plant.landed:
@@ -398,9 +419,9 @@ class Px4Vehicle(SimVehicle):
             return
         if self._landed_since_us is None:
             self._landed_since_us = self.t_us
-        elif self.t_us - self._landed_since_us >= round(self.params["COM_DISARM_LAND"] * 1e6):
+        elif self.t_us - self._landed_since_us >= round(self.params[self.DISARM_DELAY_PARAM] * 1e6):
             self._disarm()
-            self._pending.append(self._info("Disarmed by auto disarm on land"))
+            self._pending.append(self._info(self.AUTO_DISARM_TEXT))
 
     def _advance(self, wall_s: float) -> list[Message]:
         out = super()._advance(wall_s)
@@ -434,11 +455,15 @@ class Px4Vehicle(SimVehicle):
             return []
         return [self._param_value(name) for name in self.param_names]
 
+    def param_type(self, name: str) -> int:
+        """MAV_PARAM_TYPE of a parameter (PX4's here: all REAL32)."""
+        return mavlink.MAV_PARAM_TYPE_REAL32
+
     def _param_value(self, name: str) -> Message:
         return self.enc.param_value_encode(
             name.encode(),
             float(self.params[name]),
-            mavlink.MAV_PARAM_TYPE_REAL32,
+            self.param_type(name),
             len(self.param_names),
             self.param_names.index(name),
         )
@@ -500,3 +525,8 @@ _PX4_MESSAGE_HANDLERS = {
     "PARAM_REQUEST_READ": Px4Vehicle._on_param_request_read,
     "PARAM_REQUEST_LIST": Px4Vehicle._on_param_request_list,
 }
+
+
+Px4Vehicle.MODE_SETPOINT = _MODE_SETPOINT
+Px4Vehicle.COMMANDS = _PX4_COMMANDS
+Px4Vehicle.MESSAGE_HANDLERS = _PX4_MESSAGE_HANDLERS
