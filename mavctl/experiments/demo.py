@@ -1,8 +1,9 @@
 """`mavctl demo`: the whole product on loopback, as a user would run it.
 
 Starts `mavctl sim --lockstep` and `mavctl run --lockstep` as separate processes on free
-loopback ports (`--real-time`: without --lockstep; `--autopilot px4`: the simulated
-vehicle is a PX4 personality and mavctl flies it with `--vehicle-interface attitude`) and
+loopback ports (`--real-time`: without --lockstep; `--autopilot px4` / `ardupilot`: the simulated
+vehicle is a PX4 / ArduCopter personality and mavctl flies it with
+`--vehicle-interface attitude`) and
 acts as the ground station: waits for the vehicle, sends a take-off
 target and arms, flies a square of waypoints by streaming position + velocity targets
 (SET_POSITION_TARGET_LOCAL_NED, straight segments at constant speed from
@@ -39,7 +40,10 @@ _AUTOPILOT_DISARM_S = 10.0  # after landing, the autopilot disarms within this w
 
 
 # --autopilot of the simulated vehicle -> the --vehicle-interface mavctl flies it with
-AUTOPILOT_INTERFACE = {"none": "rotors", "px4": "attitude"}
+AUTOPILOT_INTERFACE = {"none": "rotors", "px4": "attitude", "ardupilot": "attitude"}
+# --autopilot -> the start of the autopilot's own disarm STATUSTEXT, as mavctl forwards it
+# (PX4: "Disarmed by external command"; ArduCopter SITL: "Disarming motors")
+AUTOPILOT_DISARM_TEXT = {"px4": "vehicle: Disarmed", "ardupilot": "vehicle: Disarming motors"}
 
 
 class DemoError(RuntimeError):
@@ -298,7 +302,7 @@ class Demo:
         if ack is None or ack.result != mavlink.MAV_RESULT_ACCEPTED:
             raise DemoError(f"disarm refused after landing: {ack}")
         if self.autopilot != "none":  # the autopilot itself disarmed (mavctl asked it to)
-            said = self._wait_text(gcs, "vehicle: Disarmed", _AUTOPILOT_DISARM_S)
+            said = self._wait_text(gcs, AUTOPILOT_DISARM_TEXT[self.autopilot], _AUTOPILOT_DISARM_S)
             if said is None:
                 raise DemoError(f"the autopilot did not disarm within {_AUTOPILOT_DISARM_S} s")
             print(f"demo: {said}", flush=True)
@@ -396,8 +400,9 @@ def main(argv: list[str] | None = None) -> int:
         "--autopilot",
         default="none",
         choices=sorted(AUTOPILOT_INTERFACE),
-        help="the simulated vehicle's autopilot: none (mavctl sends rotor commands) or px4 "
-        "(a PX4 personality flown with --vehicle-interface attitude) (default none)",
+        help="the simulated vehicle's autopilot: none (mavctl sends rotor commands), px4 or "
+        "ardupilot (a PX4 / ArduCopter personality flown with --vehicle-interface attitude) "
+        "(default none)",
     )
     parser.add_argument(
         "--real-time", action="store_true", help="both processes in real time (default lockstep)"

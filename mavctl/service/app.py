@@ -425,7 +425,7 @@ class ControllerApp:
             psi = heading_of(self.state.q_GB) if self.state is not None else 0.0
             level = (math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2))
             cmd = AttitudeTarget(0, level, (0.0, 0.0, 0.0), 0.0)
-        cmd = cmd._replace(t_ms=int(round(t_s * 1e3)))
+        cmd = self.companion.adapt(cmd._replace(t_ms=int(round(t_s * 1e3))))
         sysid = self.companion.vehicle_sysid
         return attitude_target_message(self.vehicle_enc, sysid, 1, cmd)
 
@@ -435,6 +435,9 @@ class ControllerApp:
         if self.companion is None:
             return []
         out, left = self.companion.update(self.autopilot.armed, now)
+        for text in self.companion.notices:
+            self._companion_texts.append(self._text(mavlink.MAV_SEVERITY_NOTICE, text))
+        self.companion.notices.clear()
         if left:
             self.autopilot.terminate()
             self._attitude_cmd = None

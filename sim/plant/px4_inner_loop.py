@@ -44,10 +44,12 @@ __all__ = [
     "Px4Gains",
     "Px4InnerLoop",
     "HoldGains",
+    "attitude_error",
     "attitude_rate_setpoint",
     "hold_setpoint",
     "hover_thrust",
     "mix_matrix",
+    "pinv_effectiveness",
 ]
 
 Vec3 = tuple[float, float, float]
@@ -149,12 +151,13 @@ def _quat_between(u: Vec3, v: Vec3) -> Quat:
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def attitude_rate_setpoint(q: Quat, qd: Quat, gains: Px4Gains) -> Vec3:
-    """PX4 AttitudeControl::update: body-rate setpoint [rad/s] (B) from the attitude error.
+def attitude_error(q: Quat, qd: Quat, yaw_weight: float) -> Vec3:
+    """The reduced-attitude error eq = 2 Im(q^-1 qd_w) [rad] (B), PX4 AttitudeControl::update.
 
     The thrust direction (roll/pitch) is corrected first: qd_red reaches e_z_d by the shortest
-    rotation; yaw is then mixed in with weight MC_YAW_WEIGHT, and the yaw gain is divided by
-    that weight (so MC_YAW_P acts on the full yaw error when roll/pitch are settled)."""
+    rotation; the rotation about z that is left is mixed in with weight yaw_weight in [0, 1]
+    (qd_w; 1: the full heading error). Also ArduCopter's split (thrust vector, then heading;
+    AC_AttitudeControl::thrust_heading_rotation_angles) with yaw_weight = 1."""
     e_z, e_z_d = _z_axis(q), _z_axis(qd)
     qd_red = _quat_between(e_z, e_z_d)
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
@@ -162,11 +165,19 @@ def attitude_rate_setpoint(q: Quat, qd: Quat, gains: Px4Gains) -> Vec3:
     else:
         qd_red = _qmul(qd_red, q)  # the full attitude with only the thrust axis corrected
     q_mix = _canonical(_qmul(_qconj(qd_red), qd))  # what is left: a rotation about z
-    w = min(max(gains.yaw_weight, 0.0), 1.0)
+    w = min(max(yaw_weight, 0.0), 1.0)
     m0, m3 = min(max(q_mix[0], -1.0), 1.0), min(max(q_mix[3], -1.0), 1.0)
     qd_w = _qmul(qd_red, (math.cos(w * math.acos(m0)), 0.0, 0.0, math.sin(w * math.asin(m3))))
     qe = _canonical(_qmul(_qconj(q), qd_w))
-    eq = (2.0 * qe[1], 2.0 * qe[2], 2.0 * qe[3])  # small-angle rotation vector (B)
+    return (2.0 * qe[1], 2.0 * qe[2], 2.0 * qe[3])  # small-angle rotation vector (B)
+
+
+def attitude_rate_setpoint(q: Quat, qd: Quat, gains: Px4Gains) -> Vec3:
+    """PX4 AttitudeControl::update: body-rate setpoint [rad/s] (B) from the attitude error
+    (:func:`attitude_error` with MC_YAW_WEIGHT); the yaw gain is divided by that weight (so
+    MC_YAW_P acts on the full yaw error when roll/pitch are settled)."""
+    w = min(max(gains.yaw_weight, 0.0), 1.0)
+    eq = attitude_error(q, qd, w)
     k = gains.att_p
     k_yaw = k[2] / w if w > 1e-4 else k[2]
     return (k[0] * eq[0], k[1] * eq[1], k_yaw * eq[2])
@@ -175,14 +186,18 @@ def attitude_rate_setpoint(q: Quat, qd: Quat, gains: Px4Gains) -> Vec3:
 # --------------------------------------------------------------------------- allocation
 
 
+def pinv_effectiveness(airframe: Airframe) -> np.ndarray:
+    """pinv(B) (nr, 4), B = f_max Gamma (18): [F; T_B] -> motor outputs u in [0, 1]."""
+    return np.linalg.pinv(airframe.actuator.f_max_N * gamma_matrix(airframe))
+
+
 def mix_matrix(airframe: Airframe) -> np.ndarray:
     """M (nr, 4): normalised [thrust; tau_x; tau_y; tau_z] -> motor outputs u, as PX4's
     ControlAllocationPseudoInverse: M = pinv(B), B = f_max Gamma (18); the roll and pitch
     columns share one scale sqrt(|m_x|^2 / (n_x / 2)) (max of the two), yaw is scaled by its
     largest entry, thrust by the mean of its entries' magnitudes (a quad X: every motor 1 at
     full thrust, +-1/sqrt(2) per unit roll/pitch torque, +-1 per unit yaw)."""
-    B = airframe.actuator.f_max_N * gamma_matrix(airframe)
-    M = np.linalg.pinv(B)
+    M = pinv_effectiveness(airframe)
     scale = np.ones(4)
 
     def rp_scale(col: np.ndarray) -> float:

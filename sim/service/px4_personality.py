@@ -229,6 +229,13 @@ class Px4Vehicle(SimVehicle):
 
     BOOT_MODE: ClassVar[Any] = HOLD
 
+    @classmethod
+    def plant_substeps(cls, dt_us: int) -> int:
+        """Whole physics sub-steps inside each inner-loop period (of at most 1 ms each)."""
+        if dt_us % cls.SUB_STEP_US:
+            return super().plant_substeps(dt_us)  # refused in __init__
+        return dt_us // cls.SUB_STEP_US * super().plant_substeps(cls.SUB_STEP_US)
+
     @staticmethod
     def make_inner_loop(airframe: Airframe, gains: Any) -> Any:
         """The autopilot's attitude and rate loops (here PX4's)."""

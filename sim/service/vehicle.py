@@ -206,7 +206,7 @@ class SimVehicle:
         self.stats = VehicleStats()
         self.mav_type = mav_type_for(self.nr)
 
-        n_sub = -(-dt_us // MAX_SUBSTEP_US)  # ceil: sub-steps of at most 1 ms
+        n_sub = self.plant_substeps(dt_us)
         self.rig: QuanserRig | None = None
         self.plant: Multirotor | QuanserRig
         if airframe.rig is not None:
@@ -273,6 +273,11 @@ class SimVehicle:
         self.default_intervals_us = intervals  # stream name -> default interval [us], -1 off
         # stream name -> its schedule (SET_MESSAGE_INTERVAL in sim.service.commands sets them)
         self.schedules = {name: Schedule(iv) for name, iv in intervals.items()}
+
+    @classmethod
+    def plant_substeps(cls, dt_us: int) -> int:
+        """Physics sub-steps per step of dt_us [us]: of at most MAX_SUBSTEP_US (1 ms)."""
+        return -(-dt_us // MAX_SUBSTEP_US)
 
     def _set_streams(self, table: Sequence[streams.Stream]) -> None:
         """The vehicle's stream table, in publication order (the state streams first)."""
