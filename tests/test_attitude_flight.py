@@ -1,7 +1,8 @@
 """The attitude interface end to end: `mavctl run --vehicle-interface attitude` flies
-`mavctl sim --autopilot px4` (PX4's attitude and rate loops) through the demo's ground
-station (mavctl.experiments.demo): mavctl requests the streams, streams setpoints, switches
-the autopilot to OFFBOARD and arms it itself, and disarms it after landing. Real processes
+`mavctl sim --autopilot px4` (PX4's attitude and rate loops) and `--autopilot ardupilot`
+(ArduCopter's) through the demo's ground station (mavctl.experiments.demo): mavctl requests
+the streams, streams setpoints, (ArduPilot: sets GUID_OPTIONS bit 3,) switches the autopilot
+to OFFBOARD / GUIDED_NOGPS and arms it itself, and disarms it after landing. Real processes
 on loopback, bounded in time."""
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ CLOSEST_M = 0.05  # every waypoint passed within this [m]
 TRACKING_M = 0.6  # position never further than this from the streamed command [m]
 
 
-def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None):
+def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None, autopilot: str = "px4"):
     relays: list[UdpRelay] = []
 
     def via(sim_port: int) -> int:
@@ -29,7 +30,7 @@ def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None):
         return relays[-1].port
 
     demo = Demo(
-        tmp_path, "quad_x", 0, 4.0, 2.0, 1.0, 150.0, "px4", lockstep, via if faults else None
+        tmp_path, "quad_x", 0, 4.0, 2.0, 1.0, 150.0, autopilot, lockstep, via if faults else None
     )
     try:
         summary = demo.run()  # raises DemoError if a waypoint is missed or nothing disarms
@@ -42,15 +43,26 @@ def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None):
     return summary, stats, sim_log
 
 
+# what the autopilot said (sim.log) when mavctl did the companion's part: the offboard mode
+# (ArduCopter says nothing on a mode change), arming, and the disarm after landing
+SAID = {
+    "px4": ("mode changed to Offboard", "Armed by external command", "Disarmed by"),
+    "ardupilot": ("Arming motors", "Disarming motors"),
+}
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real-time"])
-def test_demo_square_through_the_px4_personality(tmp_path, lockstep):
-    summary, stats, sim_log = _fly_square(tmp_path, lockstep)
+def test_demo_square_through_the_autopilot_personalities(tmp_path, lockstep, autopilot):
+    summary, stats, sim_log = _fly_square(tmp_path, lockstep, autopilot=autopilot)
     assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
     assert summary["max_tracking_error_m"] < TRACKING_M
-    # mavctl did the companion's part: OFFBOARD, arming, and the disarm after landing
-    for said in ("mode changed to Offboard", "Armed by external command", "Disarmed by"):
+    for said in SAID[autopilot]:
         assert said in sim_log, sim_log
     assert stats["counters"]["latency_warnings"] == 0
+    if autopilot == "ardupilot":  # GUID_OPTIONS bit 3 set by mavctl, the GCS told
+        ctl_log = (tmp_path / "controller.log").read_text()
+        assert "setting ArduPilot GUID_OPTIONS 0 -> 8" in ctl_log, ctl_log
 
 
 def test_demo_square_over_a_radio_like_link(tmp_path):

@@ -141,3 +141,83 @@ def test_companion_reads_the_hover_thrust_parameter():
     assert c.t_hover == pytest.approx(0.42)
     out, _ = c.update(False, 10.0)
     assert not any(m.get_type() == "PARAM_REQUEST_READ" for m in out)
+
+
+def _ardupilot_heartbeat(enc, mode: int, armed: bool):
+    base = A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (A.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    msg = enc.heartbeat_encode(A.MAV_TYPE_QUADROTOR, A.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, 4)
+    return enc.decode(bytearray(msg.pack(enc)))
+
+
+def _param(enc, name: str, value: float, kind=A.MAV_PARAM_TYPE_INT32):
+    msg = enc.param_value_encode(name.encode(), value, kind, 1, 0)
+    return enc.decode(bytearray(msg.pack(enc)))
+
+
+def _mode_requests(out) -> list[float]:
+    return [
+        m.param2
+        for m in out
+        if m.get_type() == "COMMAND_LONG" and m.command == A.MAV_CMD_DO_SET_MODE
+    ]
+
+
+def test_companion_sets_guid_options_bit_3_before_asking_for_guided_nogps():
+    """ArduPilot: GUID_OPTIONS and ATC_ANGLE_BOOST are read; bit 3 (thrust as thrust) is
+    missing, so PARAM_SET with it or-ed in (bits 0 and 2 kept), a NOTICE once, and no
+    GUIDED_NOGPS until the autopilot's PARAM_VALUE confirms the bit."""
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    c.on_heartbeat(_ardupilot_heartbeat(enc, 0, armed=False))  # STABILIZE
+    assert c.face.name == "ArduPilot" and c.face.hover_param == "MOT_THST_HOVER"
+    out, _ = c.update(want_armed=True, now=0.0)
+    reads = {m.param_id for m in out if m.get_type() == "PARAM_REQUEST_READ"}
+    assert {"GUID_OPTIONS", "ATC_ANGLE_BOOST", "MOT_THST_HOVER"} <= reads
+    assert _mode_requests(out) == []  # not before the parameters are known
+    c.on_param(_param(enc, "GUID_OPTIONS", 5.0))  # bits 0 and 2
+    c.on_param(_param(enc, "ATC_ANGLE_BOOST", 1.0, A.MAV_PARAM_TYPE_INT8))
+    out, _ = c.update(True, REQUEST_S)
+    (ps,) = [m for m in out if m.get_type() == "PARAM_SET"]
+    assert ps.param_id == "GUID_OPTIONS" and ps.param_value == 13.0  # 5 | 8
+    assert ps.param_type == A.MAV_PARAM_TYPE_INT32
+    assert _mode_requests(out) == [] and len(c.notices) == 1 and "GUID_OPTIONS" in c.notices[0]
+    out, _ = c.update(True, 2 * REQUEST_S)  # not confirmed yet: set again, no second notice
+    assert [m.get_type() for m in out].count("PARAM_SET") == 1 and len(c.notices) == 1
+    assert _mode_requests(out) == []
+    c.on_param(_param(enc, "GUID_OPTIONS", 13.0))  # the autopilot confirms
+    out, _ = c.update(True, 3 * REQUEST_S)
+    assert _mode_requests(out) == [20.0]  # GUIDED_NOGPS
+    assert not any(m.get_type() == "PARAM_SET" for m in out)
+    c.on_heartbeat(_ardupilot_heartbeat(enc, 20, armed=False))
+    out, _ = c.update(True, 4 * REQUEST_S)
+    assert (A.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) in _commands(out)
+
+
+def test_companion_leaves_guid_options_alone_when_bit_3_is_set():
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    c.on_heartbeat(_ardupilot_heartbeat(enc, 0, armed=False))
+    c.on_param(_param(enc, "GUID_OPTIONS", 8.0))
+    c.on_param(_param(enc, "ATC_ANGLE_BOOST", 0.0, A.MAV_PARAM_TYPE_INT8))
+    out, _ = c.update(True, 0.0)
+    assert not any(m.get_type() == "PARAM_SET" for m in out) and c.notices == []
+    assert _mode_requests(out) == [20.0]
+
+
+@pytest.mark.parametrize("boost", [1.0, 0.0])
+def test_companion_compensates_arducopters_angle_boost(boost):
+    """ATC_ANGLE_BOOST on: ArduCopter divides the thrust by cos(target tilt); the companion
+    sends thrust cos(tilt), so that the thrust flown is mavctl's. Off, or PX4: unchanged."""
+    from mavctl.link.vehicle_link import AttitudeTarget
+
+    enc = A.MAVLink(None, 1, 1)
+    c = Companion(A.MAVLink(None, 1, 191), 100.0)
+    c.on_heartbeat(_ardupilot_heartbeat(enc, 20, armed=True))
+    c.on_param(_param(enc, "ATC_ANGLE_BOOST", boost, A.MAV_PARAM_TYPE_INT8))
+    tilt = math.radians(20.0)
+    q = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)
+    sent = c.adapt(AttitudeTarget(0, q, (0.0, 0.0, 0.0), 0.5))
+    assert sent.thrust == pytest.approx(0.5 * math.cos(tilt) if boost else 0.5)
+    px4 = Companion(A.MAVLink(None, 1, 191), 100.0)
+    px4.on_heartbeat(_px4_heartbeat(enc, Mode.OFFBOARD, armed=True))
+    assert px4.adapt(AttitudeTarget(0, q, (0.0, 0.0, 0.0), 0.5)).thrust == 0.5

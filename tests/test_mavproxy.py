@@ -98,13 +98,13 @@ def _dist(m, target) -> float:
 
 
 # the simulated vehicle's --autopilot -> the --vehicle-interface mavctl flies it with
-INTERFACES = {"none": "rotors", "px4": "attitude"}
+INTERFACES = {"none": "rotors", "px4": "attitude", "ardupilot": "attitude"}
 
 
 @pytest.mark.parametrize("autopilot", sorted(INTERFACES))
 def test_mavproxy_uploads_and_flies_a_mission(procs, tmp_path, autopilot):
-    """Also through the PX4 personality (`mavctl sim --autopilot px4`), flown with the
-    attitude interface: the GCS face is the same."""
+    """Also through the PX4 and ArduCopter personalities (`mavctl sim --autopilot px4 /
+    ardupilot`), flown with the attitude interface: the GCS face is the same."""
     assert HAVE_MAVPROXY, "MAVProxy is not installed (CI: pip install --no-deps MAVProxy==1.8.75)"
     veh, gcs, obs_port = free_udp_port(), free_udp_port(), free_udp_port()
     sim = ["sim", "--lockstep", "--autopilot", autopilot, "--endpoint", f"udpin:127.0.0.1:{veh}"]
