@@ -1,12 +1,13 @@
 """Driving an autopilot as a companion computer does (`--vehicle-interface attitude`).
 
-The vehicle is an autopilot (PX4) whose own attitude and rate loops fly the
+The vehicle is an autopilot (PX4, ArduPilot) whose own attitude and rate loops fly the
 SET_ATTITUDE_TARGET stream mavctl sends (mavctl.core.attitude_setpoint). mavctl:
 
 - asks for the state streams it needs at the position rate (MAV_CMD_SET_MESSAGE_INTERVAL
   for ATTITUDE_QUATERNION and LOCAL_POSITION_NED) and for the autopilot's hover thrust
   (PARAM_REQUEST_READ of the face's parameter), again every REQUEST_S until they come;
-- streams setpoints always (PX4 enters OFFBOARD only with a stream running);
+- streams setpoints always (PX4 enters OFFBOARD only with a stream running), each one as
+  the autopilot must receive it (`adapt`: ArduCopter's angle boost compensated);
 - when its own autopilot (the GCS face) is armed: asks for the offboard mode (DO_SET_MODE)
   and then for arming (COMPONENT_ARM_DISARM), every REQUEST_S until the vehicle's HEARTBEAT
   shows both; when it disarms (landed, or the GCS): asks the vehicle to disarm;

@@ -80,7 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
         default="none",
         choices=sorted(AUTOPILOTS),
         help="none (default): the state out, rotor commands in; px4: a PX4 multicopter "
-        "flown with SET_ATTITUDE_TARGET in OFFBOARD (dt default 0.01 in lockstep, state 50 Hz)",
+        "flown with SET_ATTITUDE_TARGET in OFFBOARD (dt default 0.01 in lockstep, state 50 Hz); "
+        "ardupilot: ArduCopter, SET_ATTITUDE_TARGET in GUIDED / GUIDED_NOGPS (dt 0.01 in "
+        "lockstep, 0.0025 in real time, state 50 Hz)",
     )
     add(
         "--command-timeout",
