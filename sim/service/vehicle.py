@@ -221,7 +221,7 @@ class SimVehicle:
         self.stats = VehicleStats()
         self.mav_type = mav_type_for(self.nr)
 
-        n_sub = -(-dt_us // MAX_SUBSTEP_US)  # ceil: sub-steps of at most 1 ms
+        n_sub = self.plant_substeps(dt_us)
         self.rig: QuanserRig | None = None
         self.plant: Multirotor | QuanserRig
         if airframe.rig is not None:
@@ -299,6 +299,11 @@ class SimVehicle:
         )
         self._position_t_us = -1
         self._position_msg: Message | None = None  # the last LOCAL_POSITION_NED sent first
+
+    @classmethod
+    def plant_substeps(cls, dt_us: int) -> int:
+        """Physics sub-steps per step of dt_us [us]: of at most MAX_SUBSTEP_US (1 ms)."""
+        return -(-dt_us // MAX_SUBSTEP_US)
 
     def _set_streams(self, table: Sequence[streams.Stream]) -> None:
         """The vehicle's stream table, in publication order (the state streams first)."""
