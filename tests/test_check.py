@@ -236,19 +236,22 @@ def test_check_against_the_simulator_passes_and_never_arms(procs, tmp_path):  # 
     assert counters["watchdog_cuts"] == 0 and counters["disarms"] == 0
 
 
-def test_check_against_the_px4_personality_passes_with_the_attitude_interface(procs):
-    """`mavctl sim --autopilot px4` streams its state at 50 Hz; the check asks for the
-    gains' position rate (100 Hz) as mavctl run does, measures it and passes for
+@pytest.mark.parametrize(
+    ("autopilot", "name"), [("px4", "PX4 (MAV_AUTOPILOT 12)"), ("ardupilot", "ArduPilot")]
+)
+def test_check_against_the_autopilot_personalities_passes_with_attitude(procs, autopilot, name):
+    """`mavctl sim --autopilot px4|ardupilot` streams its state at 50 Hz; the check asks
+    for the gains' position rate (100 Hz) as mavctl run does, measures it and passes for
     --vehicle-interface attitude."""
     port = free_udp_port()
-    procs.start("sim", ["sim", "--autopilot", "px4", "--endpoint", f"udpin:127.0.0.1:{port}"])
+    procs.start("sim", ["sim", "--autopilot", autopilot, "--endpoint", f"udpin:127.0.0.1:{port}"])
     done = _check(["--vehicle", f"udpout:127.0.0.1:{port}", "--seconds", "3"], 30.0)
     out = done.stdout
     assert done.returncode == 0, out + done.stderr
     assert out.splitlines()[-1] == (
         "PASS: mavctl can fly this vehicle with --vehicle-interface attitude"
     )
-    assert "PX4 (MAV_AUTOPILOT 12)" in out
+    assert name in out, out
     measured = dict(re.findall(r"attitude\s+(\w+)\s+([\d.]+) Hz\s+100 Hz\s+ok", out))
     assert measured.keys() == {"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"}, out
     assert all(95.0 < float(hz) < 105.0 for hz in measured.values()), measured
