@@ -13,15 +13,7 @@ from mavctl.service.rate_estimator import RateEstimator
 AXIS = (0.48, -0.6, 0.64)  # unit: 0.2304 + 0.36 + 0.4096 = 1
 
 
-def qmul(a, b):
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
-    return (
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-    )
+qmul = so3.quat_multiply
 
 
 def qexp_axis(axis, angle):

@@ -49,6 +49,18 @@ def mat_mul_transpose(A: Mat3, B: Mat3) -> Mat3:
     )
 
 
+def quat_multiply(a: Quat, b: Quat) -> Quat:
+    """The Hamilton product a (x) b of two quaternions (scalar first)."""
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    )
+
+
 def attitude_matrix(q_GB: Quat) -> Mat3:
     """D^{B/G} = R(q_GB)^T: a_B = D a_G. Its rows are the body axes written in G."""
     q0, q1, q2, q3 = q_GB

@@ -34,7 +34,7 @@ import numpy as np
 
 from mavctl.core.config import Airframe
 from mavctl.core.effectiveness import gamma_matrix
-from mavctl.core.so3 import quat_from_attitude_matrix
+from mavctl.core.so3 import quat_from_attitude_matrix, quat_multiply
 from mavctl.core.state import VehicleState
 
 __all__ = [
@@ -108,15 +108,7 @@ class AttitudeSetpoint:
 # --------------------------------------------------------------------------- quaternions
 
 
-def _qmul(a: Sequence[float], b: Sequence[float]) -> Quat:
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
-    return (
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-    )
+_qmul = quat_multiply  # the Hamilton product (mavctl.core.so3)
 
 
 def _qconj(q: Sequence[float]) -> Quat:
