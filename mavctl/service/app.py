@@ -476,7 +476,7 @@ class ControllerApp:
             self._controls = (0.0,) * self.airframe.nr
             self._f_last = None
             self._fail_since = None
-            self.predictor.record(acts_at, self._controls)
+            self.predictor.record(acts_at, (0.0,) * self.airframe.nr)  # stopped: 0 N
             return
         self.predictor.observe(state.t_s)
         try:

@@ -213,7 +213,9 @@ class Companion:
 
     def _setup_requests(self, now: float) -> list:
         out: list = []
-        if not set(STREAMED) <= self.streams_seen or not self._interval_set:
+        # asked at least once (a vehicle may stream them by default, at another rate), and
+        # again until both are seen
+        if not set(STREAMED) <= self.streams_seen or "streams" not in self._next:
             out += self._due("streams", now, *self._interval_messages())
         if self.t_hover is None:
             out += self._due("param", now, self._read_message(self.face.hover_param))
@@ -239,10 +241,6 @@ class Companion:
 
     def _read_message(self, name: str):
         return self.enc.param_request_read_encode(self.vehicle_sysid, 0, name.encode(), -1)
-
-    @property
-    def _interval_set(self) -> bool:
-        return self._next.get("streams", -math.inf) > -math.inf
 
     def _due(self, kind: str, now: float, *msgs) -> list:
         if now < self._next.get(kind, -math.inf):
