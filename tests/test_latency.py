@@ -6,17 +6,19 @@ our relay (tests/relay.py) between the controller and the simulator.
   rotor is declared failed (the detector compares each report with the command acting at
   its time). Beyond LATENCY_MAX_S: a warning, and Hold.
 - Stalls: the controller stopped (SIGSTOP) 0.6 s and 1 s, or the link cut 0.7 s, at 10 m:
-  the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures
-  and recovers the flight above 5 m.
+  the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures,
+  brakes the fall at full thrust once the rotors turn and flies back to 10 m.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import signal
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from relay import Faults, UdpRelay
@@ -25,6 +27,7 @@ from test_service import Gcs, Procs, assert_no_errors
 
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.experiments.demo import free_udp_port
+from mavctl.model.loader import load_airframe
 from mavctl.service.app import LATENCY_MAX_S as _LATENCY_MAX_S
 
 LATENCY_MAX_S = _LATENCY_MAX_S["rotors"]
@@ -32,6 +35,12 @@ LATENCY_MAX_S = _LATENCY_MAX_S["rotors"]
 HOVER_RMS_M = 0.1  # the 2 m hover, position error RMS over 3 s
 STEP_SETTLED_M = 0.1  # 6 s after a 5 m step north: within this of the target
 STEP_HEIGHT_M = 1.0  # the height within this of the command during the step
+# a stall: the fall once the rotors turn again is at most |v| BRAKE_REACTION_S (the rotors'
+# spin-up from rest at the rate bound, 21 ms, and the loops' reaction: 0.09-0.15 s measured)
+# plus BRAKE_RATIO times the ideal braking distance at full thrust
+BRAKE_REACTION_S = 0.2
+BRAKE_RATIO = 1.25
+AIRFRAMES = Path(__file__).resolve().parents[1] / "params" / "airframes"
 
 
 class Flight:
@@ -142,8 +151,35 @@ def _interrupt(flight: Flight, kind: str, seconds: float) -> None:
         threading.Timer(seconds, restore).start()
 
 
+def _cut(trace: Path) -> tuple[float, float, float, float]:
+    """From a --trace-csv: the vehicle's cut as it happened, whatever the machine's load
+    made of the stall: (its duration [s], the height [m] and the vertical velocity [m/s,
+    z up] when the rotors were back, the lowest height [m] after)."""
+    with open(trace) as fh:
+        head, *rows = list(csv.reader(fh))
+    f = [i for i, name in enumerate(head) if name.startswith("f_")]
+    t, z, vz = (head.index(k) for k in ("t_s", "r_G_z_m", "v_G_z_m_s"))
+    rows = [[float(x) for x in r] for r in rows if len(r) == len(head)]
+    up = next(i for i, r in enumerate(rows) if r[z] > 9.5)  # climbed to the 10 m hover
+    cut = [i for i in range(up, len(rows)) if sum(rows[i][k] for k in f) < 0.5]
+    assert cut, "the rotors were never cut"
+    start, end = cut[0], cut[-1]
+    return (
+        rows[end][t] - rows[start][t],
+        rows[end][z],
+        rows[end][vz],
+        min(r[z] for r in rows[end:]),
+    )
+
+
 @pytest.mark.parametrize(("kind", "seconds"), [("stop", 0.6), ("stop", 1.0), ("cut", 0.7)], ids=str)
-def test_a_stall_at_10_m_ends_flying_above_5_m(procs, tmp_path, kind, seconds):
+def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(procs, tmp_path, kind, seconds):
+    """How long the rotors stay cut is the machine's (the stall, plus how soon the stopped
+    process runs again: 0.1-0.5 s here, longer on a loaded machine); how the vehicle is
+    caught once they turn is the controller's. It must brake within |v| BRAKE_REACTION_S
+    plus BRAKE_RATIO times the airframe's ideal distance v^2 / (2 (nr f_max / m - g)) at
+    full thrust, and fly on back to 10 m; with the nominal 0.5 s watchdog a 1 s stop then
+    ends above 5 m."""
     flight = Flight(procs, tmp_path)
     try:
         assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
@@ -157,8 +193,16 @@ def test_a_stall_at_10_m_ends_flying_above_5_m(procs, tmp_path, kind, seconds):
     texts = flight.gcs.texts
     assert "rotors cut" in procs.output("sim")  # the vehicle's watchdog did cut them
     assert counters["rotor_failures"] == 0, texts
+    duration, z_back, vz_back, lowest = _cut(flight.trace)
+    frame = load_airframe(AIRFRAMES / "quad_x.toml")  # mavctl run's default airframe
+    a_max = frame.nr * frame.actuator.f_max_N / frame.mass_kg - frame.gravity_m_s2
+    ideal = vz_back**2 / (2 * a_max) if vz_back < 0 else 0.0
+    braked = z_back - lowest
+    assert braked <= abs(vz_back) * BRAKE_REACTION_S + BRAKE_RATIO * ideal, (
+        f"cut {duration:.2f} s, back at {z_back:.2f} m and {vz_back:.2f} m/s: braked in "
+        f"{braked:.2f} m, the ideal {ideal:.2f} m; {texts}"
+    )
     heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
-    assert min(heights) > 5.0, f"fell to {min(heights):.2f} m; {texts}"
     # still flying at the end, back near 10 m (it may overshoot by about 1 m first)
     assert 9.0 < heights[-1] < 12.0, f"ended at {heights[-1]:.2f} m; {texts}"
     if kind == "stop":  # the reports of the cut reached the controller: told as a cut
