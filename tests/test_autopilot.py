@@ -60,8 +60,8 @@ def test_every_command_is_answered():
     b = Bench()
     assert (
         b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-        == A.MAV_RESULT_TEMPORARILY_REJECTED
-    )  # disarmed
+        == A.MAV_RESULT_ACCEPTED
+    )  # disarmed: as PX4, AUTO.TAKEOFF, climbs once armed (tests/test_qgc.py)
     assert b.command(A.MAV_CMD_MISSION_START) == A.MAV_RESULT_DENIED  # no mission
     assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_DENIED  # no setpoint
     assert b.command(A.MAV_CMD_DO_SET_MODE, 1, 42) == A.MAV_RESULT_UNSUPPORTED

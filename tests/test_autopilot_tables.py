@@ -121,6 +121,15 @@ CASES = {
     A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: (True, (1,), A.MAV_RESULT_ACCEPTED),
     A.MAV_CMD_DO_SET_MISSION_CURRENT: (True, (0,), A.MAV_RESULT_ACCEPTED),
     A.MAV_CMD_PREFLIGHT_STORAGE: (False, (1,), A.MAV_RESULT_ACCEPTED),
+    # qgc
+    A.MAV_CMD_REQUEST_PROTOCOL_VERSION: (False, (1,), A.MAV_RESULT_ACCEPTED),
+    A.MAV_CMD_DO_ORBIT: (True, (3.0, 1.0, 0, NAN, NAN, NAN, NAN), A.MAV_RESULT_ACCEPTED),
+    A.MAV_CMD_DO_SET_ROI_LOCATION: (
+        True,
+        (0, 0, 0, 0, -23.2122, -45.8738, 610.0),
+        A.MAV_RESULT_ACCEPTED,
+    ),
+    A.MAV_CMD_DO_SET_ROI_NONE: (True, (), A.MAV_RESULT_ACCEPTED),
 }
 RESULTS = {
     getattr(A, n) for n in dir(A) if n.startswith("MAV_RESULT_") and n != "MAV_RESULT_ENUM_END"
@@ -173,7 +182,10 @@ def test_every_message_id_is_requestable_exactly_when_it_is_a_stream(tmp_path):
     for msg_id, cls in sorted(mavlink.mavlink_map.items()):
         out = _command(ap, A.MAV_CMD_REQUEST_MESSAGE, (msg_id,), False, HOVER)
         ack, rest = out[0], [m.get_type() for m in out[1:]]
-        if cls.msgname in EXPECTED_STREAMS or cls.msgname == "AUTOPILOT_VERSION":
+        if cls.msgname in EXPECTED_STREAMS or cls.msgname in (
+            "AUTOPILOT_VERSION",
+            "PROTOCOL_VERSION",
+        ):
             assert ack.result == A.MAV_RESULT_ACCEPTED and rest == [cls.msgname], cls.msgname
         else:
             assert ack.result == A.MAV_RESULT_UNSUPPORTED and rest == [], cls.msgname

@@ -152,6 +152,8 @@ def full_mission() -> list[MissionItem]:
         item(7, mavlink.MAV_CMD_NAV_LOITER_UNLIM, p=(0.0, 0.0, 0.0, 45.0), z=12.0),
         item(8, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, FR_MISSION, x=0, y=0, z=0.0),
         item(9, mavlink.MAV_CMD_NAV_LAND, p=(0.0, 0.0, 0.0, NAN), z=0.0),
+        item(10, mavlink.MAV_CMD_DO_SET_ROI_LOCATION, p=(0.0, 0.0, 0.0, 0.0), z=0.0),  # qgc
+        item(11, mavlink.MAV_CMD_DO_SET_ROI_NONE, FR_MISSION, x=0, y=0, z=0.0),  # qgc
     ]
 
 
@@ -199,7 +201,7 @@ def test_full_round_trip(server):
         0,
     )
     (cur,) = of_type(out, "MISSION_CURRENT")
-    assert (cur.seq, cur.total, cur.mission_state) == (0, 10, mavlink.MISSION_STATE_NOT_STARTED)
+    assert (cur.seq, cur.total, cur.mission_state) == (0, 12, mavlink.MISSION_STATE_NOT_STARTED)
     assert same_mission(server.items, mission)
     assert len(server.on_mission_changed.calls) == 1
     assert same_mission(server.on_mission_changed.calls[0], mission)

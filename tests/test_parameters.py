@@ -122,7 +122,7 @@ def readme_schema_block() -> str:
 
 def test_table_names_unique_short_and_documented() -> None:
     names = [s.name for s in PARAMS]
-    assert len(names) == len(set(names)) == 58
+    assert len(names) == len(set(names)) == 68
     for name in names:
         assert name.isascii() and 0 < len(name) <= 16, name
         assert re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
@@ -202,8 +202,8 @@ def test_list_all_paced() -> None:
         elif spec.store == "service":
             expected = float(getattr(service, spec.field))
             assert m.param_value == f32(expected), spec.name
-        else:
-            assert m.param_id == "MAV_SYS_ID" and m.param_value == 1.0
+        else:  # read-only: MAV_SYS_ID (--sysid 1), the facts of the vehicle (qgc)
+            assert spec.store == "system" and m.param_value == f32(float(spec.default)), spec.name
 
 
 def test_list_all_at_once_burst_cap_and_restart() -> None:
@@ -502,8 +502,9 @@ BAD_SERVICE = [
     (_service_text(MPC_TKO_SPEED="50.0"), "MPC_TKO_SPEED", r"must be in \[0.1, 5\] \(got 50.0\)"),
     (_service_text(NAV_ACC_RAD="0"), "NAV_ACC_RAD", r"must be in \[0.05, 200\] \(got 0.0\)"),
     (_service_text(RTL_RETURN_ALT="nan"), "RTL_RETURN_ALT", "must be finite"),
-    (_service_text(COM_DL_LOSS_T="true"), "COM_DL_LOSS_T", "not a bool"),
-    (_service_text(COM_DL_LOSS_T='"10"'), "COM_DL_LOSS_T", "must be a number"),
+    (_service_text(COM_OF_LOSS_T="true"), "COM_OF_LOSS_T", "not a bool"),
+    (_service_text(COM_OF_LOSS_T='"10"'), "COM_OF_LOSS_T", "must be a number"),
+    (_service_text(COM_DL_LOSS_T="10.0"), "COM_DL_LOSS_T", "must be an integer"),  # INT32
     (_service_text(COM_OBL_ACT="2.0"), "COM_OBL_ACT", "must be an integer"),
     (_service_text(COM_OBL_ACT="3"), "COM_OBL_ACT", r"must be one of 0, 1, 2 \(got 3\)"),
     (_service_text(GF_ACTION="4"), "GF_ACTION", r"must be one of 0, 1, 2, 3, 5 \(got 4\)"),
@@ -553,7 +554,7 @@ def test_readme_table_is_the_schema() -> None:
     stale = "README parameter table is stale: put python -m mavctl.model.schema's output there"
     assert block == markdown_table(), stale
     rows = [ln for ln in block.splitlines() if ln.startswith("| `")]
-    assert len(rows) == 58 - 2 * 12  # the three axes of the 12 gain vectors share a row
+    assert len(rows) == 68 - 2 * 12  # the three axes of the 12 gain vectors share a row
     (g1,) = [ln for ln in rows if ln.startswith("| `ATT_G1_{X,Y,Z}` |")]
     assert "| gains | `attitude.G1` | - | (1, 5] | > 1 (28) |" in g1
     (cruise,) = [ln for ln in rows if ln.startswith("| `MPC_XY_CRUISE` |")]

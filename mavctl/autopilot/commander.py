@@ -53,7 +53,7 @@ from mavctl.autopilot.streams import (
     encode_stream,
 )
 from mavctl.core.state import Setpoint, VehicleState
-from mavctl.link.dialect import mavlink
+from mavctl.link.dialect import MAVLink_protocol_version_message, mavlink
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
 
@@ -79,6 +79,12 @@ _CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
 )
+# --- qgc: each bit above checked against the code: MAVLINK2 (MAVLink 2 framing,
+# PROTOCOL_VERSION 200), MISSION_INT (MISSION_ITEM_INT both ways), COMMAND_INT
+# (commands.run_command), PARAM_* (param_protocol), SET_POSITION_TARGET_* (offboard).
+# Not set, because not supported: MISSION_FLOAT (downloads always answer MISSION_ITEM_INT),
+# SET_ATTITUDE_TARGET, FTP, TERRAIN, FLIGHT_TERMINATION (no DO_FLIGHTTERMINATION),
+# COMPASS_CALIBRATION, FLIGHT_INFORMATION, MISSION_FENCE / MISSION_RALLY (the fence slice).
 
 
 class Autopilot:
@@ -110,6 +116,7 @@ class Autopilot:
         self._nav_landed = False  # the navigator reported a touchdown
         self._armed_t = 0.0  # vehicle time of arming [s]
         self.setpoint: Setpoint | None = None  # the position command being flown
+        self.takeoff_alt_m: float | None = None  # NAV_TAKEOFF's height above home [m]
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -144,6 +151,7 @@ class Autopilot:
             takeoff_alt_m=s.takeoff_alt_m,
             rtl_return_alt_m=s.rtl_return_alt_m,
             acceptance_radius_m=s.acceptance_radius_m,
+            max_speed_m_s=s.max_speed_m_s,  # MPC_XY_VEL_MAX (qgc)
         )
 
     def set_state_rate(self, rate_hz: float) -> None:
@@ -433,6 +441,12 @@ class Autopilot:
     ) -> list:
         """The messages of one stream now (mavctl.autopilot.streams)."""
         return encode_stream(self, stream, state, controls, link_ok)
+
+    def protocol_version(self):
+        """PROTOCOL_VERSION: MAVLink 2 (version 200, min 100, max 200). The spec and library
+        hashes are zeros: pymavlink's generated dialect carries no git hash to report (the
+        spec allows zeros when unknown)."""
+        return MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8))
 
     def autopilot_version(self):
         return self.enc.autopilot_version_encode(

@@ -16,10 +16,11 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from mavctl.autopilot.nav_steps import OrbitYaw
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.autopilot.streams import DEFAULT_INTERVALS, STREAM_BY_ID, STREAMS
 from mavctl.core.state import VehicleState
-from mavctl.link.dialect import mavlink
+from mavctl.link.dialect import PROTOCOL_VERSION_ID, mavlink
 from mavctl.link.frames import heading_g_from_yaw_ned, vec_g_from_ned
 from mavctl.link.geodesy import Home, ned_from_global
 
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
 
 Message = Any  # a pymavlink MAVLink_message
 FORCE_DISARM_MAGIC = 21196
+INT32_MAX = 2**31 - 1
 A = mavlink
 
 
@@ -48,7 +50,10 @@ def run_command(ap: Autopilot, msg: Message, state, link_ok: bool, now_wall: flo
     cmd = msg.command
     p = (msg.param1, msg.param2, msg.param3, msg.param4)
     if msg.get_type() == "COMMAND_INT":
-        xyz = (msg.x * 1e-7, msg.y * 1e-7, msg.z)  # lat, lon [deg], alt [m]
+        # INT32_MAX in x or y: "not set" (as a NaN in COMMAND_LONG; MAVLink, PX4)
+        lat = math.nan if msg.x == INT32_MAX else msg.x * 1e-7
+        lon = math.nan if msg.y == INT32_MAX else msg.y * 1e-7
+        xyz = (lat, lon, msg.z)  # lat, lon [deg], alt [m]
     else:
         xyz = (msg.param5, msg.param6, msg.param7)
     handler = COMMANDS.get(cmd)
@@ -108,15 +113,21 @@ def _armed_mode(mode: Mode) -> Handler:
 
 
 def takeoff(ap: Autopilot, c: CommandArgs) -> Result:
-    """NAV_TAKEOFF: climb to the altitude (AMSL, NaN: the default) above home."""
-    if not ap.armed or c.state is None:
-        return _warn(ap, A.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: disarmed")
+    """NAV_TAKEOFF: climb to the altitude (AMSL, NaN: the default) above home.
+
+    As PX4 (Commander: NAV_TAKEOFF only switches to AUTO.TAKEOFF): accepted while disarmed
+    too; the vehicle then waits on the ground in AUTO.TAKEOFF and climbs when armed (QGC's
+    takeoff slider sends NAV_TAKEOFF, then arms once it is accepted)."""
+    if c.state is None:
+        return _warn(ap, A.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no vehicle state")
     alt_amsl = c.xyz[2]
     alt = alt_amsl - ap.home.alt_m if math.isfinite(alt_amsl) else None
     if alt is not None and not alt > 0:
         return _warn(ap, A.MAV_RESULT_DENIED, "Takeoff denied: altitude below home")
     ap.mode = Mode.AUTO_TAKEOFF
-    ap.nav.takeoff(c.state, alt)
+    ap.takeoff_alt_m = alt
+    if ap.armed:
+        ap.nav.takeoff(c.state, alt)
     return A.MAV_RESULT_ACCEPTED, []
 
 
@@ -142,20 +153,86 @@ def set_mode(ap: Autopilot, c: CommandArgs) -> Result:
 
 
 def reposition(ap: Autopilot, c: CommandArgs) -> Result:
-    """DO_REPOSITION: go to lat, lon, alt (NaN: current) at param1 [m/s], yaw param4 [deg]."""
+    """DO_REPOSITION: go to lat, lon, alt (AMSL) at param1 [m/s], yaw param4 [deg].
+
+    NaN fields as PX4 reads them: NaN lat/lon = keep the current horizontal position, NaN
+    alt = keep the current altitude (all NaN: hold here, QGC's Pause; NaN lat/lon with an
+    altitude: QGC's Change altitude); param1 -1 / NaN = the cruise speed; param4 NaN = keep
+    the heading."""
     p, state = c.p, c.state
     if not ap.armed or state is None:
         return A.MAV_RESULT_TEMPORARILY_REJECTED, []
     lat, lon, alt = c.xyz
-    if not (math.isfinite(lat) and math.isfinite(lon)):
-        return _warn(ap, A.MAV_RESULT_DENIED, "Reposition denied: no position")
-    alt = alt if math.isfinite(alt) else ap.home.alt_m + state.r_G[2]
-    target = vec_g_from_ned(ned_from_global(ap.home, lat, lon, alt))
+    r = state.r_G
+    if math.isfinite(lat) and math.isfinite(lon):
+        x, y, _ = vec_g_from_ned(ned_from_global(ap.home, lat, lon, ap.home.alt_m))
+    else:
+        x, y = float(r[0]), float(r[1])  # "here" (PX4: NaN = unchanged)
+    z = alt - ap.home.alt_m if math.isfinite(alt) else float(r[2])
     speed = p[0] if p[0] > 0 else None
     yaw = heading_g_from_yaw_ned(math.radians(p[3])) if math.isfinite(p[3]) else None
     ap.mode = Mode.AUTO_LOITER
-    ap.nav.goto(state, target, speed, yaw)
+    ap.nav.goto(state, (x, y, z), speed, yaw)
     return A.MAV_RESULT_ACCEPTED, []
+
+
+ORBIT_RADIUS_M = (1.0, 1000.0)  # PX4's Orbit: radius_min .. MC_ORBIT_RAD_MAX default
+ORBIT_DEFAULT_RADIUS_M = 1.0  # PX4's Orbit starts with this radius ...
+ORBIT_DEFAULT_SPEED_M_S = 1.0  # ... and this speed when DO_ORBIT leaves them NaN
+
+
+def orbit(ap: Autopilot, c: CommandArgs) -> Result:
+    """DO_ORBIT as PX4's Orbit mode (FlightTaskOrbit): param1 radius [m] (> 0 clockwise,
+    < 0 counter-clockwise; NaN: keep), param2 speed [m/s] (NaN: keep), param3 yaw behaviour
+    (ORBIT_YAW_BEHAVIOUR, NaN: keep), param5..7 centre lat, lon, alt AMSL (NaN: keep the
+    orbit's, else here / the current altitude). "Keep" without an orbit in progress means
+    PX4's starting values (1 m, 1 m/s, front to the centre). Flying only."""
+    p, state = c.p, c.state
+    if not ap.armed or state is None or ap.on_ground(state):
+        return _warn(ap, A.MAV_RESULT_TEMPORARILY_REJECTED, "Orbit denied: not flying")
+    now = ap.nav.orbit_step if ap.mode is Mode.ORBIT else None
+    radius = now.radius_m if now is not None else ORBIT_DEFAULT_RADIUS_M
+    clockwise = now.clockwise if now is not None else True
+    if math.isfinite(p[0]):
+        radius, clockwise = abs(p[0]), p[0] > 0
+    if not ORBIT_RADIUS_M[0] <= radius <= ORBIT_RADIUS_M[1]:
+        return _warn(ap, A.MAV_RESULT_DENIED, f"Orbit denied: radius {radius:g} m")
+    speed = now.speed_m_s if now is not None else ORBIT_DEFAULT_SPEED_M_S
+    speed = abs(p[1]) if math.isfinite(p[1]) and p[1] != 0 else speed
+    yaw = now.yaw if now is not None else OrbitYaw.FRONT_TO_CENTER
+    if math.isfinite(p[2]):
+        yaw = OrbitYaw(int(p[2]))  # ValueError (not a behaviour): DENIED
+    lat, lon, alt = c.xyz
+    cx, cy, cz = now.centre_G if now is not None else tuple(map(float, state.r_G))
+    if math.isfinite(lat) and math.isfinite(lon):
+        cx, cy, _ = vec_g_from_ned(ned_from_global(ap.home, lat, lon, ap.home.alt_m))
+    if math.isfinite(alt):
+        cz = alt - ap.home.alt_m
+    ap.mode = Mode.ORBIT
+    ap.nav.orbit(state, (cx, cy, cz), radius, speed, clockwise, yaw)
+    return A.MAV_RESULT_ACCEPTED, []
+
+
+def roi_location(ap: Autopilot, c: CommandArgs) -> Result:
+    """DO_SET_ROI_LOCATION: point the heading at lat, lon (alt unused) until ROI_NONE."""
+    lat, lon, alt = c.xyz
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        return _warn(ap, A.MAV_RESULT_DENIED, "ROI denied: no location")
+    z = alt - ap.home.alt_m if math.isfinite(alt) else 0.0
+    x, y, _ = vec_g_from_ned(ned_from_global(ap.home, lat, lon, ap.home.alt_m))
+    ap.nav.set_roi((x, y, z))
+    return A.MAV_RESULT_ACCEPTED, []
+
+
+def roi_none(ap: Autopilot, c: CommandArgs) -> Result:
+    """DO_SET_ROI_NONE: the heading is no longer pointed at a location."""
+    ap.nav.set_roi(None)
+    return A.MAV_RESULT_ACCEPTED, []
+
+
+def protocol_version(ap: Autopilot, c: CommandArgs) -> Result:
+    """REQUEST_PROTOCOL_VERSION: PROTOCOL_VERSION (MAVLink 2; QGC keeps MAVLink 2 then)."""
+    return A.MAV_RESULT_ACCEPTED, [ap.protocol_version()]
 
 
 def change_speed(ap: Autopilot, c: CommandArgs) -> Result:
@@ -194,6 +271,8 @@ def request_message(ap: Autopilot, c: CommandArgs) -> Result:
     msg_id = int(c.p[0])
     if msg_id == A.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         return A.MAV_RESULT_ACCEPTED, [ap.autopilot_version()]
+    if msg_id == PROTOCOL_VERSION_ID:
+        return A.MAV_RESULT_ACCEPTED, [ap.protocol_version()]
     stream = _stream_of(msg_id)
     if stream is not None and c.state is not None:
         return A.MAV_RESULT_ACCEPTED, ap.stream(stream, c.state, (0.0,) * ap.nr)
@@ -283,4 +362,9 @@ COMMANDS: dict[int, Handler] = {
     A.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: capabilities,
     A.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current,
     A.MAV_CMD_PREFLIGHT_STORAGE: storage,
+    # --- qgc
+    A.MAV_CMD_REQUEST_PROTOCOL_VERSION: protocol_version,
+    A.MAV_CMD_DO_ORBIT: orbit,
+    A.MAV_CMD_DO_SET_ROI_LOCATION: roi_location,
+    A.MAV_CMD_DO_SET_ROI_NONE: roi_none,
 }

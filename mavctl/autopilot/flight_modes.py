@@ -54,8 +54,14 @@ class Hold(FlightMode):
 
 
 class Takeoff(FlightMode):
+    """AUTO_TAKEOFF; entered disarmed (NAV_TAKEOFF, as PX4) it climbs once armed, to the
+    altitude NAV_TAKEOFF asked for (`ap.takeoff_alt_m`; None: MIS_TAKEOFF_ALT)."""
+
     def enter(self, ap, state):
-        ap.nav.takeoff(state)
+        ap.nav.takeoff(state, ap.takeoff_alt_m)
+
+    def on_arm(self, ap, state):
+        ap.nav.takeoff(state, ap.takeoff_alt_m)
 
     def landed_state(self, ap, state):
         return mavlink.MAV_LANDED_STATE_TAKEOFF
@@ -71,15 +77,27 @@ class Land(FlightMode):
         return mavlink.MAV_LANDED_STATE_LANDING
 
 
+def _phase_landed_state(self, ap: Autopilot, state: VehicleState) -> int:
+    """TAKEOFF while the navigator's takeoff climbs, LANDING while its landing descends
+    (RTL's final descent, a mission's NAV_TAKEOFF / NAV_LAND / NAV_RETURN_TO_LAUNCH), else
+    IN_AIR (PX4's land detector reports the same phases)."""
+    phase = ap.nav.vertical_phase
+    return _PHASE_LANDED_STATE.get(phase, mavlink.MAV_LANDED_STATE_IN_AIR)
+
+
+_PHASE_LANDED_STATE = {
+    "takeoff": mavlink.MAV_LANDED_STATE_TAKEOFF,
+    "landing": mavlink.MAV_LANDED_STATE_LANDING,
+}
+
+
 class ReturnToLaunch(FlightMode):
     lands = True
 
     def enter(self, ap, state):
         ap.nav.rtl(state)
 
-    def landed_state(self, ap, state):
-        descending = state.v_G[2] < -0.2  # [m/s], z_G up
-        return mavlink.MAV_LANDED_STATE_LANDING if descending else mavlink.MAV_LANDED_STATE_IN_AIR
+    landed_state = _phase_landed_state
 
 
 class Mission(FlightMode):
@@ -94,6 +112,8 @@ class Mission(FlightMode):
 
     def on_arm(self, ap, state):
         ap.start_mission(state)
+
+    landed_state = _phase_landed_state
 
 
 class Offboard(FlightMode):
@@ -116,6 +136,13 @@ class Offboard(FlightMode):
         return ap.offboard.setpoint(state.t_s), ()
 
 
+class OrbitMode(FlightMode):
+    """PX4's Orbit: entered by DO_ORBIT only (it carries the circle), not by a mode switch."""
+
+    def refusal(self, ap, now_wall):
+        return "Orbit: send DO_ORBIT"
+
+
 FLIGHT_MODES: dict[Mode, FlightMode] = {
     Mode.POSCTL: Hold(),
     Mode.OFFBOARD: Offboard(),
@@ -124,4 +151,5 @@ FLIGHT_MODES: dict[Mode, FlightMode] = {
     Mode.AUTO_MISSION: Mission(),
     Mode.AUTO_RTL: ReturnToLaunch(),
     Mode.AUTO_LAND: Land(),
+    Mode.ORBIT: OrbitMode(),
 }

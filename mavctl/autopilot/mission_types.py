@@ -31,11 +31,14 @@ SUPPORTED_COMMANDS = (
     mavlink.MAV_CMD_NAV_LOITER_UNLIM,
     mavlink.MAV_CMD_DO_CHANGE_SPEED,
     mavlink.MAV_CMD_DO_JUMP,
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION,  # qgc
+    mavlink.MAV_CMD_DO_SET_ROI_NONE,  # qgc
 )
 POSITIONLESS_COMMANDS = (
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
     mavlink.MAV_CMD_DO_CHANGE_SPEED,
     mavlink.MAV_CMD_DO_JUMP,
+    mavlink.MAV_CMD_DO_SET_ROI_NONE,  # qgc
 )
 
 

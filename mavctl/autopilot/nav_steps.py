@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 from mavctl.core.state import Setpoint, Vec3, VehicleState
@@ -188,4 +189,81 @@ class Descend:
         return Leg(t_s, leg.end, leg.end, 0.0)
 
 
-Step = Move | Hold | Descend
+# ---------------------------------------------------------------------------- orbit (qgc)
+class OrbitYaw(IntEnum):
+    """ORBIT_YAW_BEHAVIOUR (MAVLink / PX4's Orbit), DO_ORBIT param3."""
+
+    FRONT_TO_CENTER = 0  # PX4's default
+    HOLD_INITIAL_HEADING = 1
+    UNCONTROLLED = 2  # no yaw control here: the heading is held (as HOLD_INITIAL_HEADING)
+    FRONT_TANGENT = 3
+    RC_CONTROLLED = 4  # no sticks here: as UNCONTROLLED
+
+
+@dataclass
+class Orbit:
+    """Circle centre_G (x, y; z = the circle's height) at radius_m and speed_m_s, clockwise
+    seen from above if clockwise (PX4: DO_ORBIT radius > 0). Never done (until the next
+    command). From where it starts, at angle theta0 about the centre (from x_G towards y_G):
+
+        theta = theta0 + omega (t - t0),  omega = -+ v / R  (clockwise: -, z_G up)
+        rbar  = c + R (cos theta, sin theta, 0)
+        vbar  = R omega (-sin theta, cos theta, 0)          (tangent, |vbar| = v)
+        abar  = -omega^2 R (cos theta, sin theta, 0)        (v^2 / R towards the centre)
+
+    abar goes to the position law's m abar feed-forward."""
+
+    centre_G: Vec3
+    radius_m: float
+    speed_m_s: float
+    clockwise: bool
+    yaw: OrbitYaw = OrbitYaw.FRONT_TO_CENTER
+    name: str = "orbit"
+    events: tuple[NavEvent, ...] = ()
+    theta0: float = 0.0  # [rad], set when it begins
+    t0_s: float = 0.0
+    psi_rad = None  # the heading is psi_at(t) (the navigator tracks it)
+    follows_cruise = False
+
+    @property
+    def omega_rad_s(self) -> float:
+        w = self.speed_m_s / self.radius_m
+        return -w if self.clockwise else w
+
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+        cx, cy, _ = self.centre_G
+        self.theta0 = math.atan2(start[1] - cy, start[0] - cx)
+        self.t0_s = t_s
+        return Leg(t_s, start, start, 0.0)  # the reference is reference(t), not this leg
+
+    def theta(self, t_s: float) -> float:
+        return self.theta0 + self.omega_rad_s * max(0.0, t_s - self.t0_s)
+
+    def reference(self, t_s: float) -> tuple[Vec3, Vec3, Vec3]:
+        """(rbar, vbar, abar) at t_s (the class docstring's equations)."""
+        cx, cy, cz = self.centre_G
+        R, w, th = self.radius_m, self.omega_rad_s, self.theta(t_s)
+        c, s = math.cos(th), math.sin(th)
+        return (
+            (cx + R * c, cy + R * s, cz),
+            (-R * w * s, R * w * c, 0.0),
+            (-w * w * R * c, -w * w * R * s, 0.0),
+        )
+
+    def psi_at(self, t_s: float) -> float | None:
+        """The heading the yaw behaviour asks for at t_s (None: hold the current one)."""
+        th = self.theta(t_s)
+        if self.yaw is OrbitYaw.FRONT_TO_CENTER:
+            return th + math.pi
+        if self.yaw is OrbitYaw.FRONT_TANGENT:
+            return th + math.copysign(0.5 * math.pi, self.omega_rad_s)
+        return None
+
+    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+        return False
+
+    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+        return leg
+
+
+Step = Move | Hold | Descend | Orbit

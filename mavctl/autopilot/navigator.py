@@ -135,6 +135,8 @@ from mavctl.autopilot.nav_steps import (
     Move,
     NavEvent,
     NavOutput,
+    Orbit,
+    OrbitYaw,
     Step,
     TakeoffComplete,
     TargetReached,
@@ -159,6 +161,7 @@ __all__ = [
     "NavOutput",
     "NavParams",
     "Navigator",
+    "OrbitYaw",
     "TakeoffComplete",
     "TargetReached",
     "leg_reference",
@@ -187,6 +190,7 @@ class NavParams:
     landed_speed_m_s: float = 0.25  # ... and |v| below this [LNDMC_Z_VEL_MAX role]
     landed_time_s: float = 1.0  # ... for this long [LNDMC_TRIG_TIME]
     land_margin_m: float = 0.5  # the landing reference ends this far below the ground [-]
+    orbit_accel_max_m_s2: float = 2.0  # orbit: v^2 / R capped here [PX4 Orbit's acc. limit]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -205,6 +209,7 @@ class NavMode(StrEnum):
     RTL = "rtl"
     GOTO = "goto"
     MISSION = "mission"
+    ORBIT = "orbit"
 
 
 def _wrap(a: float) -> float:
@@ -247,6 +252,7 @@ class Navigator:
         self._reported: int | None = None
         self._jumps: dict[int, int] = {}
         self.mission_finished = False
+        self.roi_G: Vec3 | None = None  # region of interest (DO_SET_ROI_LOCATION), or None
 
     # ------------------------------------------------------------------ queries
     @property
@@ -267,6 +273,22 @@ class Navigator:
         if self.mode is not NavMode.MISSION or self._index is None:
             return None
         return self._items[self._index].seq
+
+    @property
+    def vertical_phase(self) -> str:
+        """ "takeoff" while a takeoff climbs (takeoff(), NAV_TAKEOFF), "landing" while a
+        landing descends (land(), NAV_LAND, RTL's final descent), else "" (landed_state)."""
+        step = self._step
+        if isinstance(step, Descend):
+            return "landing"
+        if isinstance(step, Move) and any(isinstance(e, TakeoffComplete) for e in step.events):
+            return "takeoff"
+        return ""
+
+    @property
+    def orbit_step(self) -> Orbit | None:
+        """The circle being flown (None: not orbiting, or still flying to the circle)."""
+        return self._step if isinstance(self._step, Orbit) else None
 
     def heading(self, t_s: float) -> float:
         """The heading setpoint psibar [rad] at t_s (slewing towards the last target)."""
@@ -317,6 +339,39 @@ class Navigator:
         self._command(state, NavMode.GOTO, [move, Hold("hold")])
 
     reposition = goto
+
+    def orbit(
+        self,
+        state: VehicleState,
+        centre_G: Vec3,
+        radius_m: float,
+        speed_m_s: float,
+        clockwise: bool = True,
+        yaw: OrbitYaw = OrbitYaw.FRONT_TO_CENTER,
+    ) -> None:
+        """PX4's Orbit: fly (one segment, cruise speed) to the nearest point of the circle
+        about centre_G (its z: the circle's height), then circle it (nav_steps.Orbit).
+        speed_m_s is clipped to max_speed_m_s and to sqrt(orbit_accel_max_m_s2 R)."""
+        if not (_finite(centre_G) and math.isfinite(radius_m) and radius_m > 0.0):
+            raise ValueError(f"orbit: centre {centre_G}, radius {radius_m}")
+        p = self.params
+        v = min(abs(speed_m_s), p.max_speed_m_s, math.sqrt(p.orbit_accel_max_m_s2 * radius_m))
+        cx, cy, cz = centre_G
+        dx, dy = state.r_G[0] - cx, state.r_G[1] - cy
+        d = math.hypot(dx, dy)
+        ux, uy = (dx / d, dy / d) if d > 1e-6 else (1.0, 0.0)  # at the centre: go north
+        entry = (cx + radius_m * ux, cy + radius_m * uy, cz)
+        circle = Orbit((cx, cy, cz), radius_m, v, clockwise, OrbitYaw(yaw))
+        circle.theta0 = math.atan2(uy, ux)  # the entry point: turn there on the way
+        psi = circle.psi_at(circle.t0_s)
+        approach = Move("approach", fixed(entry), None, p.acceptance_radius_m, psi)
+        self._command(state, NavMode.ORBIT, [approach, circle])
+
+    def set_roi(self, roi_G: Vec3 | None) -> None:
+        """Point the heading at roi_G (x, y) from now on (None: stop; DO_SET_ROI_NONE)."""
+        if roi_G is not None and not _finite(roi_G):
+            raise ValueError(f"ROI must be finite, got {roi_G}")
+        self.roi_G = None if roi_G is None else tuple(map(float, roi_G))  # type: ignore[assignment]
 
     def set_speed(self, speed_m_s: float) -> bool:
         """Set the cruise speed [m/s] (clipped to max_speed_m_s); False if not > 0."""
@@ -374,8 +429,15 @@ class Navigator:
                 self._reported = self._index
                 self._events.append(CurrentItem(self._items[self._index].seq))
         r, v = leg_reference(self._leg, t)  # type: ignore[arg-type]
+        a = _ZERO3
+        orbit = self.orbit_step
+        if orbit is not None:  # (qgc) the circle's own reference, abar = -v^2/R inwards
+            r, v, a = orbit.reference(t)
+            self._track_heading(orbit.psi_at(t), t)
+        elif self.roi_G is not None:
+            self._track_heading(self._roi_heading(state), t)
         events, self._events = tuple(self._events), []
-        return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t)), events)
+        return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t), a_G=a), events)
 
     # ------------------------------------------------------------------ internals
     def _command(self, state: VehicleState, mode: NavMode, steps: list[Step]) -> None:
@@ -392,6 +454,23 @@ class Navigator:
         psi = heading_of(state.q_GB)
         self._psi_from = self._psi_to = psi
         self._psi_t0 = state.t_s
+
+    def _track_heading(self, psi: float | None, t_s: float) -> None:
+        """Turn towards a heading that moves (orbit, ROI) at the slew rate; once caught up
+        the setpoint is the moving heading itself (None: keep the current target)."""
+        if psi is None:
+            return
+        self._psi_from, self._psi_t0, self._psi_to = self.heading(t_s), t_s, psi
+
+    _ROI_MIN_DIST_M = 1.0  # closer than this (horizontally) to the ROI: keep the heading
+
+    def _roi_heading(self, state: VehicleState) -> float | None:
+        """The heading from the vehicle to the ROI (None: too close to tell)."""
+        assert self.roi_G is not None
+        dx, dy = self.roi_G[0] - state.r_G[0], self.roi_G[1] - state.r_G[1]
+        if math.hypot(dx, dy) < self._ROI_MIN_DIST_M:
+            return None
+        return math.atan2(dy, dx)
 
     def _pressed(self) -> bool:
         """The reference is held below the ground: a landing has touched down."""
@@ -508,9 +587,19 @@ class Navigator:
             return target
         return index + 1
 
+    def _do_set_roi(self, item: MissionItem, index: int) -> int:
+        """DO_SET_ROI_LOCATION (its position; not finite: skipped) / DO_SET_ROI_NONE."""
+        if item.command == mavlink.MAV_CMD_DO_SET_ROI_NONE:
+            self.set_roi(None)
+        elif (pos := self._positioned(item)) is not None:
+            self.set_roi(pos)
+        return index + 1
+
     _DO_ITEMS = {
         mavlink.MAV_CMD_DO_CHANGE_SPEED: _do_change_speed,
         mavlink.MAV_CMD_DO_JUMP: _do_jump,
+        mavlink.MAV_CMD_DO_SET_ROI_LOCATION: _do_set_roi,  # qgc
+        mavlink.MAV_CMD_DO_SET_ROI_NONE: _do_set_roi,  # qgc
     }
 
     # NAV items: the steps that fly them (None: skipped, with ItemSkipped)

@@ -24,7 +24,8 @@ Protocol (https://mavlink.io/en/services/parameter.html)
         name. Unknown name or index: no PARAM_VALUE (the spec has no negative answer), a
         STATUSTEXT WARNING "unknown param: NAME", as the spec recommends (PX4: INFO).
     PARAM_SET: validated, applied, answered with PARAM_VALUE of the new value. Refused
-        (rule broken, non-finite, non-integral value for an int, read-only, or vetoed by
+        (rule broken, non-finite, non-integral value for an int, read-only (a fact of the
+        vehicle: MAV_SYS_ID, SYS_AUTOSTART, CAL_*_ID, COM_RC_IN_MODE, RC_MAP_*), or vetoed by
         ``on_change``): PARAM_VALUE with the OLD value and a STATUSTEXT WARNING
         "NAME: reason" (<= 50 chars). Unknown name: STATUSTEXT only. ``param_type`` of the
         request is not trusted (ArduPilot-like): the table's type decides. A loop-rate
@@ -191,6 +192,9 @@ class ParameterServer:
         values: dict[str, Value] = {}
         values.update(gains_values(gains))
         values.update(service_values(service if service is not None else ServiceSettings()))
+        for spec in PARAMS:  # the read-only facts (set_fact): the schema's defaults
+            if spec.store == "system":
+                values[spec.name] = spec.default  # type: ignore[assignment]
         values["MAV_SYS_ID"] = sysid
         origin = gains.source or gains.name
         for spec in PARAMS:
@@ -249,6 +253,17 @@ class ParameterServer:
     def mark_restarted(self) -> None:
         """The loop now runs with the current values (clears :attr:`restart_pending`)."""
         self._running = list(self._values)
+
+    def set_fact(self, name: str, value: int) -> None:
+        """Set a read-only parameter (store "system": a fact of the vehicle such as
+        SYS_AUTOSTART); ValueError if it is not one or the value breaks its rule."""
+        index = param_index(name)
+        if index is None or not PARAMS[index].read_only:
+            raise ValueError(f"{name}: not a read-only parameter")
+        reason = check_value(PARAMS[index], value)
+        if reason is not None:
+            raise ValueError(f"{name}: {reason}")
+        self._values[index] = int(value)
 
     def set(self, name: str, value: Any) -> str | None:
         """Validate and apply ``value`` (as if from a PARAM_SET, without the float32 step).

@@ -24,6 +24,8 @@ MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN
 # PX4 AUTO sub modes
 SUB_AUTO_READY, SUB_AUTO_TAKEOFF, SUB_AUTO_LOITER, SUB_AUTO_MISSION = 1, 2, 3, 4
 SUB_AUTO_RTL, SUB_AUTO_LAND = 5, 6
+# PX4 POSCTL sub modes (PX4_CUSTOM_SUB_MODE_POSCTL): Orbit is POSCTL / ORBIT in PX4
+SUB_POSCTL_POSCTL, SUB_POSCTL_ORBIT = 0, 1
 
 
 class Mode(Enum):
@@ -36,6 +38,7 @@ class Mode(Enum):
     AUTO_MISSION = (MAIN_AUTO, SUB_AUTO_MISSION)
     AUTO_RTL = (MAIN_AUTO, SUB_AUTO_RTL)
     AUTO_LAND = (MAIN_AUTO, SUB_AUTO_LAND)
+    ORBIT = (MAIN_POSCTL, SUB_POSCTL_ORBIT)  # PX4's Orbit (DO_ORBIT), as PX4 reports it
 
     @property
     def custom_mode(self) -> int:
@@ -48,10 +51,11 @@ class Mode(Enum):
 
     @classmethod
     def from_main_sub(cls, main: int, sub: int) -> Mode | None:
-        """The mode for PX4's (main, sub); AUTO with sub 0 or READY means LOITER."""
+        """The mode for PX4's (main, sub); AUTO with sub 0 or READY means LOITER; POSCTL's
+        sub modes other than POSCTL and ORBIT (SLOW) are unsupported."""
         if main == MAIN_AUTO and sub in (0, SUB_AUTO_READY):
             sub = SUB_AUTO_LOITER
-        if main != MAIN_AUTO:
+        if main not in (MAIN_AUTO, MAIN_POSCTL):
             sub = 0
         for mode in cls:
             if mode.value == (main, sub):
@@ -68,6 +72,8 @@ def base_mode(mode: Mode, armed: bool) -> int:
     flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
     if mode in (Mode.POSCTL,):
         flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    if mode is Mode.ORBIT:  # PX4: manual input, stabilize and guided, not auto
+        flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
     if mode in (
         Mode.OFFBOARD,
         Mode.AUTO_TAKEOFF,

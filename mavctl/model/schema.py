@@ -275,8 +275,9 @@ def _service(
     text: str,
     rule: Rule | None = None,
     enum: type[IntEnum] | None = None,
+    kind: type = float,
 ) -> ParamSpec:
-    """A service setting under PX4's name (px4 = name)."""
+    """A service setting under PX4's name (px4 = name); kind int: PX4's INT32 (an enum is)."""
     default = getattr(_DEFAULTS, field_name)
     if enum is not None:
         rule = Rule(choices=tuple(int(m) for m in enum))
@@ -286,7 +287,7 @@ def _service(
         text = f"{text}: {labels}"
         default = int(default)
     assert rule is not None
-    kind = int if enum is not None else float
+    kind = int if enum is not None else kind
     return ParamSpec(
         name, unit, text, kind, default, rule, "service", name, field_name, enum=enum, px4=name
     )
@@ -313,7 +314,7 @@ def _service_specs() -> list[ParamSpec]:
         s("COM_OBL_ACT", "offboard_loss_action", "enum", "offboard loss action",
           enum=OffboardLossAction),
         s("COM_DL_LOSS_T", "gcs_loss_timeout_s", "s", "GCS link loss timeout (no HEARTBEAT)",
-          _in(1, 300)),
+          _in(1, 300), kind=int),  # INT32 in PX4
         s("NAV_DLL_ACT", "gcs_loss_action", "enum", "GCS link loss action",
           enum=LinkLossAction),
         s("GF_MAX_HOR_DIST", "fence_max_hor_dist_m", "m",
@@ -321,6 +322,10 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
           _in(0, 10000)),
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+        # --- qgc: QGroundControl hides "Change speed" without it
+        s("MPC_XY_VEL_MAX", "max_speed_m_s", "m/s", "largest horizontal speed (go-to, orbit, "
+          "DO_CHANGE_SPEED)", _in(0.1, 20)),
+        # --- end qgc
     ]  # fmt: skip
 
 
@@ -329,7 +334,45 @@ _SYSTEM_SPECS = (
               _in(1, 255), "system", "--sysid", "sysid", px4="MAV_SYS_ID"),
 )  # fmt: skip
 
-PARAMS: tuple[ParamSpec, ...] = tuple(_gain_specs() + _service_specs()) + _SYSTEM_SPECS
+# --- qgc: facts of the vehicle QGroundControl reads at connect (PX4's names, INT32 as in
+# PX4; read-only: the parameter server owns them, mavctl.autopilot.px4_facts sets them).
+# Sensor ids: PX4's device id of a simulated IMU / magnetometer (DRV_IMU_DEVTYPE_SIM 0x14,
+# DRV_MAG_DEVTYPE_MAGSIM 0x03, bus type SIMULATION), as PX4 SITL sets them: the controller's
+# state comes from the vehicle link, not from a PX4 sensor driver. No RC receiver:
+# COM_RC_IN_MODE 1 (PX4's "MAVLink only", the value QGC reads as "no radio to set up") and
+# the stick channels unmapped (0, PX4's default).
+_AIRFRAME_ID = Rule(lo=0, hi=2**31 - 1)
+_RC_CHANNEL = _in(0, 18)
+
+
+def _fact(name: str, unit: str, text: str, default: int, rule: Rule, where: str) -> ParamSpec:
+    return ParamSpec(name, unit, f"{text} (read-only)", int, default, rule, "system", where,
+                     name.lower(), px4=name)  # fmt: skip
+
+
+_QGC_SPECS = (
+    _fact("SYS_AUTOSTART", "-", "PX4 airframe id of the airframe's geometry", 4001,
+          _AIRFRAME_ID, "the airframe file"),
+    _fact("CAL_GYRO0_ID", "-", "gyro device id (PX4 SITL's simulated IMU)", 1310988,
+          _AIRFRAME_ID, "simulated sensor"),
+    _fact("CAL_ACC0_ID", "-", "accelerometer device id (PX4 SITL's simulated IMU)", 1310988,
+          _AIRFRAME_ID, "simulated sensor"),
+    _fact("CAL_MAG0_ID", "-", "magnetometer device id (PX4 SITL's simulated mag)", 197388,
+          _AIRFRAME_ID, "simulated sensor"),
+    _fact("COM_RC_IN_MODE", "enum", "stick input: 1 MAVLink only (no RC receiver)", 1,
+          Rule(choices=(1,)), "no RC receiver"),
+    _fact("RC_MAP_ROLL", "-", "roll stick channel, 0 unmapped (no RC)", 0, _RC_CHANNEL,
+          "no RC receiver"),
+    _fact("RC_MAP_PITCH", "-", "pitch stick channel, 0 unmapped (no RC)", 0, _RC_CHANNEL,
+          "no RC receiver"),
+    _fact("RC_MAP_YAW", "-", "yaw stick channel, 0 unmapped (no RC)", 0, _RC_CHANNEL,
+          "no RC receiver"),
+    _fact("RC_MAP_THROTTLE", "-", "throttle stick channel, 0 unmapped (no RC)", 0,
+          _RC_CHANNEL, "no RC receiver"),
+)  # fmt: skip
+# --- end qgc
+
+PARAMS: tuple[ParamSpec, ...] = tuple(_gain_specs() + _service_specs()) + _SYSTEM_SPECS + _QGC_SPECS
 """Every parameter, in param_index order."""
 
 
@@ -512,7 +555,10 @@ def service_from(values: dict[str, Value]) -> ServiceSettings:
     kwargs: dict[str, Any] = {}
     for spec in SERVICE_SPECS:
         x = values[spec.name]
-        kwargs[spec.field] = spec.enum(int(x)) if spec.enum is not None else float(x)
+        if spec.enum is not None:
+            kwargs[spec.field] = spec.enum(int(x))
+        else:
+            kwargs[spec.field] = int(x) if spec.type is int else float(x)
     return ServiceSettings(**kwargs)
 
 

@@ -66,8 +66,10 @@ class ServiceSettings:
     disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT
     offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
     offboard_loss_action: OffboardLossAction = OffboardLossAction.RTL  # COM_OBL_ACT
-    gcs_loss_timeout_s: float = 10.0  # COM_DL_LOSS_T
+    gcs_loss_timeout_s: int = 10  # COM_DL_LOSS_T (INT32 in PX4)
     gcs_loss_action: LinkLossAction = LinkLossAction.RTL  # NAV_DLL_ACT
     fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
     fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
     fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
+    # --- qgc
+    max_speed_m_s: float = 5.0  # MPC_XY_VEL_MAX (PX4: 12; a small lab vehicle)

@@ -68,6 +68,7 @@ from typing import Any, NamedTuple
 
 from mavctl.autopilot.commander import PARAM_ENCODING, Autopilot
 from mavctl.autopilot.param_protocol import ParameterServer, ParamRejected
+from mavctl.autopilot.px4_facts import px4_facts
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.allocator2 import AllocationStatus
 from mavctl.core.attitude_setpoint import AttitudeSetpointLaw
@@ -230,6 +231,8 @@ class ControllerApp:
             gains, None, SYS_ID, COMP_ID, encoding=PARAM_ENCODING
         )
         self.params.on_change = self._param_changed
+        for name, value in px4_facts(airframe).items():  # SYS_AUTOSTART (qgc)
+            self.params.set_fact(name, value)
         self.autopilot = Autopilot(airframe.nr, home, self.params, SYS_ID, COMP_ID)
         self.autopilot.set_state_rate(gcs_rate_hz)
         self.vehicle_enc = mavlink.MAVLink(None, SYS_ID, VEHICLE_SIDE_COMP_ID)
