@@ -213,19 +213,19 @@ def test_full_round_trip(server):
     (count,) = send(server, qgc.request_list())
     assert count.get_type() == "MISSION_COUNT"
     assert (count.count, count.target_system, count.target_component, count.mission_type) == (
-        10,
+        12,
         254,
         190,
         0,
     )
     got = {}
-    for seq in [*range(10), 4]:  # and one repeated
+    for seq in [*range(12), 4]:  # and one repeated
         (m,) = send(server, qgc.request_int(seq))
         assert m.get_type() == "MISSION_ITEM_INT"
         assert (m.target_system, m.target_component, m.mission_type) == (254, 190, 0)
         assert m.current == int(seq == 3)
         got[seq] = MissionItem.from_msg(m)
-    assert same_mission([got[i] for i in range(10)], mission)
+    assert same_mission([got[i] for i in range(len(mission))], mission)
     assert send(server, qgc.ack(mavlink.MAV_MISSION_ACCEPTED)) == []
     assert len(server.on_mission_changed.calls) == 1
 
