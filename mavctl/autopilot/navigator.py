@@ -31,6 +31,10 @@ Heading
     North] of NAV_WAYPOINT, NAV_TAKEOFF, NAV_LOITER_UNLIM and NAV_LAND (NaN = keep; 0 means
     North). The heading setpoint turns towards a new heading along the shorter way at
     `yaw_rate_max_deg_s`. Reaching an item does not wait for the heading.
+    Region of interest (set_roi, DO_SET_ROI_LOCATION; None / DO_SET_ROI_NONE clears it):
+    while set, the heading points from the vehicle to the ROI's x, y in every activity but
+    orbit (whose yaw behaviour rules), at the same slew rate; within 1 m of it horizontally
+    the heading is kept. It stays set across commands until cleared (PX4 keeps it too).
 
 Activities (`mode`)
     hold(state)               hold the current position and heading (PX4 Hold / Loiter).
@@ -48,6 +52,13 @@ Activities (`mode`)
     goto(state, target_G, speed_m_s, psi_rad)
                               one segment to target_G (default speed: the cruise speed),
                               TargetReached, then hold there (PX4 DO_REPOSITION).
+    orbit(state, centre_G, radius_m, speed_m_s, clockwise, yaw)
+                              PX4's Orbit: one segment to the nearest point of the circle
+                              (turning to the yaw behaviour's heading on the way), then the
+                              circle (nav_steps.Orbit: rbar on the circle, vbar tangent,
+                              abar = v^2/R towards the centre, fed forward); speed clipped
+                              to max_speed_m_s and sqrt(orbit_accel_max_m_s2 R). Never ends.
+    set_roi(roi_G)            the region of interest (Heading, above).
     set_speed(speed_m_s)      the cruise speed (DO_CHANGE_SPEED); a cruise segment in
                               progress is re-timed from the next update on.
     start_mission(state, items, seq)
@@ -71,6 +82,8 @@ Mission items (MissionItem; positions via MissionItem.position_G(home))
     NAV_RETURN_TO_LAUNCH  as rtl(); ItemReached + Landed when landed, then the next item.
     DO_CHANGE_SPEED       param2 = speed [m/s] (-1 or <= 0: no change; param1 speed type
                           2/3 = climb/descent speed: ignored), at once; next item.
+    DO_SET_ROI_LOCATION   set_roi(the item's position) (not finite: skipped); DO_SET_ROI_NONE
+                          set_roi(None); at once; next item.
     DO_JUMP               param1 = target seq (index), param2 = repeat count (-1 = forever): a
                           counter per jump item (reset by start_mission) counts the jumps
                           made; while it is below the repeat count the mission jumps to the
@@ -95,8 +108,10 @@ the steps an activity is made of live in mavctl.autopilot.nav_steps)
     Landed()               a landing (land, rtl, NAV_LAND, NAV_RETURN_TO_LAUNCH) touched down.
 
 Queries: `mode` (NavMode), `phase` (the current step: hold, climb, cruise, return,
-approach, descend, loiter, landed), `landed` (a landing touched down and nothing was
-commanded since), `current_seq`, `mission_finished`, `cruise_speed_m_s`, `heading(t_s)`.
+approach, descend, loiter, orbit, landed), `landed` (a landing touched down and nothing was
+commanded since), `vertical_phase` ("takeoff" while a takeoff climbs, "landing" while a
+landing descends: EXTENDED_SYS_STATE's landed_state), `orbit_step`, `current_seq`,
+`mission_finished`, `cruise_speed_m_s`, `heading(t_s)`.
 
 For the service: call update() at least at the position-loop rate with the latest state
 and feed its setpoint to the controller; events raised by a command (e.g. ItemSkipped) come

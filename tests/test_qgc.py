@@ -1,0 +1,309 @@
+"""QGroundControl as its users use it: the connect sequence and the Fly view, in lockstep.
+
+The ground station here sends what QGroundControl sends to a PX4 vehicle, in QGC's order
+(src/Vehicle/InitialConnectStateMachine.cc and src/FirmwarePlugin/PX4/PX4FirmwarePlugin.cc
+of mavlink/qgroundcontrol):
+
+connect   HEARTBEAT; REQUEST_MESSAGE AUTOPILOT_VERSION (capabilities), REQUEST_MESSAGE
+          PROTOCOL_VERSION (no answer: QGC falls back to MAVLink 1), REQUEST_MESSAGE
+          COMPONENT_METADATA (unsupported is fine), PARAM_REQUEST_LIST (the parameters QGC's
+          PX4 setup pages read, with PX4's types), mission download (MISSION_REQUEST_LIST,
+          type MISSION).
+Fly view  takeoff: NAV_TAKEOFF while disarmed (altitude AMSL), then arm once it is accepted;
+          go to: DO_REPOSITION (-1, CHANGE_MODE, 0, NaN, lat, lon, the current AMSL alt);
+          pause: DO_REPOSITION with lat, lon, alt all NaN (a go-to in progress stops);
+          change altitude: DO_REPOSITION with NaN lat, lon and the new AMSL altitude;
+          orbit: COMMAND_INT DO_ORBIT (radius, NaN speed, NaN yaw, centre lat, lon, alt);
+          RTL and Land: DO_SET_MODE with PX4's custom modes.
+
+Each step is judged as on PX4: the COMMAND_ACK result and the physical effect (LOCAL_POSITION
+NED, HEARTBEAT mode, EXTENDED_SYS_STATE landed_state), on vehicle time.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+from test_service import Gcs, assert_no_errors
+
+from mavctl.autopilot.px4_modes import Mode
+from mavctl.experiments.demo import free_udp_port
+from mavctl.link.dialect import PROTOCOL_VERSION_ID, mavlink
+from mavctl.link.geodesy import Home, global_from_ned
+
+A = mavlink
+HOME = Home(-23.2123, -45.8739, 610.0)  # the controller's default home = local origin
+INT32, REAL32 = A.MAV_PARAM_TYPE_INT32, A.MAV_PARAM_TYPE_REAL32
+COMPONENT_METADATA_ID = 397
+STEP_WALL_S = 90.0  # bound on the wall time of one Fly-view step (lockstep runs ~1x)
+
+# the parameters QGC's PX4 plugin reads at connect and on its setup pages (issue 15),
+# with PX4's types; BAT_V_CHARGED / BAT_V_EMPTY / BAT_N_CELLS: the battery slice
+QGC_PARAMS = {
+    "SYS_AUTOSTART": INT32,
+    "CAL_GYRO0_ID": INT32,
+    "CAL_ACC0_ID": INT32,
+    "CAL_MAG0_ID": INT32,
+    "COM_RC_IN_MODE": INT32,
+    "RC_MAP_ROLL": INT32,
+    "RC_MAP_PITCH": INT32,
+    "RC_MAP_YAW": INT32,
+    "RC_MAP_THROTTLE": INT32,
+    "MPC_XY_VEL_MAX": REAL32,
+    "COM_DL_LOSS_T": INT32,
+    "MIS_TAKEOFF_ALT": REAL32,
+}
+
+
+class Qgc(Gcs):
+    """The ground station, keeping the latest of every message it reads."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(port)
+        self.last: dict[str, object] = {}
+        self.landed_states: list[int] = []
+
+    def until(self, pred, timeout_s: float = STEP_WALL_S, what: str = ""):
+        """Read messages until pred(self) holds (the messages it needs seen); bounded."""
+        end = time.monotonic() + timeout_s
+        next_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_hb:  # QGC's 1 Hz HEARTBEAT
+                next_hb = time.monotonic() + 0.5
+                self.conn.mav.heartbeat_send(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            kind = m.get_type()
+            self.last[kind] = m
+            if kind == "STATUSTEXT":
+                self.texts.append(m.text)
+            elif kind == "EXTENDED_SYS_STATE":
+                self.landed_states.append(m.landed_state)
+            try:
+                if pred(self):
+                    return
+            except KeyError:  # a message it needs has not come yet
+                continue
+        raise AssertionError(f"timed out: {what}; texts {self.texts}")
+
+    # what the vehicle reports
+    @property
+    def ned(self) -> tuple[float, float, float]:
+        p = self.last["LOCAL_POSITION_NED"]
+        return (p.x, p.y, p.z)
+
+    @property
+    def t_s(self) -> float:
+        return self.last["LOCAL_POSITION_NED"].time_boot_ms * 1e-3
+
+    @property
+    def mode(self) -> Mode | None:
+        return Mode.from_custom_mode(self.last["HEARTBEAT"].custom_mode)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.last["HEARTBEAT"].base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def wait_vehicle_s(self, seconds: float) -> list[tuple[float, float, float]]:
+        """The positions reported over the next `seconds` of vehicle time."""
+        t_end, seen = self.t_s + seconds, []
+
+        def done(q: Qgc) -> bool:
+            seen.append(q.ned)
+            return q.t_s >= t_end
+
+        self.until(done, what=f"{seconds} s of vehicle time")
+        return seen
+
+    # what QGC sends
+    def command_long(self, cmd: int, *params: float):
+        ack = self.command(cmd, *params)
+        assert ack is not None, f"no COMMAND_ACK for {cmd}; {self.texts}"
+        return ack.result
+
+    def command_int(self, cmd: int, frame: int, p: tuple, lat: float, lon: float, alt: float):
+        self.conn.mav.command_int_send(
+            1, 1, frame, cmd, 0, 0, *p, int(round(lat * 1e7)), int(round(lon * 1e7)), alt
+        )
+        ack = self.recv(["COMMAND_ACK"], 10.0, cond=lambda m: m.command == cmd)
+        assert ack is not None, f"no COMMAND_ACK for {cmd}; {self.texts}"
+        return ack.result
+
+    def request_message(self, msg_id: int, kind: str):
+        """REQUEST_MESSAGE as QGC's Vehicle::requestMessage: the ACK, then the message."""
+        self.conn.mav.command_long_send(1, 1, A.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, *[0] * 6)
+        ack = self.recv(
+            ["COMMAND_ACK"], 10.0, cond=lambda m: m.command == A.MAV_CMD_REQUEST_MESSAGE
+        )
+        assert ack is not None
+        msg = self.recv([kind], 3.0) if ack.result == A.MAV_RESULT_ACCEPTED else None
+        return ack.result, msg
+
+    def amsl(self, ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        return global_from_ned(HOME, *ned)
+
+
+def _param_value(m) -> float | int:
+    """A PARAM_VALUE as QGC reads it from a PX4 vehicle (INT32 bytewise)."""
+    if m.param_type == INT32:
+        return struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+    return m.param_value
+
+
+def _connect(q: Qgc) -> dict[str, tuple[int, float | int]]:
+    """QGC's InitialConnectStateMachine; returns the parameters (type, value) by name."""
+    hb = q.recv(["HEARTBEAT"], 30.0)
+    assert hb is not None and hb.autopilot == A.MAV_AUTOPILOT_PX4
+    assert hb.type == A.MAV_TYPE_QUADROTOR
+
+    result, version = q.request_message(A.MAVLINK_MSG_ID_AUTOPILOT_VERSION, "AUTOPILOT_VERSION")
+    assert result == A.MAV_RESULT_ACCEPTED and version is not None
+    for bit in ("MAVLINK2", "MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE"):
+        assert version.capabilities & getattr(A, f"MAV_PROTOCOL_CAPABILITY_{bit}"), bit
+
+    # QGC stays on MAVLink 2 only if PROTOCOL_VERSION arrives (over MAVLink 2)
+    result, proto = q.request_message(PROTOCOL_VERSION_ID, "PROTOCOL_VERSION")
+    assert result == A.MAV_RESULT_ACCEPTED and proto is not None
+    assert (proto.version, proto.min_version, proto.max_version) == (200, 100, 200)
+    assert proto.get_msgbuf()[0] == 0xFD  # MAVLink 2 framing
+
+    result, _ = q.request_message(COMPONENT_METADATA_ID, "COMPONENT_METADATA")
+    assert result == A.MAV_RESULT_UNSUPPORTED  # QGC then uses its built-in PX4 metadata
+
+    q.conn.mav.param_request_list_send(1, 1)
+    params: dict[str, tuple[int, float | int]] = {}
+
+    def all_params(g: Qgc) -> bool:
+        m = g.last.get("PARAM_VALUE")
+        if m is not None:
+            params[m.param_id] = (m.param_type, _param_value(m))
+            return len(params) == m.param_count
+        return False
+
+    q.until(all_params, 30.0, "PARAM_REQUEST_LIST")
+
+    # mission download (type MISSION): nothing stored yet
+    q.conn.mav.mission_request_list_send(1, 1, A.MAV_MISSION_TYPE_MISSION)
+    count = q.recv(["MISSION_COUNT"], 5.0)
+    assert count is not None and count.count == 0
+    q.conn.mav.mission_ack_send(1, 1, A.MAV_MISSION_ACCEPTED, A.MAV_MISSION_TYPE_MISSION)
+    # === PLAN UPLOAD WITH FENCE AND RALLY (the lead adds it here, after merging the fence
+    # slice: QGC's geofence and rally downloads at connect, then the plan upload of
+    # mission + MISSION_TYPE_FENCE + MISSION_TYPE_RALLY, each acked MAV_MISSION_ACCEPTED) ===
+    return params
+
+
+def _setup_complete(params: dict[str, tuple[int, float | int]]) -> None:
+    """QGC's PX4 setup checks: nothing sends the user to Vehicle Setup."""
+    missing = [n for n in QGC_PARAMS if n not in params]
+    assert missing == [], f"Parameters are missing from firmware: {missing}"
+    for name, kind in QGC_PARAMS.items():
+        assert params[name][0] == kind, (name, params[name])
+    value = {n: v for n, (_, v) in params.items()}
+    assert value["SYS_AUTOSTART"] == 4001  # PX4's generic quadcopter X: the quad_x airframe
+    # PX4SensorsComponent: every CAL_*0_ID set (the simulated sensors' PX4 ids)
+    assert all(value[f"CAL_{s}0_ID"] != 0 for s in ("GYRO", "ACC", "MAG"))
+    # PX4RadioComponent: COM_RC_IN_MODE 1 (no RC) needs no radio setup, else RC_MAP_* != 0
+    rc_maps = [value[f"RC_MAP_{a}"] for a in ("ROLL", "PITCH", "YAW", "THROTTLE")]
+    assert value["COM_RC_IN_MODE"] == 1 or all(rc_maps)
+    assert value["MPC_XY_VEL_MAX"] > 0  # QGC shows "Change speed"
+
+
+def _dist(a, b) -> float:
+    return math.dist(a, b)
+
+
+def _horizontal(a, b) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def test_qgc_connects_and_flies_the_fly_view(procs, tmp_path):
+    veh, gcs_port = free_udp_port(), free_udp_port()
+    stats = tmp_path / "stats.json"
+    procs.start("sim", ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh}"])
+    procs.start(
+        "ctl",
+        ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh}"]
+        + ["--gcs", f"udpin:127.0.0.1:{gcs_port}", "--stats-json", str(stats)],
+    )
+    q = Qgc(gcs_port)
+    try:
+        _setup_complete(_connect(q))
+        q.until(lambda g: not g.armed, 20.0, "vehicle state")
+        # a QGC user shortens the landings (PX4's parameter, REAL32)
+        q.conn.mav.param_set_send(1, 1, b"MPC_LAND_SPEED", 1.0, REAL32)
+        ok = q.recv(["PARAM_VALUE"], 5.0, cond=lambda m: m.param_id == "MPC_LAND_SPEED")
+        assert ok is not None and ok.param_value == 1.0
+        _fly_view(q)
+    finally:
+        q.conn.close()
+        procs.stop_all()
+    assert_no_errors(stats)
+
+
+def _fly_view(q: Qgc) -> None:
+    # ---- takeoff: NAV_TAKEOFF disarmed (accepted, AUTO.TAKEOFF), then arm; climbs to 3 m
+    alt_amsl = HOME.alt_m + 3.0
+    nan = math.nan
+    assert q.command_long(A.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, nan, nan, nan, alt_amsl) == 0
+    q.until(lambda g: g.mode is Mode.AUTO_TAKEOFF and not g.armed, 10.0, "AUTO.TAKEOFF")
+    assert q.arm().result == A.MAV_RESULT_ACCEPTED
+    q.until(lambda g: g.mode is Mode.AUTO_LOITER and -g.ned[2] > 2.7, what="takeoff done")
+    assert A.MAV_LANDED_STATE_TAKEOFF in q.landed_states
+    q.wait_vehicle_s(1.0)
+    assert abs(-q.ned[2] - 3.0) < 0.15 and _horizontal(q.ned, (0, 0)) < 0.3, q.ned
+
+    # ---- go to 8 m north (current altitude), pause after 2 s of it
+    lat, lon, _ = q.amsl((8.0, 0.0, 0.0))
+    here_amsl = q.amsl(q.ned)[2]
+    assert q.command_long(A.MAV_CMD_DO_REPOSITION, -1, 1, 0, nan, lat, lon, here_amsl) == 0
+    q.wait_vehicle_s(2.0)
+    moving_at = q.ned
+    assert 1.5 < moving_at[0] < 6.0, moving_at  # under way at the cruise speed
+    assert q.command_long(A.MAV_CMD_DO_REPOSITION, -1, 1, 0, nan, nan, nan, nan) == 0
+    q.wait_vehicle_s(2.5)  # it brakes (overshoots) and comes back to where it paused
+    held = q.wait_vehicle_s(1.5)
+    spread = max(_dist(p, held[0]) for p in held)
+    assert spread < 0.2, f"pause does not hold: {spread:.2f} m"
+    assert _horizontal(held[-1], moving_at) < 1.0 and held[-1][0] < 6.5, held[-1]
+    assert abs(held[-1][2] - moving_at[2]) < 0.2
+
+    # ---- change altitude: NaN lat, lon; +1.5 m
+    paused = held[-1]
+    new_amsl = q.amsl(paused)[2] + 1.5
+    assert q.command_long(A.MAV_CMD_DO_REPOSITION, -1, 1, 0, nan, nan, nan, new_amsl) == 0
+    q.wait_vehicle_s(3.0)
+    assert abs(-q.ned[2] - (-paused[2] + 1.5)) < 0.15, q.ned
+    assert _horizontal(q.ned, paused) < 0.3, (q.ned, paused)
+
+    # ---- orbit: centre 2.5 m east, radius 2.5 m (on the circle now), clockwise
+    R = 2.5
+    centre = (q.ned[0], q.ned[1] + R, q.ned[2])
+    c_lat, c_lon, c_alt = q.amsl(centre)
+    frame = A.MAV_FRAME_GLOBAL
+    assert q.command_int(A.MAV_CMD_DO_ORBIT, frame, (R, nan, nan, nan), c_lat, c_lon, c_alt) == 0
+    q.until(lambda g: g.mode is Mode.ORBIT, 10.0, "Orbit mode")
+    q.wait_vehicle_s(2.0)
+    circle = q.wait_vehicle_s(5.0)
+    radii = [_horizontal(p, centre) for p in circle]
+    assert max(abs(r - R) for r in radii) < 0.25, (min(radii), max(radii))
+    angles = [math.atan2(p[1] - centre[1], p[0] - centre[0]) for p in circle]
+    turned = sum(
+        math.remainder(b - a, 2 * math.pi) for a, b in zip(angles, angles[1:], strict=False)
+    )
+    assert turned > math.radians(60), math.degrees(turned)  # clockwise from above, NED: +
+    assert q.last["EXTENDED_SYS_STATE"].landed_state == A.MAV_LANDED_STATE_IN_AIR
+
+    # ---- RTL (QGC: DO_SET_MODE AUTO.RTL): returns above home, lands there
+    custom = A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert q.command_long(A.MAV_CMD_DO_SET_MODE, custom, 4, 5) == 0
+    q.until(lambda g: _horizontal(g.ned, (0, 0)) < 0.5, what="RTL back above home")
+    # ---- Land (QGC: DO_SET_MODE AUTO.LAND) over home: landed and disarmed
+    assert q.command_long(A.MAV_CMD_DO_SET_MODE, custom, 4, 6) == 0
+    q.until(lambda g: g.mode is Mode.AUTO_LAND and not g.armed, what="landed and disarmed")
+    assert A.MAV_LANDED_STATE_LANDING in q.landed_states
+    q.until(lambda g: g.last["EXTENDED_SYS_STATE"].landed_state == A.MAV_LANDED_STATE_ON_GROUND)
+    assert -q.ned[2] < 0.1 and _horizontal(q.ned, (0, 0)) < 0.5, q.ned
