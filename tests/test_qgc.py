@@ -25,15 +25,23 @@ from __future__ import annotations
 import math
 import struct
 import time
+from pathlib import Path
 
+import pytest
 from test_service import Gcs, assert_no_errors
 
-from mavctl.autopilot.px4_modes import Mode
+from mavctl.autopilot.navigator import Navigator, NavMode, NavParams, OrbitYaw
+from mavctl.autopilot.param_protocol import ParameterServer
+from mavctl.autopilot.px4_facts import px4_facts
+from mavctl.autopilot.px4_modes import Mode, base_mode
+from mavctl.core.state import VehicleState
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.dialect import PROTOCOL_VERSION_ID, mavlink
 from mavctl.link.geodesy import Home, global_from_ned
+from mavctl.model.loader import load_airframe, load_gains
 
 A = mavlink
+ROOT = Path(__file__).resolve().parent.parent
 HOME = Home(-23.2123, -45.8739, 610.0)  # the controller's default home = local origin
 INT32, REAL32 = A.MAV_PARAM_TYPE_INT32, A.MAV_PARAM_TYPE_REAL32
 COMPONENT_METADATA_ID = 397
@@ -307,3 +315,113 @@ def _fly_view(q: Qgc) -> None:
     assert A.MAV_LANDED_STATE_LANDING in q.landed_states
     q.until(lambda g: g.last["EXTENDED_SYS_STATE"].landed_state == A.MAV_LANDED_STATE_ON_GROUND)
     assert -q.ned[2] < 0.1 and _horizontal(q.ned, (0, 0)) < 0.5, q.ned
+
+
+# --------------------------------------------------------------------------- pure units
+# The pieces the flight above relies on, each against a hand-written oracle (no sockets).
+
+
+def _at(t: float, r, psi: float = 0.0) -> VehicleState:
+    q = (math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2))
+    return VehicleState(t, tuple(map(float, r)), (0.0, 0.0, 0.0), q, (0.0, 0.0, 0.0))
+
+
+def _fly_ideal(nav: Navigator, t0: float, t1: float, r, dt: float = 0.01):
+    """An ideal vehicle that is where the reference is; returns the last setpoint."""
+    t, sp = t0, None
+    while t < t1:
+        sp = nav.update(_at(t, r)).setpoint
+        r = sp.r_G
+        t += dt
+    return sp
+
+
+@pytest.mark.parametrize("clockwise", [True, False])
+def test_orbit_reference_is_the_circle_with_centripetal_feed_forward(clockwise):
+    nav = Navigator(HOME)
+    R, v, c = 2.0, 1.0, (1.0, -1.0, 3.0)
+    nav.orbit(_at(0.0, (3.0, -1.0, 3.0)), c, R, v, clockwise)  # on the circle, east of c
+    _fly_ideal(nav, 0.0, 0.5, (3.0, -1.0, 3.0))
+    orbit = nav.orbit_step
+    assert orbit is not None and nav.mode is NavMode.ORBIT
+    for t in (1.0, 2.0, 4.5):
+        r, vb, a = orbit.reference(t)
+        assert math.hypot(r[0] - c[0], r[1] - c[1]) == pytest.approx(R)
+        assert r[2] == c[2] and math.hypot(*vb[:2]) == pytest.approx(v)
+        # vbar tangent, abar = v^2/R towards the centre (the m abar feed-forward)
+        assert vb[0] * (r[0] - c[0]) + vb[1] * (r[1] - c[1]) == pytest.approx(0.0, abs=1e-12)
+        inward = ((c[0] - r[0]) / R, (c[1] - r[1]) / R)
+        assert a[0] == pytest.approx(v * v / R * inward[0], abs=1e-12)
+        assert a[1] == pytest.approx(v * v / R * inward[1], abs=1e-12)
+        # PX4: radius > 0 is clockwise seen from above; z_G up: clockwise = negative turn
+        turn = (r[0] - c[0]) * vb[1] - (r[1] - c[1]) * vb[0]
+        assert (turn < 0) == clockwise
+    sp = nav.update(_at(4.5, orbit.reference(4.5)[0])).setpoint
+    assert sp.a_G == pytest.approx(orbit.reference(4.5)[2])
+
+
+def test_orbit_speed_is_capped_by_the_centripetal_limit_and_vel_max():
+    nav = Navigator(HOME, NavParams(max_speed_m_s=5.0, orbit_accel_max_m_s2=2.0))
+    nav.orbit(_at(0.0, (0.0, 0.0, 3.0)), (0.0, 0.0, 3.0), 1.0, 9.0)
+    _fly_ideal(nav, 0.0, 3.0, (0.0, 0.0, 3.0))  # flies 1 m out to the circle first
+    assert nav.orbit_step.speed_m_s == pytest.approx(math.sqrt(2.0))  # v^2/R <= 2
+
+
+def test_orbit_front_to_centre_heading_tracks_the_centre():
+    nav = Navigator(HOME)
+    c = (0.0, 0.0, 3.0)
+    nav.orbit(_at(0.0, (2.0, 0.0, 3.0), psi=0.0), c, 2.0, 0.5, True, OrbitYaw.FRONT_TO_CENTER)
+    sp = _fly_ideal(nav, 0.0, 12.0, (2.0, 0.0, 3.0))
+    to_centre = math.atan2(c[1] - sp.r_G[1], c[0] - sp.r_G[0])
+    assert abs(math.remainder(sp.psi_rad - to_centre, 2 * math.pi)) < math.radians(2)
+
+
+def test_roi_points_the_heading_at_the_location_until_none():
+    nav = Navigator(HOME)
+    nav.hold(_at(0.0, (0.0, 0.0, 3.0)))
+    nav.set_roi((0.0, 10.0, 0.0))  # 10 m west (y_G): heading +90 deg
+    sp = _fly_ideal(nav, 0.0, 3.0, (0.0, 0.0, 3.0))
+    assert sp.psi_rad == pytest.approx(math.pi / 2, abs=1e-6)
+    nav.set_roi(None)
+    nav.hold(_at(3.0, sp.r_G, psi=sp.psi_rad))
+    assert _fly_ideal(nav, 3.0, 4.0, sp.r_G).psi_rad == pytest.approx(math.pi / 2, abs=1e-6)
+
+
+def test_vertical_phase_names_the_takeoff_climb_and_the_landing_descent():
+    nav = Navigator(HOME)
+    nav.takeoff(_at(0.0, (0.0, 0.0, 0.0)), 2.0)
+    nav.update(_at(0.0, (0.0, 0.0, 0.0)))
+    assert nav.vertical_phase == "takeoff"
+    nav.rtl(_at(1.0, (8.0, 0.0, 2.0)))  # RTL: its climb (to 5 m) is not a takeoff
+    nav.update(_at(1.0, (8.0, 0.0, 2.0)))
+    assert nav.phase == "climb" and nav.vertical_phase == ""
+    nav.land(_at(2.0, (0.0, 0.0, 6.0)))
+    nav.update(_at(2.0, (0.0, 0.0, 6.0)))
+    assert nav.vertical_phase == "landing"
+
+
+@pytest.mark.parametrize(
+    ("airframe", "autostart"),
+    [("quad_x", 4001), ("quad_plus", 5001), ("hexa_x", 6001), ("octo_x", 8001), ("x8", 12001)],
+)
+def test_sys_autostart_is_px4s_generic_airframe_of_the_geometry(airframe, autostart):
+    assert px4_facts(load_airframe(ROOT / f"params/airframes/{airframe}.toml")) == {
+        "SYS_AUTOSTART": autostart
+    }
+
+
+def test_read_only_facts_refuse_a_param_set():
+    srv = ParameterServer(load_gains(ROOT / "params/gains/flight.toml"))
+    srv.set_fact("SYS_AUTOSTART", 6001)
+    assert srv.set("SYS_AUTOSTART", 4001) == "read-only"
+    assert srv.set("COM_RC_IN_MODE", 0) == "read-only"
+    assert srv.value("SYS_AUTOSTART") == 6001
+    with pytest.raises(ValueError, match="not a read-only"):
+        srv.set_fact("MPC_XY_VEL_MAX", 3)
+
+
+def test_orbit_is_reported_as_px4s_posctl_orbit():
+    assert (Mode.ORBIT.custom_mode >> 16) & 0xFF == 3 and (Mode.ORBIT.custom_mode >> 24) == 1
+    assert Mode.from_custom_mode(Mode.ORBIT.custom_mode) is Mode.ORBIT
+    flags = base_mode(Mode.ORBIT, True)
+    assert flags & A.MAV_MODE_FLAG_GUIDED_ENABLED and not flags & A.MAV_MODE_FLAG_AUTO_ENABLED

@@ -341,7 +341,7 @@ _SYSTEM_SPECS = (
 # state comes from the vehicle link, not from a PX4 sensor driver. No RC receiver:
 # COM_RC_IN_MODE 1 (PX4's "MAVLink only", the value QGC reads as "no radio to set up") and
 # the stick channels unmapped (0, PX4's default).
-_AIRFRAME_ID = Rule(lo=0, hi=2**31 - 1)
+_AIRFRAME_ID = Rule(lo=0)  # an INT32 >= 0
 _RC_CHANNEL = _in(0, 18)
 
 
