@@ -30,6 +30,7 @@ from pathlib import Path
 import pytest
 from test_service import Gcs, assert_no_errors
 
+from mavctl.autopilot.commander import Autopilot
 from mavctl.autopilot.navigator import Navigator, NavMode, NavParams, OrbitYaw
 from mavctl.autopilot.param_protocol import ParameterServer
 from mavctl.autopilot.px4_facts import px4_facts
@@ -425,3 +426,27 @@ def test_orbit_is_reported_as_px4s_posctl_orbit():
     assert Mode.from_custom_mode(Mode.ORBIT.custom_mode) is Mode.ORBIT
     flags = base_mode(Mode.ORBIT, True)
     assert flags & A.MAV_MODE_FLAG_GUIDED_ENABLED and not flags & A.MAV_MODE_FLAG_AUTO_ENABLED
+
+
+def test_do_orbit_nan_keeps_the_orbit_in_progress_and_a_bad_radius_is_denied():
+    ap = Autopilot(4, HOME, ParameterServer(load_gains(ROOT / "params/gains/flight.toml")))
+    gcs = mavlink.MAVLink(None, 255, 190)
+    hover = _at(1.0, (0.0, 0.0, 3.0))
+
+    def cmd(command: int, *p: float) -> int:
+        p = tuple(p) + (0.0,) * (7 - len(p))
+        wire = gcs.decode(bytearray(gcs.command_long_encode(1, 1, command, 0, *p).pack(gcs)))
+        return ap.handle(wire, hover, True, 0.5)[0].result
+
+    nan = math.nan
+    assert cmd(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    assert cmd(A.MAV_CMD_DO_ORBIT, -4.0, 1.5, 3, nan, nan, nan, nan) == A.MAV_RESULT_ACCEPTED
+    c = ap.nav.orbit_circle
+    assert ap.mode is Mode.ORBIT and (c.radius_m, c.clockwise, c.speed_m_s) == (4.0, False, 1.5)
+    assert c.yaw is OrbitYaw.FRONT_TANGENT and c.centre_G == pytest.approx((0.0, 0.0, 3.0))
+    # all NaN: the same circle (PX4 keeps what is not given), on the way to it too
+    assert cmd(A.MAV_CMD_DO_ORBIT, nan, nan, nan, nan, nan, nan, nan) == A.MAV_RESULT_ACCEPTED
+    k = ap.nav.orbit_circle
+    assert (k.radius_m, k.clockwise, k.speed_m_s, k.yaw) == (4.0, False, 1.5, c.yaw)
+    assert cmd(A.MAV_CMD_DO_ORBIT, 0.5) == A.MAV_RESULT_DENIED  # PX4's minimum radius 1 m
+    assert cmd(A.MAV_CMD_DO_ORBIT, 3.0, 1.0, 9) == A.MAV_RESULT_DENIED  # no yaw behaviour 9

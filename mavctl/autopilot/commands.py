@@ -190,7 +190,7 @@ def orbit(ap: Autopilot, c: CommandArgs) -> Result:
     p, state = c.p, c.state
     if not ap.armed or state is None or ap.on_ground(state):
         return _warn(ap, A.MAV_RESULT_TEMPORARILY_REJECTED, "Orbit denied: not flying")
-    now = ap.nav.orbit_step if ap.mode is Mode.ORBIT else None
+    now = ap.nav.orbit_circle if ap.mode is Mode.ORBIT else None
     radius = now.radius_m if now is not None else ORBIT_DEFAULT_RADIUS_M
     clockwise = now.clockwise if now is not None else True
     if math.isfinite(p[0]):

@@ -57,8 +57,9 @@ class Takeoff(FlightMode):
     """AUTO_TAKEOFF; entered disarmed (NAV_TAKEOFF, as PX4) it climbs once armed, to the
     altitude NAV_TAKEOFF asked for (`ap.takeoff_alt_m`; None: MIS_TAKEOFF_ALT)."""
 
-    def enter(self, ap, state):
-        ap.nav.takeoff(state, ap.takeoff_alt_m)
+    def enter(self, ap, state):  # a mode switch (DO_SET_MODE): PX4's MIS_TAKEOFF_ALT
+        ap.takeoff_alt_m = None
+        ap.nav.takeoff(state)
 
     def on_arm(self, ap, state):
         ap.nav.takeoff(state, ap.takeoff_alt_m)

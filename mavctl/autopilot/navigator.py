@@ -110,7 +110,8 @@ the steps an activity is made of live in mavctl.autopilot.nav_steps)
 Queries: `mode` (NavMode), `phase` (the current step: hold, climb, cruise, return,
 approach, descend, loiter, orbit, landed), `landed` (a landing touched down and nothing was
 commanded since), `vertical_phase` ("takeoff" while a takeoff climbs, "landing" while a
-landing descends: EXTENDED_SYS_STATE's landed_state), `orbit_step`, `current_seq`,
+landing descends: EXTENDED_SYS_STATE's landed_state), `orbit_step` (circling), `orbit_circle`
+(the orbit activity's circle, also on the way to it), `current_seq`,
 `mission_finished`, `cruise_speed_m_s`, `heading(t_s)`.
 
 For the service: call update() at least at the position-loop rate with the latest state
@@ -268,6 +269,7 @@ class Navigator:
         self._jumps: dict[int, int] = {}
         self.mission_finished = False
         self.roi_G: Vec3 | None = None  # region of interest (DO_SET_ROI_LOCATION), or None
+        self.orbit_circle: Orbit | None = None  # the circle of the orbit activity (qgc)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -381,6 +383,7 @@ class Navigator:
         psi = circle.psi_at(circle.t0_s)
         approach = Move("approach", fixed(entry), None, p.acceptance_radius_m, psi)
         self._command(state, NavMode.ORBIT, [approach, circle])
+        self.orbit_circle = circle  # also while flying to it (DO_ORBIT's NaN = keep)
 
     def set_roi(self, roi_G: Vec3 | None) -> None:
         """Point the heading at roi_G (x, y) from now on (None: stop; DO_SET_ROI_NONE)."""
@@ -466,6 +469,7 @@ class Navigator:
         self._index = None
         self._reported = None
         self.mission_finished = False
+        self.orbit_circle = None
         psi = heading_of(state.q_GB)
         self._psi_from = self._psi_to = psi
         self._psi_t0 = state.t_s
