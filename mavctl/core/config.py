@@ -221,6 +221,32 @@ class RigParams:
 
 
 @dataclass(frozen=True)
+class BatteryPack:
+    """The vehicle's battery pack (airframe ``[battery]``), drained by the simulator
+    (sim.plant.battery); the controller never reads it (it reads BATTERY_STATUS).
+
+    cells: series cell count S [-]; capacity_mAh: rated charge [mAh];
+    internal_resistance_ohm: the whole pack's series resistance R [ohm];
+    cell_full_V, cell_empty_V: a cell's open-circuit voltage at 100 % and 0 % state of
+        charge [V] (the ends of the OCV curve, sim.plant.battery.OCV_SHAPE);
+    efficiency: eta, shaft power / electrical power of motor + ESC [-], in (0, 1];
+    avionics_W: the constant base load (flight computer, receiver, sensors) [W].
+    """
+
+    cells: int
+    capacity_mAh: float
+    internal_resistance_ohm: float
+    cell_full_V: float
+    cell_empty_V: float
+    efficiency: float
+    avionics_W: float
+
+    def __post_init__(self) -> None:
+        if not self.cell_full_V > self.cell_empty_V > 0.0:
+            raise ValueError("cell_full_V must be > cell_empty_V > 0")
+
+
+@dataclass(frozen=True)
 class Airframe:
     """A multirotor with an even number nr >= 4 of fixed rotors (Section II)."""
 
@@ -233,6 +259,7 @@ class Airframe:
     source: str = ""
     sensors: Sensors = field(default_factory=Sensors)
     rig: RigParams | None = None  # set: the airframe is the emulated Quanser HIL rig
+    battery: BatteryPack | None = None  # None: no pack modelled (the rig: a bench supply)
 
     @property
     def nr(self) -> int:

@@ -57,6 +57,16 @@ Airframe file (``params/airframes/<name>.toml``)::
     glitch_size_counts = 20            # integer >= 1, largest glitch [counts]
     measurement_rate_hz = 500.0        # > 0, encoder sample rate [Hz]
 
+    [battery]                          # OPTIONAL (default: no pack modelled, none
+                                       # reported), not with [rig] (a bench supply)
+    cells = 3                          # integer in [1, 16], series cells S
+    capacity_mAh = 1500.0              # > 0, rated charge [mAh]
+    internal_resistance_ohm = 0.045    # >= 0, pack series resistance R [ohm]
+    cell_full_V = 4.2                  # > cell_empty_V, cell OCV at 100 % charge [V]
+    cell_empty_V = 3.3                 # > 0, cell OCV at 0 % charge [V]
+    efficiency = 0.7                   # in (0, 1], motor + ESC, shaft / electrical [-]
+    avionics_W = 2.0                   # >= 0, constant base load [W]
+
 The rotor layout must give a Gamma (18) of rank 4, otherwise the collective thrust and the
 three torques are not independently controllable.
 
@@ -99,6 +109,7 @@ from mavctl.core.config import (
     ActuatorModel,
     Airframe,
     AttitudeGains,
+    BatteryPack,
     Gains,
     PositionGains,
     RateSource,
@@ -158,7 +169,7 @@ _ACTUATOR_KEYS = (
     "u_max",
 )
 _ROTOR_KEYS = ("position_m", "spin")
-_AIRFRAME_OPTIONAL = ("sensors", "rig")
+_AIRFRAME_OPTIONAL = ("sensors", "rig", "battery")
 _SENSORS_KEYS = ("rate_source", "rate_filter_cutoff_hz", "rate_filter_damping")
 _RIG_KEYS = (
     "roll_limit_deg",
@@ -170,6 +181,15 @@ _RIG_KEYS = (
     "glitch_rate_per_s",
     "glitch_size_counts",
     "measurement_rate_hz",
+)
+_BATTERY_KEYS = (
+    "cells",
+    "capacity_mAh",
+    "internal_resistance_ohm",
+    "cell_full_V",
+    "cell_empty_V",
+    "efficiency",
+    "avionics_W",
 )
 _GAINS_KEYS = ("name", "attitude_rate_hz", "position_rate_hz", "attitude", "position")
 _ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
@@ -198,6 +218,9 @@ def load_airframe(path: str | Path) -> Airframe:
 
     sensors = _sensors(f, f.table("sensors", data["sensors"])) if "sensors" in data else Sensors()
     rig = _rig(f, f.table("rig", data["rig"]), actuator) if "rig" in data else None
+    battery = _battery(f, f.table("battery", data["battery"])) if "battery" in data else None
+    if battery is not None and rig is not None:
+        raise f.error("battery", "the emulated Quanser rig has a bench supply, not a pack")
 
     airframe = Airframe(
         name=name,
@@ -209,6 +232,7 @@ def load_airframe(path: str | Path) -> Airframe:
         source=str(f.path),
         sensors=sensors,
         rig=rig,
+        battery=battery,
     )
     rank = int(np.linalg.matrix_rank(gamma_matrix(airframe)))
     if rank != 4:
@@ -333,6 +357,25 @@ def _rig(f: TomlFile, t: dict[str, Any], actuator: Actuator) -> RigParams:
         glitch_size_counts=ints["glitch_size_counts"],
         measurement_rate_hz=rate,
     )
+
+
+def _battery(f: TomlFile, t: dict[str, Any]) -> BatteryPack:
+    p = "battery"
+    f.keys(t, p, _BATTERY_KEYS)
+    v, spec = t["cells"], AIRFRAME_BY_KEY[f"{p}.cells"]
+    if isinstance(v, bool) or not isinstance(v, int) or check_value(spec, v) is not None:
+        raise f.error(f"{p}.cells", f"must be an integer {spec.rule.text} (got {describe(v)})")
+    num = {
+        k: _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", f.number(f"{p}.{k}", t[k]))
+        for k in _BATTERY_KEYS
+        if k != "cells"
+    }
+    if not num["cell_full_V"] > num["cell_empty_V"]:
+        raise f.error(
+            f"{p}.cell_full_V",
+            f"must be > cell_empty_V (got {num['cell_full_V']} <= {num['cell_empty_V']})",
+        )
+    return BatteryPack(cells=v, **num)
 
 
 # --------------------------------------------------------------------------- gains

@@ -380,6 +380,19 @@ AIRFRAME_SPECS: tuple[ParamSpec, ...] = tuple(
         _airframe("rig.glitch_size_counts", "counts", "rig: largest glitch", Rule(lo=1), int),
         _airframe("rig.measurement_rate_hz", "Hz", "rig: encoder sample rate", _gt(0.0)),
     ]
+    # battery slice: the simulated pack (sim.plant.battery); OPTIONAL table
+    + [
+        _airframe("battery.cells", "-", "pack: series cells S", _in(1, 16), int),
+        _airframe("battery.capacity_mAh", "mAh", "pack: rated charge", _gt(0.0)),
+        _airframe("battery.internal_resistance_ohm", "ohm", "pack: series resistance R",
+                  _GE0),
+        _airframe("battery.cell_full_V", "V", "pack: cell OCV at 100 % charge", _in(0.5, 5.0),
+                  cross="> cell_empty_V"),
+        _airframe("battery.cell_empty_V", "V", "pack: cell OCV at 0 % charge", _in(0.5, 5.0)),
+        _airframe("battery.efficiency", "-", "pack: motor + ESC efficiency, shaft/electrical",
+                  Rule(0.0, 1.0, lo_open=True)),
+        _airframe("battery.avionics_W", "W", "pack: constant base load", _GE0),
+    ]
 )  # fmt: skip
 """The airframe file's numeric keys (no MAVLink parameters), in file order. The rotor list,
 the strings (``model``, ``spin``, ``rate_source``) and the rank of Gamma (18) are the

@@ -175,6 +175,8 @@ class QuanserRig(RigidBodyState):
         self._Tw = p.motor_time_constant_s if p.motor_time_constant_s is not None else act.Tw_s
         self._v_min = p.voltage_min_V
         self._v_max = p.voltage_max_V if p.voltage_max_V is not None else act.u_max
+        # the bench supply: the amplifier's rail, constant (no battery on the rig)
+        self.supply_V = float(self._v_max)
         self._m = airframe.mass_kg
         self._g = airframe.gravity_m_s2
         self._J: Vec3 = tuple(float(j) for j in airframe.inertia_kg_m2)  # type: ignore[assignment]

@@ -134,6 +134,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="at exit, write the run's figures and counters (errors: their sum) as JSON",
     )
+    add(
+        "--battery-soc",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the pack's initial state of charge in [0, 1] (default 1: full); e.g. 0.16, just "
+        "above PX4's BAT_LOW_THR, to reach the low-battery failsafe",
+    )
+    add(
+        "--battery-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="the pack's capacity times K > 0 (default 1); a small K drains it in seconds",
+    )
     add("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     add(
         "--compid",
@@ -176,6 +191,9 @@ def _check(args: argparse.Namespace) -> None:
         finite("--position-rate", args.position_rate, strict=True)
     if args.duration is not None:
         finite("--duration", args.duration, strict=True)
+    if not 0.0 <= args.battery_soc <= 1.0:
+        raise _UsageError(f"--battery-soc: must be in [0, 1] (got {args.battery_soc})")
+    finite("--battery-scale", args.battery_scale, strict=True)
     if args.seed < 0:
         raise _UsageError(f"--seed: must be >= 0 (got {args.seed})")
     if not 1 <= args.sysid <= 255:
@@ -274,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
             rotor_failures=_rotor_failures(args.fail_rotor),
             position_rate_hz=args.position_rate,
             stream_intervals_us=SERIAL_INTERVALS_US if profile is SERIAL else None,
+            battery_soc=args.battery_soc,
+            battery_capacity_scale=args.battery_scale,
         )
         rate = byte_rate(vehicle.link_flows())
         refusal = serial_refusal(args.endpoint, rate)

@@ -31,12 +31,28 @@ Streams (scheduled on sim time; SET_MESSAGE_INTERVAL changes any of them)
     ACTUATOR_OUTPUT_STATUS  50 Hz  the rotors' actual normalised outputs u_i / u_max (after the
                                    motor lag and any injected failure: what ESC telemetry
                                    reports), `active` = bitmask of the nr rotors.
+    BATTERY_STATUS          1 Hz   the pack (sim.plant.battery): cell voltages (the S cells
+                                   equal, V / S each; the others UINT16_MAX), current [cA],
+                                   consumed charge [mAh] and energy [hJ], remaining = the
+                                   state of charge [%], time remaining at this current [s].
+                                   The emulated rig: a bench supply (below). SYS_STATUS
+                                   carries the same voltage, current and remaining.
     EXTENDED_SYS_STATE      off    on request (REQUEST_MESSAGE 245): landed_state ON_GROUND while
                                    the plant rests on the ground (`landed`), else IN_AIR; a
                                    restarted controller asks for it before it commands.
     HIL_STATE_QUATERNION    off    ground truth on request: lat/lon/alt about --home
                                    (vehicle_link.global_from_ned), velocity NED [cm/s],
                                    acceleration = the HIGHRES_IMU specific force [mG].
+
+The rig's bench supply (Quanser's amplifier runs from the mains): MAVLink has no battery
+type for it, so it is reported as the spec's "unknown" everywhere it can be: function
+MAV_BATTERY_FUNCTION_ALL (it powers everything), type MAV_BATTERY_TYPE_UNKNOWN (no
+chemistry), battery_remaining -1 ("autopilot does not estimate the remaining battery"),
+current_battery -1 (not measured), current_consumed and energy_consumed -1 (not provided),
+time_remaining 0 (not provided), charge_state UNDEFINED, mode UNKNOWN, a constant voltage:
+the amplifier's rail (RigParams.voltage_max_V, default actuator.u_max = 24 V) in cell 0,
+the other cells UINT16_MAX (the spec's "cells unknown"). No BATTERY sensor bit in SYS_STATUS.
+An airframe without ``[battery]`` and no rig: no BATTERY_STATUS, SYS_STATUS voltage unknown.
 """
 
 from __future__ import annotations
@@ -44,7 +60,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from mavctl.core.so3 import attitude_matrix, matvec
 from mavctl.core.state import VehicleState
@@ -58,6 +74,7 @@ from mavctl.link.frames import (
 )
 from mavctl.link.geodesy import Home, global_from_ned
 from mavctl.link.vehicle_link import send_state
+from sim.plant.battery import Battery
 from sim.plant.multirotor import Multirotor
 from sim.plant.quanser_rig import QuanserRig
 
@@ -104,6 +121,7 @@ class StreamSource(Protocol):
     mav_type: int
     position_rate_hz: float | None  # LOCAL_POSITION_NED's rate (None: with every state)
     sensors: int  # SYS_STATUS sensor bits present (and enabled)
+    battery: Battery | None  # the pack (None: none modelled; the rig: a bench supply)
 
     @property
     def t_us(self) -> int: ...
@@ -226,13 +244,73 @@ def encode_heartbeat(v: StreamSource) -> list[Message]:
     return [v.enc.heartbeat_encode(v.mav_type, mavlink.MAV_AUTOPILOT_GENERIC, base, 0, status, 3)]
 
 
+_U16_MAX = 65535
+
+
+class PowerReport(NamedTuple):
+    """What the vehicle says of its power source, in MAVLink's units and 'unknown' values."""
+
+    voltage_mV: int  # UINT16_MAX unknown
+    current_cA: int  # -1 not measured
+    remaining_pct: int  # -1 not estimated
+    cells: int  # cell voltages reported (0: the total in cell 0)
+
+
+def power_report(v: StreamSource) -> PowerReport | None:
+    """The pack's or bench supply's figures now (None: nothing to report)."""
+    b = v.battery
+    if b is not None:
+        volts = _clamp_int(b.voltage_V * 1000.0, 0, _U16_MAX - 1)
+        amps = _clamp_int(b.current_A * 100.0, 0, 32767)
+        return PowerReport(volts, amps, _clamp_int(b.soc * 100.0, 0, 100), b.pack.cells)
+    if isinstance(v.plant, QuanserRig):
+        return PowerReport(_clamp_int(v.plant.supply_V * 1000.0, 0, _U16_MAX - 1), -1, -1, 0)
+    return None
+
+
 def encode_sys_status(v: StreamSource) -> list[Message]:
     sensors = v.sensors
     health = sensors & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if v.rotors_cut else sensors
     errors = min(v.error_count, 65535)
+    p = power_report(v)
+    volts, amps, pct = (p.voltage_mV, p.current_cA, p.remaining_pct) if p else (_U16_MAX, -1, -1)
+    if v.battery is not None:  # a pack is a battery sensor (the bench supply is not)
+        bit = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        sensors, health = sensors | bit, health | (bit if v.battery.soc > 0.0 else 0)
+    msg = v.enc.sys_status_encode(
+        sensors, sensors, health, 0, volts, amps, pct, 0, errors, 0, 0, 0, 0
+    )
+    return [msg]
+
+
+def encode_battery_status(v: StreamSource) -> list[Message]:
+    p = power_report(v)
+    if p is None:
+        return []
+    b = v.battery
+    if b is None:  # the bench supply: see the module docstring
+        cells = [p.voltage_mV] + [_U16_MAX] * 9
+        return [
+            v.enc.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_UNKNOWN,
+                32767, cells, -1, -1, -1, -1, 0, mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED,
+                (0, 0, 0, 0), mavlink.MAV_BATTERY_MODE_UNKNOWN, 0,
+            )
+        ]  # fmt: skip
+    n = min(p.cells, 10)
+    cell_mV = _clamp_int(b.voltage_V / p.cells * 1000.0, 0, _U16_MAX - 1)
+    cells = [cell_mV] * n + [_U16_MAX] * (10 - n)
+    left = b.time_remaining_s()
     return [
-        v.enc.sys_status_encode(sensors, sensors, health, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
-    ]
+        v.enc.battery_status_encode(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+            p.current_cA, _clamp_int(b.charge_drawn_As / 3.6, 0, 2**31 - 1),
+            _clamp_int(b.energy_drawn_J / 100.0, 0, 2**31 - 1), p.remaining_pct,
+            _clamp_int(left, 0, 2**31 - 1) if math.isfinite(left) else 0,
+            mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED, (0, 0, 0, 0),
+            mavlink.MAV_BATTERY_MODE_UNKNOWN, 0,
+        )
+    ]  # fmt: skip
 
 
 def encode_attitude(v: StreamSource) -> list[Message]:
@@ -329,6 +407,7 @@ STREAMS: tuple[Stream, ...] = (
         (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,),
         encode_actuator_output_status,
     ),
+    Stream("BATTERY_STATUS", 1_000_000, (_M.MAVLINK_MSG_ID_BATTERY_STATUS,), encode_battery_status),
     Stream(
         "EXTENDED_SYS_STATE",
         -1,

@@ -70,6 +70,7 @@ from mavctl.link.dialect import mav_type_for, mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import RoundTrip
 from mavctl.link.vehicle_link import RotorCommand, decode_rotor_commands, state_flows
+from sim.plant.battery import Battery, electrical_power_W
 from sim.plant.disturbances import Disturbance, NoDisturbance
 from sim.plant.multirotor import Multirotor
 from sim.plant.quanser_rig import QuanserRig
@@ -175,6 +176,8 @@ class SimVehicle:
         rotor_failures: Sequence[tuple[float, int, float | None]] = (),
         position_rate_hz: float | None = None,
         stream_intervals_us: Mapping[str, int] | None = None,
+        battery_soc: float = 1.0,
+        battery_capacity_scale: float = 1.0,
     ) -> None:
         """airframe: the vehicle; dt_s: physics/lockstep step [s], a whole number of us
         (of ms in lockstep); disturbance: Fd_G, Td_B source (default none);
@@ -188,7 +191,9 @@ class SimVehicle:
         position_rate_hz: LOCAL_POSITION_NED's rate on sim time [Hz] (None: with every
         state; a serial link: vehicle_link.SERIAL's); stream_intervals_us: default
         intervals [us] that differ from the table's (a serial link:
-        streams.SERIAL_INTERVALS_US).
+        streams.SERIAL_INTERVALS_US); battery_soc: the pack's initial state of charge in
+        [0, 1], battery_capacity_scale: its capacity times this (> 0) (sim.plant.battery; an
+        airframe without a ``[battery]`` table has none, the rig reports a bench supply).
 
         An airframe with a ``[rig]`` table (quanser_hover) is the emulated Quanser HIL
         bench, :class:`sim.plant.quanser_rig.QuanserRig`: the state pair carries its encoder
@@ -250,6 +255,10 @@ class SimVehicle:
             )
         self.enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._g = airframe.gravity_m_s2
+        # the pack drained by the rotors' electrical power (None: none modelled)
+        self.battery: Battery | None = None
+        if airframe.battery is not None:
+            self.battery = Battery(airframe.battery, battery_soc, battery_capacity_scale)
 
         self._failures = sorted(
             (round(t * 1e6), int(i), f) for t, i, f in rotor_failures
@@ -596,6 +605,9 @@ class SimVehicle:
             text = f"rotor {i} failed: stuck at {self.plant.failed_rotors[i - 1]:.2f} N"
             out.append(self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text))
         self._integrate()
+        if self.battery is not None:  # the load of the step's end rotor speeds, over dt
+            power = electrical_power_W(self.battery.pack, self.airframe.actuator, self._speeds())
+            self.battery.step(power, self.dt_s)
         self._k += 1
         self.stats.steps = self._k
         if self.trace is not None:
@@ -605,6 +617,10 @@ class SimVehicle:
     def _integrate(self) -> None:
         """One step of dt_s of the plant under the rotor commands being applied."""
         self.plant.advance(self.rotor_commands, self.dt_s)
+
+    def _speeds(self) -> tuple[float, ...]:
+        """The rotor speeds w_i [rad/s] now (the plant's rotor states, SPEED model)."""
+        return self.plant.rotor_states
 
     def _trace_row(self) -> None:
         x = self.plant.state()
