@@ -18,6 +18,7 @@ from mavctl.autopilot.commands import COMMANDS
 from mavctl.autopilot.param_protocol import ParameterServer
 from mavctl.autopilot.streams import STREAMS, encode_stream
 from mavctl.core.state import VehicleState
+from mavctl.link.battery import BatteryReport
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.model.loader import load_gains
@@ -46,6 +47,7 @@ EXPECTED_STREAMS = (
     "ACTUATOR_OUTPUT_STATUS",
     "MISSION_CURRENT",
     "POSITION_TARGET_LOCAL_NED",
+    "BATTERY_STATUS",  # battery slice
 )
 NAN = math.nan
 
@@ -80,6 +82,7 @@ def _autopilot(tmp_path: Path, flying: bool) -> Autopilot:
         )
         sp, _ = ap.update(HOVER, 0.6)
         assert ap.armed and sp is not None
+        ap.battery = BatteryReport(0, 1, 1, 11.4, 5.0, 0.5, 700, 3000, 600)  # the vehicle's
     return ap
 
 

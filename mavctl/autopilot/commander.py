@@ -14,8 +14,9 @@ The pieces, each in its own module and each a table where the old code switched:
 - mavctl.autopilot.flight_modes: one object per PX4 mode (`FLIGHT_MODES`);
 - mavctl.autopilot.commands: one handler per MAV_CMD (`COMMANDS`);
 - mavctl.autopilot.streams: one encoder per telemetry message (`STREAMS`);
-- mavctl.autopilot.failsafes: offboard loss, GCS link loss, geofence (each with a
-  STATUSTEXT and a visible mode change);
+- mavctl.autopilot.failsafes: offboard loss, GCS link loss, geofence, low battery (each
+  with a STATUSTEXT and a visible mode change); `battery` is the vehicle's last
+  BATTERY_STATUS (set by the service, mavctl.link.battery);
 - mavctl.autopilot.offboard: SET_POSITION_TARGET_* decoding;
 - mavctl.autopilot.param_storage: PREFLIGHT_STORAGE's files (the commander opens none).
 
@@ -53,6 +54,7 @@ from mavctl.autopilot.streams import (
     encode_stream,
 )
 from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.battery import BatteryReport
 from mavctl.link.dialect import mavlink
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
@@ -103,6 +105,7 @@ class Autopilot:
         self._next_due: dict[str, float] = {}
         self.offboard: OffboardTarget | None = None
         self.failsafes = Failsafes()
+        self.battery: BatteryReport | None = None  # the vehicle's last BATTERY_STATUS
         self._landed_since: float | None = None
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._pending: list = []  # messages produced by update()
@@ -121,6 +124,11 @@ class Autopilot:
     @storage.setter
     def storage(self, value) -> None:
         self._storage = as_storage(value)
+
+    @property
+    def battery_level(self) -> int:
+        """The low-battery failsafe's level (0 none, 1 low, 2 critical, 3 emergency)."""
+        return self.failsafes.battery_level
 
     @property
     def _gcs_hb_wall(self) -> float | None:
@@ -227,8 +235,16 @@ class Autopilot:
         self.armed = False
         self.setpoint = None
 
-    def _failsafe(self, mode: Mode | None, state, now_wall: float, why: str) -> None:
-        """Take the failsafe action `mode` (None: warn only), with a STATUSTEXT."""
+    def _failsafe(
+        self, mode: Mode | None, state, now_wall: float, why: str, text: str = ""
+    ) -> None:
+        """Take the failsafe action `mode` (None: warn only), with a STATUSTEXT (`text` as
+        given, CRITICAL, if set: PX4's wording)."""
+        if text:
+            self._pending.append(self.text(mavlink.MAV_SEVERITY_CRITICAL, text))
+            if mode is not None:
+                self.set_mode(mode, state, now_wall)
+            return
         if mode is None:
             self._pending.append(self.text(mavlink.MAV_SEVERITY_WARNING, f"{why}: no action"))
             return
@@ -306,11 +322,14 @@ class Autopilot:
             return None, out
         ground = self.on_ground(state)
         wall = self.offboard.wall_s if self.offboard is not None else None
+        remaining = self.battery.remaining if self.battery is not None else None
         for check in Failsafes.CHECKS:  # each sees the mode the previous one left
-            inputs = FailsafeInputs(self.mode, wall, state.r_G, ground, now_wall)
+            inputs = FailsafeInputs(
+                self.mode, wall, state.r_G, ground, now_wall, battery_remaining=remaining
+            )
             action = check(self.failsafes, inputs, s)
             if action is not None:
-                self._failsafe(action.mode, state, now_wall, action.why)
+                self._failsafe(action.mode, state, now_wall, action.why, action.text)
         out += self._pending
         self._pending = []
         sp, events = FLIGHT_MODES[self.mode].setpoint(self, state)

@@ -9,7 +9,14 @@ looks at the mode (an offboard loss that starts RTL exempts the geofence check).
 - offboard setpoint stream lost for COM_OF_LOSS_T -> COM_OBL_ACT (hold, land, RTL);
 - GCS HEARTBEAT lost for COM_DL_LOSS_T (after one was seen), while flying -> NAV_DLL_ACT;
 - geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
-  (0 = off) -> GF_ACTION, once per breach (again after the vehicle is back inside).
+  (0 = off) -> GF_ACTION, once per breach (again after the vehicle is back inside);
+- battery (PX4's, commander's battery_failsafe): the vehicle's BATTERY_STATUS remaining
+  below BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR is the level low, critical, emergency;
+  each level acts once when first reached (`BATTERY_ACTIONS`, PX4's STATUSTEXTs) and the
+  level never falls back while the report stays below low (a pack's voltage recovers at
+  rest: no second warning); above low (a fresh pack) it resets. No remaining (None: not
+  estimated, a bench supply, an out-of-range value) is no level. A mode change only in the
+  air and not into a mode already on its way down (RTL or Land for RTL, Land for Land).
 """
 
 from __future__ import annotations
@@ -20,7 +27,12 @@ from typing import NamedTuple
 
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.state import Vec3
-from mavctl.model.settings import FenceAction, LinkLossAction, OffboardLossAction
+from mavctl.model.settings import (
+    FenceAction,
+    LinkLossAction,
+    LowBatteryAction,
+    OffboardLossAction,
+)
 
 OFFBOARD_LOSS_MODE = {
     OffboardLossAction.LAND: Mode.AUTO_LAND,
@@ -42,10 +54,27 @@ FENCE_MODE = {
 }
 FENCE_EXEMPT = (Mode.AUTO_RTL, Mode.AUTO_LAND)  # already on the way down or home
 
+# battery slice: level (1 low, 2 critical, 3 emergency) by COM_LOW_BAT_ACT -> the mode
+# (None: warn only) and PX4's STATUSTEXT (commander's battery_failsafe)
+_LOW_TEXT = "Low battery level! Return advised"
+BATTERY_ACTIONS: dict[tuple[LowBatteryAction, int], tuple[Mode | None, str]] = {
+    (LowBatteryAction.WARNING, 1): (None, _LOW_TEXT),
+    (LowBatteryAction.WARNING, 2): (None, "Critical battery level!, landing advised"),
+    (LowBatteryAction.WARNING, 3): (None, "Dangerous battery level!, please land!"),
+    (LowBatteryAction.LAND, 1): (None, _LOW_TEXT),
+    (LowBatteryAction.LAND, 2): (Mode.AUTO_LAND, "Critical battery level!, landing"),
+    (LowBatteryAction.LAND, 3): (Mode.AUTO_LAND, "Dangerous battery level!, landing"),
+    (LowBatteryAction.RTL, 1): (None, _LOW_TEXT),
+    (LowBatteryAction.RTL, 2): (Mode.AUTO_RTL, "Critical battery level!, executing RTL"),
+    (LowBatteryAction.RTL, 3): (Mode.AUTO_LAND, "Dangerous battery level!, landing"),
+}
+BATTERY_EXEMPT = {Mode.AUTO_RTL: FENCE_EXEMPT, Mode.AUTO_LAND: (Mode.AUTO_LAND,)}
+
 
 class FailsafeAction(NamedTuple):
     mode: Mode | None  # None: warn only
     why: str  # for the STATUSTEXT
+    text: str = ""  # set: the whole STATUSTEXT as PX4 words it (CRITICAL), not built from why
 
 
 class FailsafeInputs(NamedTuple):
@@ -56,6 +85,16 @@ class FailsafeInputs(NamedTuple):
     r_G: Vec3  # position about home [m], G
     on_ground: bool
     now_wall: float  # [s]
+    battery_remaining: float | None = None  # the vehicle's state of charge [0, 1], None unknown
+
+
+def battery_level(remaining: float | None, s) -> int:
+    """0 none, 1 low, 2 critical, 3 emergency: remaining below BAT_LOW_THR, BAT_CRIT_THR,
+    BAT_EMERGEN_THR (None: unknown, level 0)."""
+    if remaining is None:
+        return 0
+    limits = (s.bat_low_thr, s.bat_crit_thr, s.bat_emergency_thr)
+    return sum(remaining < thr for thr in limits)
 
 
 def fence_violated(r_G: Vec3, max_hor_m: float, max_ver_m: float) -> str:
@@ -75,11 +114,12 @@ class Failsafes:
     gcs_hb_wall: float | None = None  # wall time of the last GCS HEARTBEAT [s]
     gcs_lost: bool = False
     fence_breached: bool = False
+    battery_level: int = 0  # the highest level acted on (0 none .. 3 emergency)
 
     @property
     def critical(self) -> bool:
         """A failsafe condition holds (HEARTBEAT reports MAV_STATE_CRITICAL)."""
-        return self.gcs_lost or self.fence_breached
+        return self.gcs_lost or self.fence_breached or self.battery_level >= 2
 
     def gcs_heartbeat(self, now_wall: float) -> bool:
         """A GCS HEARTBEAT arrived; True if it ends a link loss."""
@@ -114,4 +154,16 @@ class Failsafes:
             self.fence_breached = False
         return None
 
-    CHECKS = (offboard, gcs_link, fence)  # in this order
+    def battery(self, x: FailsafeInputs, s) -> FailsafeAction | None:
+        level = battery_level(x.battery_remaining, s)
+        if x.battery_remaining is not None and level == 0:
+            self.battery_level = 0  # above low: a fresh pack
+        if level <= self.battery_level:
+            return None
+        self.battery_level = level
+        mode, text = BATTERY_ACTIONS[(s.low_battery_action, level)]
+        if mode is not None and (x.on_ground or x.mode in BATTERY_EXEMPT[mode]):
+            mode = None
+        return FailsafeAction(mode, "battery", text)
+
+    CHECKS = (offboard, gcs_link, fence, battery)  # in this order

@@ -7,6 +7,13 @@ the wall clock; its `encode(src, state, kin, controls, link_ok)` builds the mess
 (`STREAMS` order is the send order of streams due at the same step) and answers
 SET_MESSAGE_INTERVAL / REQUEST_MESSAGE from the same table (`STREAM_BY_ID`).
 
+Battery (BATTERY_STATUS and SYS_STATUS's voltage, current, remaining): the vehicle's last
+BATTERY_STATUS (`src.battery`, checked by mavctl.link.battery) re-sent under our id at
+1 Hz: the voltage in cell 0 (the others UINT16_MAX: the spec's "cells unknown"), unknowns as
+MAVLink's unknowns (UINT16_MAX, -1), charge_state from the failsafe's level (OK, LOW,
+CRITICAL, EMERGENCY; UNDEFINED without a remaining). No report yet: no BATTERY_STATUS, and
+SYS_STATUS says unknown (UINT16_MAX mV, -1 cA, -1 %), as before.
+
 Frames on the wire: NED / FRD as MAVLink wants them (mavctl.link.frames); the vehicle state
 is in G (North-West-Up) and B (FLU).
 """
@@ -18,6 +25,7 @@ from typing import Any, NamedTuple, Protocol
 
 from mavctl.autopilot.px4_modes import Mode, base_mode
 from mavctl.core.state import Setpoint, Vec3, VehicleState
+from mavctl.link.battery import BatteryReport
 from mavctl.link.dialect import mav_type_for, mavlink
 from mavctl.link.frames import (
     euler_ned_from_quat,
@@ -63,6 +71,10 @@ class StreamSource(Protocol):
     home: Home  # origin of G
     landed_state: int  # MAV_LANDED_STATE
     setpoint: Setpoint | None  # the position command being flown (None: disarmed)
+    battery: BatteryReport | None  # the vehicle's last BATTERY_STATUS (None: none yet)
+
+    @property
+    def battery_level(self) -> int: ...  # the low-battery failsafe's level, 0 .. 3
 
     @property
     def critical(self) -> bool: ...  # a failsafe condition holds (HEARTBEAT MAV_STATE)
@@ -139,12 +151,53 @@ class Heartbeat(Stream):
         ]
 
 
+def battery_fields(b: BatteryReport | None) -> tuple[int, int, int]:
+    """(voltage [mV], current [cA], remaining [%]) for the wire, MAVLink's unknowns where
+    unknown (UINT16_MAX, -1, -1)."""
+    if b is None:
+        return _U16[1], -1, -1
+    mv = _U16[1] if b.voltage_V != b.voltage_V else wire_int(b.voltage_V * 1000, (0, 65534))
+    ca = -1 if b.current_A != b.current_A else wire_int(b.current_A * 100, (0, 32767))
+    pct = -1 if b.remaining is None else wire_int(b.remaining * 100, (0, 100))
+    return mv, ca, pct
+
+
+# the failsafe's level -> BATTERY_STATUS charge_state
+_CHARGE_STATE = (
+    mavlink.MAV_BATTERY_CHARGE_STATE_OK,
+    mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+    mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+    mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY,
+)
+
+
 class SysStatus(Stream):
     name, interval_s, on_wall_clock, needs_state = "SYS_STATUS", 1.0, True, False
 
     def encode(self, src, state, kin, controls, link_ok):
         health = SENSORS if link_ok and state is not None else 0
-        return [src.enc.sys_status_encode(SENSORS, SENSORS, health, 0, 0, -1, -1, *(0,) * 6)]
+        mv, ca, pct = battery_fields(src.battery)
+        return [src.enc.sys_status_encode(SENSORS, SENSORS, health, 0, mv, ca, pct, *(0,) * 6)]
+
+
+class BatteryStatus(Stream):
+    name, interval_s, on_wall_clock, needs_state = "BATTERY_STATUS", 1.0, False, False
+
+    def encode(self, src, state, kin, controls, link_ok):
+        b = src.battery
+        if b is None:
+            return []
+        mv, ca, pct = battery_fields(b)
+        charge = _CHARGE_STATE[src.battery_level]
+        if b.remaining is None:
+            charge = mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+        return [
+            src.enc.battery_status_encode(
+                b.battery_id, b.function, b.type, 32767, [mv] + [_U16[1]] * 9, ca,
+                b.consumed_mAh, b.energy_hJ, pct, wire_int(b.time_remaining_s), charge,
+                (0, 0, 0, 0), mavlink.MAV_BATTERY_MODE_UNKNOWN, 0,
+            )
+        ]  # fmt: skip
 
 
 class ExtendedSysState(Stream):
@@ -313,6 +366,7 @@ STREAMS: dict[str, Stream] = {
         ActuatorOutputStatus(),
         MissionCurrent(),
         PositionTargetLocalNed(),
+        BatteryStatus(),
     )
 }
 STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS.values()}

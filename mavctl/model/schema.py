@@ -50,6 +50,7 @@ from mavctl.core.config import AttitudeGains, Gains, PositionGains
 from mavctl.model.settings import (
     FenceAction,
     LinkLossAction,
+    LowBatteryAction,
     OffboardLossAction,
     ServiceSettings,
 )
@@ -321,6 +322,20 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
           _in(0, 10000)),
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+        # battery slice: PX4's names, types and thresholds (QGC's Power page reads the first
+        # three); remaining is the vehicle's BATTERY_STATUS battery_remaining / 100
+        s("BAT_V_CHARGED", "bat_v_charged_V", "V", "full cell voltage", _in(0.5, 5)),
+        s("BAT_V_EMPTY", "bat_v_empty_V", "V", "empty cell voltage", _in(0.5, 5)),
+        replace(s("BAT_N_CELLS", "bat_n_cells", "-", "series cells of the pack", _in(1, 16)),
+                type=int),
+        s("BAT_LOW_THR", "bat_low_thr", "-", "low battery: remaining below it warns",
+          _in(0.12, 0.5)),
+        s("BAT_CRIT_THR", "bat_crit_thr", "-", "critical battery: COM_LOW_BAT_ACT",
+          _in(0.05, 0.25)),
+        s("BAT_EMERGEN_THR", "bat_emergency_thr", "-", "emergency battery: land",
+          _in(0.03, 0.1)),
+        s("COM_LOW_BAT_ACT", "low_battery_action", "enum",
+          "battery failsafe (critical, emergency)", enum=LowBatteryAction),
     ]  # fmt: skip
 
 
@@ -525,7 +540,10 @@ def service_from(values: dict[str, Value]) -> ServiceSettings:
     kwargs: dict[str, Any] = {}
     for spec in SERVICE_SPECS:
         x = values[spec.name]
-        kwargs[spec.field] = spec.enum(int(x)) if spec.enum is not None else float(x)
+        if spec.enum is not None:
+            kwargs[spec.field] = spec.enum(int(x))
+        else:
+            kwargs[spec.field] = int(x) if spec.type is int else float(x)
     return ServiceSettings(**kwargs)
 
 

@@ -9,10 +9,15 @@ written by :func:`mavctl.model.writer.save_service_settings`.
 Enum values are PX4's: COM_OBL_ACT 0 land, 1 hold, 2 return (PX4 also has -1 disabled,
 3 terminate, 4 lockdown: not offered); NAV_DLL_ACT 0 disabled, 1 hold, 2 return, 3 land
 (PX4's 5 terminate, 6 lockdown not offered); GF_ACTION 0 none, 1 warning, 2 hold, 3 return,
-5 land (PX4's 4 terminate not offered). Defaults differ from PX4 where a small simulated or
-lab vehicle needs it (speeds, altitudes, radius, fence on) and COM_OBL_ACT defaults to RTL
-(PX4: land): home, the local origin, is always known here, and every failsafe of this service
-defaults to a return so one rule covers them all.
+5 land (PX4's 4 terminate not offered); COM_LOW_BAT_ACT 0 warning, 2 land at critical,
+3 RTL at critical and land at emergency (PX4's current set; its old 1 "return" is gone).
+Defaults differ from PX4 where a small simulated or lab vehicle needs it (speeds, altitudes,
+radius, fence on) and COM_OBL_ACT defaults to RTL (PX4: land): home, the local origin, is
+always known here, and every failsafe of this service defaults to a return so one rule
+covers them all (COM_LOW_BAT_ACT too: 3, where PX4's 0 only warns). BAT_N_CELLS,
+BAT_V_CHARGED and BAT_V_EMPTY default to the airframes' pack (3S LiPo, 4.2 V / 3.3 V per
+cell; PX4: 0 cells, 4.05 V, 3.6 V), so that QGC's Power page shows a configured battery;
+the thresholds are PX4's.
 """
 
 from __future__ import annotations
@@ -20,7 +25,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["FenceAction", "LinkLossAction", "OffboardLossAction", "ServiceSettings"]
+__all__ = [
+    "FenceAction",
+    "LinkLossAction",
+    "LowBatteryAction",
+    "OffboardLossAction",
+    "ServiceSettings",
+]
 
 
 class OffboardLossAction(IntEnum):
@@ -50,6 +61,14 @@ class FenceAction(IntEnum):
     LAND = 5
 
 
+class LowBatteryAction(IntEnum):
+    """COM_LOW_BAT_ACT, PX4's values (PX4 dropped its old 1, return at critical)."""
+
+    WARNING = 0
+    LAND = 2  # land at critical
+    RTL = 3  # return at critical, land at emergency
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """The service's settings (the defaults are the schema's). Units are in the field names;
@@ -71,3 +90,11 @@ class ServiceSettings:
     fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
     fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
     fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
+    # battery slice
+    bat_v_charged_V: float = 4.2  # BAT_V_CHARGED, per cell
+    bat_v_empty_V: float = 3.3  # BAT_V_EMPTY, per cell
+    bat_n_cells: int = 3  # BAT_N_CELLS
+    bat_low_thr: float = 0.15  # BAT_LOW_THR, remaining fraction
+    bat_crit_thr: float = 0.07  # BAT_CRIT_THR
+    bat_emergency_thr: float = 0.05  # BAT_EMERGEN_THR
+    low_battery_action: LowBatteryAction = LowBatteryAction.RTL  # COM_LOW_BAT_ACT

@@ -76,6 +76,7 @@ from mavctl.core.controller import FlightController, Law
 from mavctl.core.predictor import StatePredictor
 from mavctl.core.so3 import heading_of
 from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.battery import read_battery_status
 from mavctl.link.dialect import mavlink
 from mavctl.link.geodesy import Home
 from mavctl.link.round_trip import TimesyncClient
@@ -131,6 +132,7 @@ COUNTERS: dict[str, str] = {
     "bad_msgs": "malformed input (BAD_DATA, receive errors), either link",
     "bad_states": "vehicle state samples rejected (not finite, implausible)",
     "late_states": "vehicle state samples older than the last one (reordered): dropped",
+    "bad_battery": "vehicle BATTERY_STATUS with an out-of-range field (read as unknown)",
     "bad_outputs": "controller steps that raised or gave non-finite thrusts (held)",
     "step_failure_terminations": "flights terminated by a step failure lasting STEP_FAIL_S",
     "gcs_handler_errors": "GCS messages whose handling raised",
@@ -262,6 +264,7 @@ class ControllerApp:
         self._pending_since: float | None = None  # wall time the wait began
         self._request_next = 0.0  # wall time of the next REQUEST_MESSAGEs
         self._bad_text_wall = 0.0  # wall time before which no new "state rejected" text
+        self._bad_battery_told = False  # "battery report out of range" said (once)
         self.state: VehicleState | None = None
         self._state_wall = -math.inf  # wall time of the last state sample
         self.link_ok = False
@@ -583,6 +586,9 @@ class ControllerApp:
         if kind == "EXTENDED_SYS_STATE":
             self._landed_state = msg.landed_state
             return
+        if kind == "BATTERY_STATUS":
+            self._on_battery(msg, now, out)
+            return
         state = self.assembler.feed(msg)
         if state is None:
             if self.assembler.rejected is not None:  # a complete sample, not finite
@@ -607,6 +613,22 @@ class ControllerApp:
         self._settle_takeover(state, now, out.gcs)
         if self.lockstep and self._pending is None:
             self._on_state_lockstep(state, now, out)
+
+    def _on_battery(self, msg, now: float, out: Out) -> None:
+        """The vehicle's BATTERY_STATUS (battery 0; others ignored): checked
+        (mavctl.link.battery), kept for the GCS streams and the low-battery failsafe. An
+        out-of-range field is unknown (never acted on), counted in `bad_battery` and told
+        to the GCS once per link-up."""
+        if msg.id != 0:
+            return
+        report = read_battery_status(msg)
+        if report.bad:
+            self.counters["bad_battery"] += 1
+            if not self._bad_battery_told:
+                self._bad_battery_told = True
+                text = "vehicle: battery report out of range, ignored"
+                out.gcs.append(self._text(mavlink.MAV_SEVERITY_WARNING, text))
+        self.autopilot.battery = report
 
     def _on_timesync(self, msg, now: float, out: Out) -> None:
         """The vehicle's TIMESYNC: an answer to our request adds a round trip [s of `now`];
