@@ -13,8 +13,8 @@ looks at the mode (an offboard loss that starts RTL exempts the geofence check).
 - battery (PX4's, commander's battery_failsafe): the vehicle's BATTERY_STATUS remaining
   below BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR is the level low, critical, emergency;
   each level acts once when first reached (`BATTERY_ACTIONS`, PX4's STATUSTEXTs) and the
-  level never falls back while the report stays below low (a pack's voltage recovers at
-  rest: no second warning); above low (a fresh pack) it resets. No remaining (None: not
+  level never falls back in the air (a voltage-based remaining recovers as the load drops:
+  no second warning); above low on the ground (a fresh pack) it resets. No remaining (None: not
   estimated, a bench supply, an out-of-range value) is no level. A mode change only in the
   air and not into a mode already on its way down (RTL or Land for RTL, Land for Land).
 """
@@ -156,8 +156,8 @@ class Failsafes:
 
     def battery(self, x: FailsafeInputs, s) -> FailsafeAction | None:
         level = battery_level(x.battery_remaining, s)
-        if x.battery_remaining is not None and level == 0:
-            self.battery_level = 0  # above low: a fresh pack
+        if x.battery_remaining is not None and level == 0 and x.on_ground:
+            self.battery_level = 0  # above low on the ground: a fresh pack
         if level <= self.battery_level:
             return None
         self.battery_level = level

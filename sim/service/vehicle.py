@@ -474,8 +474,11 @@ class SimVehicle:
         return min(RESEND_WALL_S, timeout * 2.0**doublings)
 
     def announce(self, wall_s: float) -> list[Message]:
-        """For a newly seen peer: a HEARTBEAT and, in lockstep, the current state at once."""
+        """For a newly seen peer: a HEARTBEAT, the power source (BATTERY_STATUS, so that it is
+        known before time runs) and, in lockstep, the current state at once."""
         out = self.emit("HEARTBEAT", wall_s)
+        if "BATTERY_STATUS" in self.streams_by_name:
+            out += self.emit("BATTERY_STATUS", wall_s)
         if self.lockstep and self._started:
             out += self._resend_state(wall_s)
         return out
