@@ -731,7 +731,8 @@ def test_link_counts_logs_and_drops_a_message_it_cannot_pack():
             link = Link(conn, v.stats, errors=ErrorLog(log, clock=lambda: now[0]))
             state = v.start(0.0)[:2]
             link.send([*state, _unpackable_heartbeat(v), *v.announce(0.0)])
-            assert _datagram_types(rx) == [*types(state), "HEARTBEAT"]
+            # announce: HEARTBEAT + BATTERY_STATUS (the power source, battery slice)
+            assert _datagram_types(rx) == [*types(state), "HEARTBEAT", "BATTERY_STATUS"]
             assert v.stats.pack_errors == 1 and v.stats.handler_errors == 0
             first = log.getvalue()
             assert first.startswith("mavctl sim: pack error: cannot pack HEARTBEAT: error(")
