@@ -559,7 +559,7 @@ def test_readme_table_is_the_schema() -> None:
     (cruise,) = [ln for ln in rows if ln.startswith("| `MPC_XY_CRUISE` |")]
     assert "| service | `MPC_XY_CRUISE` | m/s | [0.1, 20] |  | `MPC_XY_CRUISE` |" in cruise
     airframe = [ln for ln in block.splitlines() if ln.startswith("|  | airframe | ")]
-    assert len(airframe) == 23  # inertia, the two spring pairs and friction: one row each
+    assert len(airframe) == 23 + 7  # one row each: inertia, spring pairs, friction; + battery
     (stop,) = [ln for ln in airframe if "`rig.roll_limit_deg`" in ln]
     assert "| deg | (0, 90) |" in stop
 
