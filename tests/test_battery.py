@@ -11,13 +11,18 @@ from pathlib import Path
 import pytest
 from test_service import Gcs, assert_no_errors
 
+from mavctl.autopilot.commander import Autopilot
 from mavctl.autopilot.failsafes import FailsafeInputs, Failsafes
+from mavctl.autopilot.param_protocol import ParameterServer
 from mavctl.autopilot.px4_modes import Mode
+from mavctl.autopilot.streams import STREAMS, encode_stream
 from mavctl.core.config import BatteryPack
+from mavctl.core.state import VehicleState
 from mavctl.experiments.demo import free_udp_port
 from mavctl.link.battery import read_battery_status
 from mavctl.link.dialect import mavlink
-from mavctl.model.loader import ParamsError, load_airframe
+from mavctl.link.geodesy import Home
+from mavctl.model.loader import ParamsError, load_airframe, load_gains
 from mavctl.model.settings import LowBatteryAction, ServiceSettings
 from sim.plant.battery import Battery, electrical_power_W, ocv_V, terminal
 from sim.service.vehicle import SimVehicle
@@ -261,3 +266,38 @@ def test_lockstep_hover_drains_the_pack_through_low_and_critical_to_rtl(procs, t
     for r in steady:
         current = r.current_battery / 100
         assert current == pytest.approx(P / (r.voltages[0] / 1000), rel=0.05), (current, P)
+
+
+def test_controller_forwards_the_report_with_unknowns_as_mavlinks_unknowns():
+    """The controller's BATTERY_STATUS / SYS_STATUS from the vehicle's report: the pack's
+    figures and the failsafe's charge_state; the bench supply and NaN fields as unknown."""
+    gains = load_gains(ROOT / "params/gains/flight.toml")
+    ap = Autopilot(4, Home(0.0, 0.0, 0.0), ParameterServer(gains))
+    state = VehicleState(1.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0, 0, 0))
+
+    def sent():
+        (bs,) = encode_stream(ap, STREAMS["BATTERY_STATUS"], state, (0.0,) * 4)
+        (ss,) = encode_stream(ap, STREAMS["SYS_STATUS"], state, (0.0,) * 4)
+        return bs, ss
+
+    assert encode_stream(ap, STREAMS["BATTERY_STATUS"], state, (0.0,) * 4) == []  # none yet
+    ap.battery = read_battery_status(_status([3800, 3800, 3800], current=512, remaining=6))
+    ap.failsafes.battery_level = 2
+    bs, ss = sent()
+    assert bs.voltages == [11400] + [U16] * 9 and bs.current_battery == 512
+    assert (
+        bs.battery_remaining == 6 and bs.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    )
+    assert (ss.voltage_battery, ss.current_battery, ss.battery_remaining) == (11400, 512, 6)
+    bench = ENC.battery_status_encode(
+        0, 1, 0, 32767, [24000] + [U16] * 9, -1, -1, -1, -1, 0, 0, (0, 0, 0, 0), 0, 0
+    )
+    ap.battery = read_battery_status(bench)
+    bs, ss = sent()
+    assert bs.voltages[0] == 24000 and bs.type == mavlink.MAV_BATTERY_TYPE_UNKNOWN
+    assert (bs.current_battery, bs.battery_remaining, bs.current_consumed) == (-1, -1, -1)
+    assert bs.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+    assert (ss.voltage_battery, ss.current_battery, ss.battery_remaining) == (24000, -1, -1)
+    ap.battery = read_battery_status(_status([U16] * 10, current=-1, remaining=-1))
+    bs, ss = sent()
+    assert bs.voltages[0] == U16 and ss.voltage_battery == U16
