@@ -618,7 +618,7 @@ class ControllerApp:
         """The vehicle's BATTERY_STATUS (battery 0; others ignored): checked
         (mavctl.link.battery), kept for the GCS streams and the low-battery failsafe. An
         out-of-range field is unknown (never acted on), counted in `bad_battery` and told
-        to the GCS once per link-up."""
+        to the GCS once."""
         if msg.id != 0:
             return
         report = read_battery_status(msg)
