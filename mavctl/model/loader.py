@@ -133,10 +133,20 @@ __all__ = [
     "resolve_params_path",
 ]
 
-PARAMS_DIR: Path = Path(__file__).resolve().parents[2] / "params"
-"""The repository's ``params/`` folder (``airframes/`` and ``gains/`` below it)."""
 
-PARAMS_KINDS = ("airframes", "gains")
+def _params_dir() -> Path:
+    """``mavctl/params`` in an installed wheel (pyproject maps params/ there), else the
+    source tree's ``params/`` (a checkout, an editable install)."""
+    package = Path(__file__).resolve().parents[1]
+    installed = package / "params"
+    return installed if installed.is_dir() else package.parent / "params"
+
+
+PARAMS_DIR: Path = _params_dir()
+"""The ``params/`` folder (``airframes/``, ``gains/`` and ``missions/`` below it)."""
+
+PARAMS_SUFFIX = {"airframes": ".toml", "gains": ".toml", "missions": ".plan"}
+PARAMS_KINDS = tuple(PARAMS_SUFFIX)
 
 SERVICE_FILE: Path = PARAMS_DIR / "service.toml"
 """The default service settings file."""
@@ -426,14 +436,16 @@ def available_params(kind: str) -> list[str]:
     """Bare names (file stems) of the files in ``PARAMS_DIR / kind``, sorted."""
     _check_kind(kind)
     folder = PARAMS_DIR / kind
-    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+    suffix = PARAMS_SUFFIX[kind]
+    return sorted(p.stem for p in folder.glob(f"*{suffix}")) if folder.is_dir() else []
 
 
 def resolve_params_path(name_or_path: str | Path, kind: str) -> Path:
     """Path of a parameter file given as a path or as a bare name like ``"quad_x"``.
 
-    ``kind`` is ``"airframes"`` or ``"gains"``. An existing file path is returned as given;
-    otherwise a bare name (no directory part, ``.toml`` optional) is looked up in
+    ``kind`` is ``"airframes"``, ``"gains"`` or ``"missions"``. An existing file path is
+    returned as given; otherwise a bare name (no directory part, the kind's suffix
+    ``PARAMS_SUFFIX`` optional: ``.toml``, missions ``.plan``) is looked up in
     ``PARAMS_DIR / kind``. Raises ParamsError listing the available names if neither exists.
     """
     _check_kind(kind)
@@ -441,8 +453,9 @@ def resolve_params_path(name_or_path: str | Path, kind: str) -> Path:
     if given.is_file():
         return given
     if given.name == str(name_or_path) and given.name not in ("", ".", ".."):
-        stem = given.name[: -len(".toml")] if given.name.endswith(".toml") else given.name
-        candidate = PARAMS_DIR / kind / f"{stem}.toml"
+        suffix = PARAMS_SUFFIX[kind]
+        stem = given.name.removesuffix(suffix)
+        candidate = PARAMS_DIR / kind / f"{stem}{suffix}"
         if candidate.is_file():
             return candidate
     names = ", ".join(available_params(kind)) or "(none)"
