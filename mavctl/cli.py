@@ -8,6 +8,8 @@
                      (mavctl.experiments.hil_flight)
     mavctl check     a conformance check of a vehicle link before the first flight
                      (mavctl.service.check): exit 0 pass, 1 fail, 2 bad arguments
+    mavctl mission   upload|download|clear a plan file (.plan, QGC WPL 110) as a GCS
+                     (mavctl.service.mission_tool)
     mavctl simulate  in-process scenarios, below
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
@@ -47,6 +49,8 @@ from mavctl.model.loader import (
 
 DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14660"  # not PX4/ArduPilot SITL's 4560/14540/14560/5760
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
+MISSION_GCS_URL = "udpin:127.0.0.1:14550"  # mavctl mission: where DEFAULT_GCS_URL sends
+DISTRIBUTION = "mavctl-fntsmc"  # the PyPI name ("mavctl" there is another project)
 DEFAULT_HOME = "-23.2123,-45.8739,610.0"  # ITA, Sao Jose dos Campos (the paper's lab)
 DEFAULT_GAINS = {
     "attitude-step": "numerical",
@@ -65,7 +69,8 @@ CHECK_SECONDS_MIN = 2.0  # two HEARTBEAT periods: the least that measures a 1 Hz
 
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mavctl", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim = sub.add_parser("simulate", help="run a closed-loop scenario in-process")
     sim.add_argument(
         "--scenario",
@@ -232,10 +237,45 @@ def _build_parser() -> argparse.ArgumentParser:
         "%(default)g)",
     )
 
-    sub.add_parser(
-        "sim", help="the simulated vehicle process (MAVLink); see mavctl sim -h", add_help=False
+    mission = sub.add_parser(
+        "mission",
+        help="upload, download or clear a plan (.plan: mission, geofence, rally; QGC WPL 110)",
+        description="Plan files to and from a vehicle (mavctl run), as a ground station.",
     )
+    mission.add_argument("action", choices=["upload", "download", "clear"])
+    mission.add_argument("file", nargs="?", metavar="FILE", help="the plan file (not for clear)")
+    mission.add_argument(
+        "--gcs",
+        default=MISSION_GCS_URL,
+        help="where to meet the vehicle, as a GCS (default %(default)s: where mavctl run's "
+        "GCS link sends by default)",
+    )
+    mission.add_argument(
+        "--type",
+        choices=["mission", "fence", "rally", "all"],
+        default=None,
+        help="the plan types to move (default: all three for .plan; the file's for WPL "
+        "upload, the mission for WPL download; all for clear)",
+    )
+    # dispatched before parsing (their own parsers): listed here for --help
+    for name, text in (
+        ("sim", "the simulated vehicle process (MAVLink)"),
+        ("demo", "the demo flight: mavctl sim + mavctl run + a GCS script, on loopback"),
+        ("hil", "the paper's HIL flight (Sec. IV-B) on the emulated Quanser rig, over MAVLink"),
+    ):
+        sub.add_parser(name, help=f"{text}; see mavctl {name} -h", add_help=False)
     return parser
+
+
+def version() -> str:
+    """The installed distribution's version (DISTRIBUTION), or 'unknown' (not installed)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return f"{dist_version(DISTRIBUTION)} ({DISTRIBUTION})"
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _sysids(text: str) -> frozenset[int]:
@@ -507,6 +547,10 @@ def main(argv: list[str] | None = None) -> int:
 
         return hil_main(argv[1:])
     args = _build_parser().parse_args(argv)
+    if args.command == "mission":
+        from mavctl.service.mission_tool import run as mission_run
+
+        return mission_run(args.action, args.file, args.gcs, args.type)
     if args.command == "check":
         try:
             return _run_check(args)

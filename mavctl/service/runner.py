@@ -54,6 +54,7 @@ log = logging.getLogger("mavctl.run")
 LOCKSTEP_POLL_S = 2e-3  # lockstep: poll this long for the next sample before sleeping [s]
 SPIN_S = 2e-4  # real time: spin (not sleep) this long before each tick [s]
 GCS_MSGS_PER_TURN = 100  # at most this many GCS messages handled per loop turn
+WAITING_LOG_S = 5.0  # "waiting for the vehicle" repeated this often until it answers [s]
 
 
 class LinkTooSlow(ValueError):
@@ -118,6 +119,12 @@ class ControllerService:
         self._vehicle_udp = hasattr(self.vehicle, "udp_server") and hasattr(self.vehicle, "port")
         restrict_udpout_to_loopback(self.vehicle)  # a loopback vehicle is not reachable from afar
         self.gcs = open_link(gcs_url, SYS_ID, COMP_ID)
+        self.vehicle_url, self.gcs_url = vehicle_url, gcs_url
+        mode = "lockstep" if lockstep else "real time"
+        log.info(
+            "vehicle link %s (%s interface, %s), GCS link %s, airframe %s",
+            vehicle_url, vehicle_interface, mode, gcs_url, airframe.name,
+        )  # fmt: skip
         self.tlog = TlogWriter(tlog_path, self.gcs, time.time) if tlog_path else None
         self.app = ControllerApp(
             airframe,
@@ -245,8 +252,12 @@ class ControllerService:
         app = self.app
         end = time.monotonic() + duration_s if duration_s else math.inf
         t_next = time.monotonic()
+        t_waiting = t_next  # "waiting for the vehicle" until its first state sample
         while not self.stop and time.monotonic() < end:
             now = time.monotonic()
+            if app.state is None and now >= t_waiting:
+                log.info("waiting for the vehicle on %s (no state yet)", self.vehicle_url)
+                t_waiting = now + WAITING_LOG_S
             self.send_vehicle(app.vehicle_heartbeat(now))
             self.send_vehicle(app.vehicle_timesync(now))
             if self.lockstep:
