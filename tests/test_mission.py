@@ -648,29 +648,175 @@ def test_download_keeps_the_mission_it_announced(server):
     )
 
 
-@pytest.mark.parametrize("kind", [FENCE, RALLY])
-def test_fence_and_rally_unsupported(server, kind):
+FR_GLOBAL = mavlink.MAV_FRAME_GLOBAL  # what QGC sends for fence items
+C = mavlink
+
+
+def fence_plan() -> list[MissionItem]:
+    """A QGC-like geofence: an inclusion square, an exclusion triangle, two circles."""
+    inc, exc = (
+        C.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+        C.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+    )
+    sq = [(LAT, LON), (LAT + 900, LON), (LAT + 900, LON + 900), (LAT, LON + 900)]
+    tri = [(LAT + 100, LON + 100), (LAT + 200, LON + 100), (LAT + 100, LON + 200)]
+    items = [item(i, inc, FR_GLOBAL, (4.0, 0, 0, 0), x, y, 0.0) for i, (x, y) in enumerate(sq)]
+    items += [
+        item(4 + i, exc, FR_GLOBAL, (3.0, 0, 0, 0), x, y, 0.0) for i, (x, y) in enumerate(tri)
+    ]
+    items.append(item(7, C.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, FR_GLOBAL, (50.0, 0, 0, 0)))
+    items.append(item(8, C.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, FR_AMSL, (5.0, 0, 0, 0), z=0.0))
+    return items
+
+
+def rally_plan() -> list[MissionItem]:
+    return [item(i, C.MAV_CMD_NAV_RALLY_POINT, FR_REL, x=LAT + 300 * i, z=12.0) for i in range(2)]
+
+
+def upload_plan(server, gcs, items, kind, now_s=0.0):
+    """A complete upload of a fence or rally plan; returns the server's last answer."""
+    out = send(server, gcs.count(len(items), kind), now_s)
+    while of_type(out, "MISSION_REQUEST_INT"):
+        assert out[0].mission_type == kind
+        out = send(server, gcs.item(items[out[0].seq], mission_type=kind), now_s)
+    return out
+
+
+def download_plan(server, gcs, kind) -> list[MissionItem]:
+    (count,) = send(server, gcs.request_list(kind))
+    assert (count.get_type(), count.mission_type) == ("MISSION_COUNT", kind)
+    got = []
+    for seq in range(count.count):
+        (m,) = send(server, gcs.request_int(seq, kind))
+        assert (m.get_type(), m.mission_type, m.current) == ("MISSION_ITEM_INT", kind, 0)
+        got.append(MissionItem.from_msg(m))
+    assert of_type(send(server, gcs.ack(C.MAV_MISSION_ACCEPTED, kind)), "MISSION_ACK") == []
+    return got
+
+
+def test_fence_and_rally_stored_next_to_the_mission(server):
+    plans = []
+    server.on_plan_changed = lambda kind, items: plans.append((kind, items))
     gcs = Gcs()
-    old = short_mission(2)
-    upload(server, gcs, old)
-    for n in (3, 0):
-        ack = the_ack(send(server, gcs.count(n, kind)))
-        assert (ack.type, ack.mission_type, ack.target_system) == (
-            mavlink.MAV_MISSION_UNSUPPORTED,
-            kind,
-            255,
+    mission = short_mission(2)
+    upload(server, gcs, mission)
+    out = upload_plan(server, gcs, fence_plan(), FENCE)
+    ack = the_ack(out)
+    assert (ack.type, ack.mission_type, ack.target_system) == (C.MAV_MISSION_ACCEPTED, FENCE, 255)
+    assert of_type(out, "MISSION_CURRENT") == []  # the mission's current item is untouched
+    assert the_ack(upload_plan(server, gcs, rally_plan(), RALLY)).mission_type == RALLY
+    assert same_mission(download_plan(server, gcs, FENCE), fence_plan())
+    assert same_mission(download_plan(server, gcs, RALLY), rally_plan())
+    assert same_mission(server.fence, fence_plan()) and same_mission(server.rally, rally_plan())
+    assert same_mission(server.items, mission)
+    assert len(server.on_mission_changed.calls) == 1
+    assert [k for k, _ in plans] == [FENCE, RALLY]
+    # clear per type: the fence only, then everything
+    ack = the_ack(send(server, gcs.clear_all(FENCE)))
+    assert (ack.type, ack.mission_type) == (C.MAV_MISSION_ACCEPTED, FENCE)
+    assert server.fence == () and len(server.rally) == 2 and len(server.items) == 2
+    assert the_ack(send(server, gcs.clear_all(C.MAV_MISSION_TYPE_ALL))).type == 0
+    assert server.rally == () and server.items == ()
+    assert send(server, gcs.request_list(RALLY))[0].count == 0
+    # count 0 clears one plan
+    upload_plan(server, gcs, rally_plan(), RALLY)
+    assert the_ack(send(server, gcs.count(0, RALLY))).mission_type == RALLY
+    assert server.rally == ()
+
+
+def test_a_plan_item_of_another_type_during_an_upload(server):
+    gcs = Gcs()
+    out = send(server, gcs.count(2, RALLY))
+    assert out[0].mission_type == RALLY
+    ack = the_ack(send(server, gcs.item(short_mission(1)[0], mission_type=FENCE)))
+    assert (ack.type, ack.mission_type) == (C.MAV_MISSION_ERROR, FENCE)
+    assert server.uploading  # the rally upload goes on
+    other = Gcs(sysid=254)
+    assert the_ack(send(server, other.count(1, FENCE))).type == C.MAV_MISSION_DENIED
+
+
+POLY_INC = C.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+POLY_EXC = C.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+
+
+def _vertices(cmd, counts):
+    return [
+        item(i, cmd, FR_GLOBAL, (n, 0, 0, 0), LAT + 100 * i, z=0.0) for i, n in enumerate(counts)
+    ]
+
+
+P1, X, Y, Z = (C.MAV_MISSION_INVALID_PARAM1, C.MAV_MISSION_INVALID_PARAM5_X,
+               C.MAV_MISSION_INVALID_PARAM6_Y, C.MAV_MISSION_INVALID_PARAM7)  # fmt: skip
+UNSUP, UNSUP_FRAME = C.MAV_MISSION_UNSUPPORTED, C.MAV_MISSION_UNSUPPORTED_FRAME
+CIRC_INC, CIRC_EXC = C.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, C.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+
+
+def _circle(cmd, radius, frame=FR_GLOBAL, **kw):
+    return [item(0, cmd, frame, (radius, 0, 0, 0), **kw)]
+
+
+def _rally(**kw):
+    return [item(0, C.MAV_CMD_NAV_RALLY_POINT, **kw)]
+
+
+_MIXED = _vertices(POLY_INC, [3.0])[:1] + _vertices(POLY_EXC, [3.0, 3.0])[1:]
+_MIXED = _MIXED + _vertices(POLY_INC, [3.0, 3.0, 3.0])[2:]
+
+
+@pytest.mark.parametrize(
+    "kind, items, bad_seq, result, why",
+    [
+        (FENCE, _vertices(POLY_INC, [2.0, 2.0]), 0, P1, "polygon of 2"),
+        (FENCE, _vertices(POLY_INC, [3.0, 3.0, 4.0]), 2, P1, "vertex of polygon 0"),
+        (FENCE, _MIXED, 1, P1, "vertex of polygon 0"),
+        (FENCE, _vertices(POLY_INC, [4.0, 4.0, 4.0]), 0, P1, "past the end"),
+        (FENCE, _vertices(POLY_INC, [3.5, 3.5, 3.5]), 0, P1, "polygon of 3.5"),
+        (FENCE, _circle(CIRC_INC, 0.0), 0, P1, "circle radius 0"),
+        (FENCE, _circle(CIRC_EXC, NAN), 0, P1, "circle radius nan"),
+        (FENCE, _circle(CIRC_INC, 5.0, x=910_000_000), 0, X, "latitude"),
+        (FENCE, _circle(CIRC_INC, 5.0, FR_LOCAL), 0, UNSUP_FRAME, "frame 1"),
+        (FENCE, short_mission(1), 0, UNSUP, "command 16 not in a fence"),
+        (RALLY, _rally(z=math.inf), 0, Z, "altitude"),
+        (RALLY, _rally(y=-1_900_000_000), 0, Y, "longitude"),
+        (RALLY, _vertices(POLY_INC, [3.0, 3.0, 3.0]), 0, UNSUP, "not in a rally"),
+        (0, _rally(), 0, UNSUP, ""),
+    ],
+)
+def test_malformed_plan_refused_with_the_reason_old_kept(server, kind, items, bad_seq, result, why):
+    gcs = Gcs()
+    upload_plan(server, gcs, rally_plan(), RALLY)
+    upload_plan(server, gcs, fence_plan(), FENCE)
+    old = {k: server.plan(k) for k in (0, FENCE, RALLY)}
+    out = upload_plan(server, gcs, items, kind)
+    ack = the_ack(out)
+    assert (ack.type, ack.mission_type) == (result, kind)
+    texts = [m.text for m in of_type(out, "STATUSTEXT")]
+    if why:
+        assert len(texts) == 1 and texts[0].startswith(
+            f"{'Fence' if kind == FENCE else 'Rally'} item {bad_seq}: "
         )
-    ack = the_ack(send(server, gcs.item(wp(0), mission_type=kind)))
-    assert (ack.type, ack.mission_type) == (mavlink.MAV_MISSION_UNSUPPORTED, kind)
-    ack = the_ack(send(server, gcs.clear_all(kind)))
+        assert why in texts[0], texts
+    assert not server.uploading
+    assert {k: server.plan(k) for k in (0, FENCE, RALLY)} == old
+
+
+def test_legacy_fence_item_with_nan_position_refused(server):
+    gcs = Gcs()
+    send(server, gcs.count(1, FENCE))
+    msg = gcs._m("mission_item", 1, 1, 0, FR_GLOBAL, C.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1,
+                 10.0, 0, 0, 0, NAN, -45.8, 0.0, FENCE)  # fmt: skip
+    ack = the_ack(send(server, msg))
+    assert (ack.type, ack.mission_type) == (C.MAV_MISSION_INVALID_PARAM5_X, FENCE)
+    assert server.fence == ()
+
+
+def test_unknown_plan_type_unsupported(server):
+    gcs = Gcs()
+    kind = 3  # not a MAV_MISSION_TYPE
+    ack = the_ack(send(server, gcs.count(3, kind)))
     assert (ack.type, ack.mission_type) == (mavlink.MAV_MISSION_UNSUPPORTED, kind)
     (count,) = send(server, gcs.request_list(kind))
-    assert (count.get_type(), count.count, count.mission_type) == ("MISSION_COUNT", 0, kind)
-    ack = the_ack(send(server, gcs.request_int(0, kind)))
-    assert (ack.type, ack.mission_type) == (mavlink.MAV_MISSION_INVALID_SEQUENCE, kind)
-    assert not server.uploading
-    assert same_mission(server.items, old)
-    assert len(server.on_mission_changed.calls) == 1
+    assert count.count == 0
 
 
 def test_clear_all(server):

@@ -77,16 +77,28 @@ Download (vehicle -> client)
     MISSION_ACK INVALID_SEQUENCE. Downloads work during an upload (the stored mission is
     not touched by an upload until it completes).
 
-Fence and rally points (and any mission_type other than MISSION) are not supported:
-    MISSION_COUNT (any count, 0 included), MISSION_ITEM(_INT) and MISSION_CLEAR_ALL of
-    such a type -> MISSION_ACK UNSUPPORTED; MISSION_REQUEST_LIST -> MISSION_COUNT 0;
-    MISSION_REQUEST(_INT) -> MISSION_ACK INVALID_SEQUENCE (the list is empty). A vehicle
-    should not announce MAV_PROTOCOL_CAPABILITY_MISSION_FENCE / _RALLY: QGroundControl
-    then does not ask for them.
+Fence and rally plans (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY)
+    are stored next to the mission, each in its own store (:attr:`MissionServer.fence`,
+    :attr:`MissionServer.rally`), and uploaded, downloaded and cleared with the same
+    exchanges as the mission (every message carries the plan's mission_type; answers echo
+    it). One upload at a time, of whatever type (PX4 does the same; QGC uploads mission,
+    fence and rally one after the other). The items are checked by
+    mavctl.autopilot.mission_checks.validate_plan_item (fence: polygon vertices 5001/5002
+    with param1 = vertex count, circles 5003/5004 with param1 = radius; rally: 5100; global
+    frames); a refused item ends the upload with the MISSION_ACK of the rule and a
+    STATUSTEXT "Fence item 3: circle radius 0 m (must be > 0)", and the old plan stays.
+    An accepted fence or rally plan calls ``on_plan_changed(mission_type, items)``; it does
+    not touch the mission, its current item or MISSION_CURRENT. MISSION_CURRENT's opaque
+    plan ids (mission_id, fence_id, rally_points_id) and MISSION_ACK.opaque_id are not in
+    this pymavlink's common dialect, so they are not sent (clients then download the plans
+    again rather than trusting a cached copy). Any other mission_type: MISSION_COUNT,
+    MISSION_ITEM(_INT) and MISSION_CLEAR_ALL -> MISSION_ACK UNSUPPORTED; MISSION_REQUEST_LIST
+    -> MISSION_COUNT 0; MISSION_REQUEST(_INT) -> MISSION_ACK INVALID_SEQUENCE.
 
 Other requests
     MISSION_CLEAR_ALL (mission_type MISSION or ALL) -> the mission is cleared, MISSION_ACK
-    ACCEPTED + MISSION_CURRENT, ``on_mission_changed(())``. During an upload: from the
+    ACCEPTED + MISSION_CURRENT, ``on_mission_changed(())``; FENCE / RALLY clear that plan
+    only, ALL clears the three. During an upload: from the
     uploading client it also ends that upload; from another client MISSION_ACK DENIED.
     MISSION_SET_CURRENT with seq in range -> current_seq = seq, MISSION_CURRENT (broadcast,
     as the spec asks) and ``on_current_changed(seq)``. Out of range (or no mission): the
@@ -124,8 +136,10 @@ from mavctl.autopilot.mission_checks import (
     ACCEPTED,
     is_whole,
     item_from_legacy,
+    plan_name,
     validate_item,
     validate_mission,
+    validate_plan_item,
 )
 from mavctl.autopilot.mission_types import MissionItem
 from mavctl.link.dialect import mavlink
@@ -149,6 +163,9 @@ DEFAULT_CAPACITY = 500  # mission items stored at most
 REREQUEST_HOLDOFF_S = 0.25  # no second re-request for a stray item within this [s]
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+PLAN_TYPES = (MISSION, FENCE, RALLY)  # the stored plans
 UINT16_MAX = 65535
 ADDRESSED_COMPONENTS_EXTRA = (mavlink.MAV_COMP_ID_ALL, mavlink.MAV_COMP_ID_MISSIONPLANNER)
 
@@ -162,6 +179,7 @@ Client = tuple[int, int]  # (source system, source component)
 class _Upload:
     client: Client
     count: int
+    mission_type: int = MISSION
     items: list[MissionItem] = field(default_factory=list)
     current: int = 0  # seq flagged current in the upload
     last_request_s: float = 0.0
@@ -193,6 +211,7 @@ class MissionServer:
         capacity: int = DEFAULT_CAPACITY,
         on_mission_changed: Callable[[tuple[MissionItem, ...]], None] | None = None,
         on_current_changed: Callable[[int], None] | None = None,
+        on_plan_changed: Callable[[int, tuple[MissionItem, ...]], None] | None = None,
     ) -> None:
         if not timeout_s > 0.0:
             raise ValueError(f"timeout_s must be > 0, not {timeout_s}")
@@ -207,15 +226,17 @@ class MissionServer:
         self.capacity = int(capacity)
         self.on_mission_changed = on_mission_changed
         self.on_current_changed = on_current_changed
+        self.on_plan_changed = on_plan_changed
+        self._plans: dict[int, tuple[MissionItem, ...]] = {FENCE: (), RALLY: ()}
         self._enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._items: tuple[MissionItem, ...] = ()
         self._current_seq = 0
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._mission_mode = 0
         self._upload: _Upload | None = None
-        self._downloads: dict[Client, _Download] = {}
-        # (client, seq, ACK type) of the item that ended the last upload
-        self._last_final: tuple[Client, int, int] | None = None
+        self._downloads: dict[tuple[Client, int], _Download] = {}  # (client, mission_type)
+        # (client, seq, ACK type, mission_type) of the item that ended the last upload
+        self._last_final: tuple[Client, int, int, int] | None = None
 
     # ------------------------------------------------------------------ public state
 
@@ -223,6 +244,20 @@ class MissionServer:
     def items(self) -> tuple[MissionItem, ...]:
         """The accepted mission (empty at start and after a clear)."""
         return self._items
+
+    @property
+    def fence(self) -> tuple[MissionItem, ...]:
+        """The accepted fence plan (MAV_MISSION_TYPE_FENCE items; empty: no fence)."""
+        return self._plans[FENCE]
+
+    @property
+    def rally(self) -> tuple[MissionItem, ...]:
+        """The accepted rally points (MAV_MISSION_TYPE_RALLY items)."""
+        return self._plans[RALLY]
+
+    def plan(self, mission_type: int) -> tuple[MissionItem, ...]:
+        """The stored items of one plan type (MISSION, FENCE or RALLY)."""
+        return self._items if mission_type == MISSION else self._plans[mission_type]
 
     @property
     def current_seq(self) -> int:
@@ -307,7 +342,9 @@ class MissionServer:
                 out.append(self._request(up, now_s))
             else:
                 self._upload = None
-                out.append(self._ack(up.client, mavlink.MAV_MISSION_OPERATION_CANCELLED))
+                out.append(
+                    self._ack(up.client, mavlink.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+                )
         expiry_s = (self.retries + 1) * self.timeout_s
         for client in [c for c, d in self._downloads.items() if now_s - d.last_s > expiry_s]:
             del self._downloads[client]
@@ -327,7 +364,7 @@ class MissionServer:
     def _request(self, up: _Upload, now_s: float) -> Message:
         up.last_request_s = now_s
         return self._enc.mission_request_int_encode(
-            up.client[0], up.client[1], len(up.items), MISSION
+            up.client[0], up.client[1], len(up.items), up.mission_type
         )
 
     def _replace(self, items: tuple[MissionItem, ...], current: int) -> list[Message]:
@@ -343,35 +380,47 @@ class MissionServer:
         if self.on_mission_changed is not None:
             self.on_mission_changed(self._items)
 
+    def _install(self, mission_type: int, items: tuple[MissionItem, ...], current: int):
+        """Replace the plan of mission_type; returns the messages that follow the ACK."""
+        if mission_type == MISSION:
+            out = self._replace(items, current)
+            self._notify_mission()
+            return out
+        self._plans[mission_type] = items
+        if self.on_plan_changed is not None:
+            self.on_plan_changed(mission_type, items)
+        return []
+
     # ------------------------------------------------------------------ upload
 
     def _on_count(self, msg: Message, client: Client, now_s: float) -> list[Message]:
-        if msg.mission_type != MISSION:
-            return [self._ack(client, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)]
+        mt = msg.mission_type
+        if mt not in PLAN_TYPES:
+            return [self._ack(client, mavlink.MAV_MISSION_UNSUPPORTED, mt)]
         if self._upload is not None and self._upload.client != client:
-            return [self._ack(client, mavlink.MAV_MISSION_DENIED)]
+            return [self._ack(client, mavlink.MAV_MISSION_DENIED, mt)]
         self._upload = None  # a new count from the uploading client restarts its upload
         self._last_final = None
         if msg.count > self.capacity:
-            return [self._ack(client, mavlink.MAV_MISSION_NO_SPACE)]
+            return [self._ack(client, mavlink.MAV_MISSION_NO_SPACE, mt)]
         if msg.count == 0:
-            out = [self._ack(client, ACCEPTED)] + self._replace((), 0)
-            self._notify_mission()
-            return out
-        self._upload = _Upload(client, msg.count)
+            return [self._ack(client, ACCEPTED, mt)] + self._install(mt, (), 0)
+        self._upload = _Upload(client, msg.count, mt)
         return [self._request(self._upload, now_s)]
 
     def _on_item(self, msg: Message, client: Client, now_s: float) -> list[Message]:
-        if msg.mission_type != MISSION:
-            return [self._ack(client, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)]
+        mt = msg.mission_type
+        if mt not in PLAN_TYPES:
+            return [self._ack(client, mavlink.MAV_MISSION_UNSUPPORTED, mt)]
         up = self._upload
-        if up is None:
+        if up is None or up.mission_type != mt:
             last = self._last_final
-            if last is not None and last[0] == client and last[1] == msg.seq:
-                return [self._ack(client, last[2])]  # our final ACK was lost: again
-            return [self._ack(client, mavlink.MAV_MISSION_ERROR)]
+            if last is not None and (last[0], last[1], last[3]) == (client, msg.seq, mt):
+                return [self._ack(client, last[2], mt)]  # our final ACK was lost: again
+            if up is None or up.client == client:  # no upload of this type
+                return [self._ack(client, mavlink.MAV_MISSION_ERROR, mt)]
         if up.client != client:
-            return [self._ack(client, mavlink.MAV_MISSION_DENIED)]
+            return [self._ack(client, mavlink.MAV_MISSION_DENIED, mt)]
         expected = len(up.items)
         if msg.seq >= up.count:
             return self._end_upload(up, msg.seq, mavlink.MAV_MISSION_INVALID_SEQUENCE)
@@ -383,10 +432,17 @@ class MissionServer:
             item, result = item_from_legacy(msg)
         else:
             item, result = MissionItem.from_msg(msg), ACCEPTED
+        why = ""
         if item is not None:
-            result = validate_item(item, up.count)
+            result, why = validate_plan_item(mt, item, up.items, up.count)
         if result != ACCEPTED or item is None:
-            return self._end_upload(up, msg.seq, result)
+            out = self._end_upload(up, msg.seq, result)
+            if why:
+                text = f"{plan_name(mt).capitalize()} item {msg.seq}: {why}"
+                out.append(
+                    self._enc.statustext_encode(mavlink.MAV_SEVERITY_ERROR, text[:50].encode())
+                )
+            return out
         up.items.append(item)
         up.retries_used = 0
         if msg.current:
@@ -394,37 +450,38 @@ class MissionServer:
         if len(up.items) < up.count:
             return [self._request(up, now_s)]
         out = self._end_upload(up, msg.seq, ACCEPTED)
-        out += self._replace(tuple(up.items), up.current)
-        self._notify_mission()
-        return out
+        return out + self._install(mt, tuple(up.items), up.current)
 
     def _end_upload(self, up: _Upload, seq: int, result: int) -> list[Message]:
         self._upload = None
-        self._last_final = (up.client, seq, result)
-        return [self._ack(up.client, result)]
+        self._last_final = (up.client, seq, result, up.mission_type)
+        return [self._ack(up.client, result, up.mission_type)]
 
     # ------------------------------------------------------------------ download
 
     def _on_request_list(self, msg: Message, client: Client, now_s: float) -> list[Message]:
-        if msg.mission_type != MISSION:
-            return [self._enc.mission_count_encode(client[0], client[1], 0, msg.mission_type)]
-        self._downloads[client] = _Download(self._items, now_s)
-        return [self._enc.mission_count_encode(client[0], client[1], len(self._items), MISSION)]
+        mt = msg.mission_type
+        if mt not in PLAN_TYPES:
+            return [self._enc.mission_count_encode(client[0], client[1], 0, mt)]
+        items = self.plan(mt)
+        self._downloads[(client, mt)] = _Download(items, now_s)
+        return [self._enc.mission_count_encode(client[0], client[1], len(items), mt)]
 
     def _on_request(self, msg: Message, client: Client, now_s: float) -> list[Message]:
-        if msg.mission_type != MISSION:
-            return [self._ack(client, mavlink.MAV_MISSION_INVALID_SEQUENCE, msg.mission_type)]
-        dl = self._downloads.get(client)
+        mt = msg.mission_type
+        if mt not in PLAN_TYPES:
+            return [self._ack(client, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)]
+        dl = self._downloads.get((client, mt))
         if dl is not None:
             dl.last_s = now_s
             items = dl.items
         else:
-            items = self._items
+            items = self.plan(mt)
         if not 0 <= msg.seq < len(items):
-            self._downloads.pop(client, None)
-            return [self._ack(client, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
+            self._downloads.pop((client, mt), None)
+            return [self._ack(client, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)]
         it = items[msg.seq]
-        current = int(items is self._items and it.seq == self._current_seq)
+        current = int(mt == MISSION and items is self._items and it.seq == self._current_seq)
         return [
             self._enc.mission_item_int_encode(
                 client[0],
@@ -441,31 +498,42 @@ class MissionServer:
                 it.x,
                 it.y,
                 it.z,
-                MISSION,
+                mt,
             )
         ]
 
     # ------------------------------------------------------------------ other requests
 
     def _on_ack(self, msg: Message, client: Client, now_s: float) -> list[Message]:
-        if msg.mission_type != MISSION:
+        mt = msg.mission_type
+        if mt not in PLAN_TYPES:
             return []
-        self._downloads.pop(client, None)  # a downloader's final ACK
+        self._downloads.pop((client, mt), None)  # a downloader's final ACK
         up = self._upload
-        if up is not None and up.client == client and msg.type != ACCEPTED:
+        if (
+            up is not None
+            and up.client == client
+            and up.mission_type == mt
+            and msg.type != ACCEPTED
+        ):
             self._upload = None  # the uploader cancelled: old mission kept, no answer
         return []
 
     def _on_clear_all(self, msg: Message, client: Client, now_s: float) -> list[Message]:
         mission_type = msg.mission_type
-        if mission_type not in (MISSION, mavlink.MAV_MISSION_TYPE_ALL):
+        if mission_type == mavlink.MAV_MISSION_TYPE_ALL:
+            cleared = PLAN_TYPES
+        elif mission_type in PLAN_TYPES:
+            cleared = (mission_type,)
+        else:
             return [self._ack(client, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
         if self._upload is not None and self._upload.client != client:
             return [self._ack(client, mavlink.MAV_MISSION_DENIED, mission_type)]
         self._upload = None
         self._last_final = None
-        out = [self._ack(client, ACCEPTED, mission_type)] + self._replace((), 0)
-        self._notify_mission()
+        out = [self._ack(client, ACCEPTED, mission_type)]
+        for mt in cleared:
+            out += self._install(mt, (), 0)
         return out
 
     def _on_set_current(self, msg: Message, client: Client, now_s: float) -> list[Message]:

@@ -23,6 +23,19 @@ Checks, in order; the first failing one is the MISSION_ACK type:
   p2 (repeat count) a whole number >= 0. "Empty"/"reserved" parameters are not
   checked.
 
+Fence and rally plans (:func:`validate_plan_item`; the first failure is the MISSION_ACK
+type, with a reason for the STATUSTEXT that names the item):
+    a command of another plan type (e.g. a waypoint in a fence, a fence vertex in a
+    mission or a rally plan)                                -> UNSUPPORTED
+    frame not a global one (MAV_FRAME_GLOBAL*, as QGC sends them)  -> UNSUPPORTED_FRAME
+    polygon vertex: param1 (vertex count) not a whole number >= 3, a vertex whose
+    command or count differs from its polygon's first vertex, or a polygon that does
+    not fit in the plan's count                              -> INVALID_PARAM1
+    circle: param1 (radius [m]) not finite and > 0           -> INVALID_PARAM1
+    latitude/longitude out of range                          -> INVALID_PARAM5_X/6_Y
+    rally point: z (altitude) not finite                     -> INVALID_PARAM7
+  A fence item's z is reserved (QGC sends 0) and not looked at.
+
 Legacy MISSION_ITEM: x/y are floats; for the global frames they are degrees and are
 stored as round(deg * 1e7) (float32 on the wire: about 1 m of resolution, a limit of
 the legacy message), and MAV_FRAME_GLOBAL / GLOBAL_RELATIVE_ALT become their _INT
@@ -38,17 +51,21 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from mavctl.autopilot.mission_types import (
+    FENCE_CIRCLE_COMMANDS,
+    FENCE_COMMANDS,
+    FENCE_POLYGON_COMMANDS,
     GLOBAL_FRAMES_AMSL,
     GLOBAL_FRAMES_RELATIVE,
     LOCAL_FRAMES,
     POSITIONLESS_COMMANDS,
+    RALLY_COMMANDS,
     SUPPORTED_COMMANDS,
     SUPPORTED_FRAMES,
     MissionItem,
 )
 from mavctl.link.dialect import mavlink
 
-__all__ = ["item_from_legacy", "validate_item", "validate_mission"]
+__all__ = ["item_from_legacy", "validate_item", "validate_mission", "validate_plan_item"]
 
 Message = Any  # a pymavlink MAVLink_message
 
@@ -162,6 +179,88 @@ def validate_mission(items: Iterable[MissionItem]) -> tuple[int, int]:
     return ACCEPTED, -1
 
 
+# ------------------------------------------------------------------ fence and rally plans
+
+_PLAN_COMMANDS = {
+    mavlink.MAV_MISSION_TYPE_FENCE: FENCE_COMMANDS,
+    mavlink.MAV_MISSION_TYPE_RALLY: RALLY_COMMANDS,
+}
+_PLAN_NAME = {
+    mavlink.MAV_MISSION_TYPE_MISSION: "mission",
+    mavlink.MAV_MISSION_TYPE_FENCE: "fence",
+    mavlink.MAV_MISSION_TYPE_RALLY: "rally",
+}
+
+
+def _polygon_open(previous: tuple[MissionItem, ...] | list[MissionItem]) -> MissionItem | None:
+    """The first vertex of the polygon the next item must continue (None: none open)."""
+    i = 0
+    while i < len(previous):
+        first = previous[i]
+        if first.command not in FENCE_POLYGON_COMMANDS:
+            i += 1
+            continue
+        n = int(first.param1)
+        if i + n > len(previous):
+            return first
+        i += n
+    return None
+
+
+def _fence_shape(item: MissionItem, previous, count: int) -> tuple[int, str]:
+    """The polygon-vertex / circle rules of the module docstring."""
+    p1 = item.param1
+    first = _polygon_open(previous)
+    if first is not None:
+        if item.command != first.command or p1 != first.param1:
+            return (
+                mavlink.MAV_MISSION_INVALID_PARAM1,
+                f"vertex of polygon {first.seq} ({int(first.param1)} vertices) expected",
+            )
+        return ACCEPTED, ""
+    if item.command in FENCE_POLYGON_COMMANDS:
+        if not (is_whole(p1) and p1 >= 3.0):
+            return mavlink.MAV_MISSION_INVALID_PARAM1, f"polygon of {p1:g} vertices (min 3)"
+        if item.seq + int(p1) > count:
+            return mavlink.MAV_MISSION_INVALID_PARAM1, f"polygon of {int(p1)} past the end"
+    elif item.command in FENCE_CIRCLE_COMMANDS and not (_finite(p1) and p1 > 0.0):
+        return mavlink.MAV_MISSION_INVALID_PARAM1, f"circle radius {p1:g} m (must be > 0)"
+    return ACCEPTED, ""
+
+
+def validate_plan_item(
+    mission_type: int, item: MissionItem, previous: tuple | list, count: int
+) -> tuple[int, str]:
+    """(MAV_MISSION_RESULT, reason) of one item of a plan of `count` items of mission_type,
+    after the items `previous` (seq 0 ..) of the same upload. Missions: validate_item (no
+    reason given); fence and rally plans: the rules of the module docstring."""
+    if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+        if item.command in FENCE_COMMANDS + RALLY_COMMANDS:
+            return mavlink.MAV_MISSION_UNSUPPORTED, "fence/rally item in a mission"
+        return validate_item(item, count), ""
+    name = _PLAN_NAME[mission_type]
+    if item.command not in _PLAN_COMMANDS[mission_type]:
+        return mavlink.MAV_MISSION_UNSUPPORTED, f"command {item.command} not in a {name} plan"
+    if item.frame not in GLOBAL_FRAMES:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} (global only)"
+    if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+        result, why = _fence_shape(item, previous, count)
+        if result != ACCEPTED:
+            return result, why
+    if not -LAT_MAX_E7 <= item.x <= LAT_MAX_E7:
+        return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"latitude {item.x * 1e-7:g}"
+    if not -LON_MAX_E7 <= item.y <= LON_MAX_E7:
+        return mavlink.MAV_MISSION_INVALID_PARAM6_Y, f"longitude {item.y * 1e-7:g}"
+    if mission_type == mavlink.MAV_MISSION_TYPE_RALLY and not _finite(item.z):
+        return mavlink.MAV_MISSION_INVALID_PARAM7, "altitude not finite"
+    return ACCEPTED, ""
+
+
+def plan_name(mission_type: int) -> str:
+    """'mission', 'fence' or 'rally' (for the STATUSTEXT of a refusal)."""
+    return _PLAN_NAME.get(mission_type, str(mission_type))
+
+
 def _to_int32(v: float) -> int | None:
     if not math.isfinite(v):
         return None
@@ -178,7 +277,7 @@ def item_from_legacy(m: Message) -> tuple[MissionItem | None, int]:
     unsupported command or frame gives that error (checked first, as validate_item).
     """
     cmd, frame = m.command, m.frame
-    if cmd not in SUPPORTED_COMMANDS:
+    if cmd not in SUPPORTED_COMMANDS + FENCE_COMMANDS + RALLY_COMMANDS:
         return None, mavlink.MAV_MISSION_UNSUPPORTED
     if cmd in POSITIONLESS_COMMANDS:
         x, y = _to_int32(m.x) or 0, _to_int32(m.y) or 0
