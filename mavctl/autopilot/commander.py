@@ -30,6 +30,7 @@ import math
 from mavctl.autopilot.commands import FORCE_DISARM_MAGIC, run_command
 from mavctl.autopilot.failsafes import FailsafeInputs, Failsafes
 from mavctl.autopilot.flight_modes import FLIGHT_MODES
+from mavctl.autopilot.geofence import FenceArea, fence_areas
 from mavctl.autopilot.mission import MissionServer
 from mavctl.autopilot.navigator import (
     CurrentItem,
@@ -78,6 +79,9 @@ _CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    # --- fence slice (issue 15): fence and rally plans (mavctl.autopilot.mission)
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 
 
@@ -94,8 +98,10 @@ class Autopilot:
         self._storage: ParamStorage | None = None
         self.params = params
         self.enc = mavlink.MAVLink(None, sysid, compid)
-        self.missions = MissionServer(sysid, compid)
+        self.missions = MissionServer(sysid, compid, on_plan_changed=self._plan_changed)
+        self.fence_areas: tuple[FenceArea, ...] = ()  # the fence plan's areas, G
         self.nav = Navigator(home, self._nav_params())
+        self.nav.rtl_type = self.params.service.rtl_type
         self.armed = False
         self.mode = Mode.AUTO_LOITER
         self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -146,6 +152,14 @@ class Autopilot:
             acceptance_radius_m=s.acceptance_radius_m,
         )
 
+    def _plan_changed(self, mission_type: int, items: tuple) -> None:
+        """A fence or rally plan was accepted: its geometry in G (about self.home, the local
+        origin, as mission items; it does not move with DO_SET_HOME)."""
+        if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            self.fence_areas = fence_areas(items, self.home)
+        elif mission_type == mavlink.MAV_MISSION_TYPE_RALLY:
+            self.nav.rally_G = tuple(it.position_G(self.home) for it in items)
+
     def set_state_rate(self, rate_hz: float) -> None:
         """Default rate [Hz] of the state streams (attitude, local position, outputs)."""
         for name in STATE_STREAMS:
@@ -154,6 +168,7 @@ class Autopilot:
     def service_changed(self) -> None:
         """A service parameter changed: the navigator takes the new speeds and altitudes."""
         self.nav.params = self._nav_params()
+        self.nav.rtl_type = self.params.service.rtl_type
         self.nav.set_speed(self.nav.params.cruise_speed_m_s)
 
     def text(self, severity: int, text: str):
@@ -307,7 +322,7 @@ class Autopilot:
         ground = self.on_ground(state)
         wall = self.offboard.wall_s if self.offboard is not None else None
         for check in Failsafes.CHECKS:  # each sees the mode the previous one left
-            inputs = FailsafeInputs(self.mode, wall, state.r_G, ground, now_wall)
+            inputs = FailsafeInputs(self.mode, wall, state.r_G, ground, now_wall, self.fence_areas)
             action = check(self.failsafes, inputs, s)
             if action is not None:
                 self._failsafe(action.mode, state, now_wall, action.why)

@@ -9,7 +9,12 @@ looks at the mode (an offboard loss that starts RTL exempts the geofence check).
 - offboard setpoint stream lost for COM_OF_LOSS_T -> COM_OBL_ACT (hold, land, RTL);
 - GCS HEARTBEAT lost for COM_DL_LOSS_T (after one was seen), while flying -> NAV_DLL_ACT;
 - geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
-  (0 = off) -> GF_ACTION, once per breach (again after the vehicle is back inside).
+  (0 = off), or a breach of the uploaded fence plan's areas (mavctl.autopilot.geofence:
+  outside every inclusion area, or inside an exclusion area) -> GF_ACTION, once per breach
+  (again after the vehicle is back inside). The STATUSTEXT names the limit or the area:
+  "Failsafe: geofence outside inclusion, AUTO.RTL", "Failsafe: geofence in exclusion 4,
+  AUTO.LOITER" (4: the area's first plan item); GF_ACTION warning: "geofence ...: no
+  action".
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from mavctl.autopilot.geofence import FenceArea, fence_breach
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.state import Vec3
 from mavctl.model.settings import FenceAction, LinkLossAction, OffboardLossAction
@@ -56,16 +62,20 @@ class FailsafeInputs(NamedTuple):
     r_G: Vec3  # position about home [m], G
     on_ground: bool
     now_wall: float  # [s]
+    fence_areas: tuple[FenceArea, ...] = ()  # the fence plan's areas, G
 
 
-def fence_violated(r_G: Vec3, max_hor_m: float, max_ver_m: float) -> str:
-    """Why the geofence is violated ('' if not); a limit of 0 is off."""
+def fence_violated(
+    r_G: Vec3, max_hor_m: float, max_ver_m: float, areas: tuple[FenceArea, ...] = ()
+) -> str:
+    """Why the geofence is violated ('' if not); a limit of 0 is off; areas: the fence
+    plan's (mavctl.autopilot.geofence, PX4's inclusion/exclusion rule)."""
     horizontal = math.hypot(r_G[0], r_G[1])
     if max_hor_m > 0 and horizontal > max_hor_m:
         return f"{horizontal:.0f} m from home"
     if max_ver_m > 0 and r_G[2] > max_ver_m:
         return f"altitude {r_G[2]:.0f} m"
-    return ""
+    return fence_breach(areas, r_G)
 
 
 @dataclass
@@ -106,7 +116,7 @@ class Failsafes:
         return None
 
     def fence(self, x: FailsafeInputs, s) -> FailsafeAction | None:
-        why = fence_violated(x.r_G, s.fence_max_hor_dist_m, s.fence_max_ver_dist_m)
+        why = fence_violated(x.r_G, s.fence_max_hor_dist_m, s.fence_max_ver_dist_m, x.fence_areas)
         if why and not self.fence_breached and x.mode not in FENCE_EXEMPT:
             self.fence_breached = True
             return FailsafeAction(FENCE_MODE[s.fence_action], f"geofence {why}")

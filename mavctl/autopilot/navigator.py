@@ -44,7 +44,13 @@ Activities (`mode`)
                               vehicle has been below landed_alt_m with |v| < landed_speed_m_s
                               for landed_time_s; then the reference stays at z = -margin.
     rtl(state)                climb vertically to max(current z, rtl_return_alt_m) at the
-                              climb limit, fly at cruise speed to above home, land there.
+                              climb limit, fly at cruise speed to above the destination,
+                              land there. The destination (PX4's RTL_TYPE, `rtl_type`):
+                              0 and 3 the nearest (horizontally, from where the return
+                              leg starts) of home and the rally points `rally_G`; 1 the
+                              nearest rally point, home only if there is none. Rally
+                              points are landed on at ground level (flat ground at home
+                              altitude, as every landing here).
     goto(state, target_G, speed_m_s, psi_rad)
                               one segment to target_G (default speed: the cruise speed),
                               TargetReached, then hold there (PX4 DO_REPOSITION).
@@ -147,6 +153,7 @@ from mavctl.core.trajectory import Leg
 from mavctl.link.dialect import mavlink
 from mavctl.link.frames import heading_g_from_yaw_ned
 from mavctl.link.geodesy import Home
+from mavctl.model.settings import RtlType
 
 __all__ = [
     "CurrentItem",
@@ -162,6 +169,7 @@ __all__ = [
     "TakeoffComplete",
     "TargetReached",
     "leg_reference",
+    "rtl_destination",
 ]
 
 MAX_ITEMS_PER_UPDATE = 1000  # items processed in one update before a DO loop is cut
@@ -223,12 +231,26 @@ def _yaw_param(value: float) -> float | None:
     return heading_g_from_yaw_ned(math.radians(value)) if math.isfinite(value) else None
 
 
+def rtl_destination(
+    from_G: Vec3, home_G: Vec3, rally_G: Sequence[Vec3], rtl_type: int = RtlType.HOME_OR_RALLY
+) -> Vec3:
+    """Where RTL lands (PX4's RTL_TYPE, see `rtl` above): the horizontally nearest of the
+    candidates to from_G [m, G]; ties go to home, then to the earlier rally point."""
+    if rtl_type == RtlType.RALLY and rally_G:
+        candidates = tuple(rally_G)
+    else:
+        candidates = (home_G, *rally_G)
+    return min(candidates, key=lambda p: math.hypot(p[0] - from_G[0], p[1] - from_G[1]))
+
+
 class Navigator:
     """Flight activities -> position setpoints for the FNTSMC position loop (module doc)."""
 
     def __init__(self, home: Home, params: NavParams | None = None) -> None:
         self.home = home
         self.home_G: Vec3 = _ZERO3  # RTL target (DO_SET_HOME); the origin of G by default
+        self.rally_G: tuple[Vec3, ...] = ()  # rally points (RTL destinations) [m], G
+        self.rtl_type: int = RtlType.HOME_OR_RALLY  # RTL_TYPE
         self.params = params or NavParams()
         self.mode = NavMode.IDLE
         self.cruise_speed_m_s = self.params.cruise_speed_m_s
@@ -451,9 +473,8 @@ class Navigator:
         def climb(s: Vec3) -> Vec3:
             return (s[0], s[1], max(s[2], p.rtl_return_alt_m))
 
-        hx, hy, _ = self.home_G
-
-        def home(s: Vec3) -> Vec3:
+        def home(s: Vec3) -> Vec3:  # the destination is chosen when the return leg begins
+            hx, hy, _ = rtl_destination(s, self.home_G, self.rally_G, self.rtl_type)
             return (hx, hy, s[2])
 
         return [

@@ -51,6 +51,7 @@ from mavctl.model.settings import (
     FenceAction,
     LinkLossAction,
     OffboardLossAction,
+    RtlType,
     ServiceSettings,
 )
 from mavctl.model.tomlfile import describe
@@ -321,6 +322,8 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
           _in(0, 10000)),
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+        # --- fence slice (issue 15)
+        s("RTL_TYPE", "rtl_type", "enum", "return destination (rally points)", enum=RtlType),
     ]  # fmt: skip
 
 

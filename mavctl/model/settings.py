@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["FenceAction", "LinkLossAction", "OffboardLossAction", "ServiceSettings"]
+__all__ = ["FenceAction", "LinkLossAction", "OffboardLossAction", "RtlType", "ServiceSettings"]
 
 
 class OffboardLossAction(IntEnum):
@@ -50,6 +50,17 @@ class FenceAction(IntEnum):
     LAND = 5
 
 
+# --- fence slice (issue 15): RTL_TYPE
+class RtlType(IntEnum):
+    """RTL_TYPE, PX4's values. There is no mission landing pattern (DO_LAND_START) here, so
+    3 (closest of home, mission landing, rally point) flies as 0; PX4's 2 (follow the
+    mission path) is not offered."""
+
+    HOME_OR_RALLY = 0  # closest of home and the rally points (PX4's default)
+    RALLY = 1  # closest rally point; home only when there is none
+    CLOSEST = 3  # closest safe destination (here: as 0)
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """The service's settings (the defaults are the schema's). Units are in the field names;
@@ -71,3 +82,5 @@ class ServiceSettings:
     fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
     fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
     fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
+    # --- fence slice (issue 15)
+    rtl_type: RtlType = RtlType.HOME_OR_RALLY  # RTL_TYPE
