@@ -11,10 +11,10 @@ looks at the mode (an offboard loss that starts RTL exempts the geofence check).
 - geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
   (0 = off), or a breach of the uploaded fence plan's areas (mavctl.autopilot.geofence:
   outside every inclusion area, or inside an exclusion area) -> GF_ACTION, once per breach
-  (again after the vehicle is back inside). The STATUSTEXT names the limit or the area:
-  "Failsafe: geofence outside inclusion, AUTO.RTL", "Failsafe: geofence in exclusion 4,
-  AUTO.LOITER" (4: the area's first plan item); GF_ACTION warning: "geofence ...: no
-  action".
+  (again after the vehicle is back inside, by FENCE_REARM_M from the plan's areas). The
+  STATUSTEXT names the limit or the area: "Failsafe: geofence outside inclusion,
+  AUTO.RTL", "Failsafe: geofence in exclusion 4, AUTO.LOITER" (4: the area's first plan
+  item); GF_ACTION warning: "geofence ...: no action".
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from mavctl.autopilot.geofence import FenceArea, fence_breach
+from mavctl.autopilot.geofence import FenceArea, fence_breach, fence_clearance
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.state import Vec3
 from mavctl.model.settings import FenceAction, LinkLossAction, OffboardLossAction
@@ -47,6 +47,7 @@ FENCE_MODE = {
     FenceAction.LAND: Mode.AUTO_LAND,
 }
 FENCE_EXEMPT = (Mode.AUTO_RTL, Mode.AUTO_LAND)  # already on the way down or home
+FENCE_REARM_M = 1.0  # back inside the plan's areas by this much re-arms the fence [m]
 
 
 class FailsafeAction(NamedTuple):
@@ -120,7 +121,7 @@ class Failsafes:
         if why and not self.fence_breached and x.mode not in FENCE_EXEMPT:
             self.fence_breached = True
             return FailsafeAction(FENCE_MODE[s.fence_action], f"geofence {why}")
-        if not why:
+        if not why and fence_clearance(x.fence_areas, x.r_G) > FENCE_REARM_M:
             self.fence_breached = False
         return None
 

@@ -10,6 +10,10 @@ Semantics (PX4): with no areas nothing is breached; the vehicle must be inside a
 one inclusion area (if there is any) and outside every exclusion area. A point on an
 edge counts as inside (circles: distance <= radius).
 
+Clearance (:func:`fence_clearance`): how far [m] r_G is inside the fence (negative:
+breached), so the failsafe can re-arm only once the vehicle is clearly back inside (a Hold
+at the edge would otherwise cross it back and forth and trigger again and again).
+
 Symbols: r_G position [m]; (x, y) horizontal coordinates in G [m].
 """
 
@@ -28,7 +32,7 @@ from mavctl.autopilot.mission_types import (
 from mavctl.core.state import Vec3
 from mavctl.link.geodesy import Home
 
-__all__ = ["FenceArea", "fence_areas", "fence_breach", "inside_area"]
+__all__ = ["FenceArea", "fence_areas", "fence_breach", "fence_clearance", "inside_area"]
 
 XY = tuple[float, float]
 
@@ -113,3 +117,36 @@ def fence_breach(areas: tuple[FenceArea, ...], r_G: Vec3) -> str:
     if inclusions and not any(inside_area(a, r_G) for a in inclusions):
         return "outside inclusion"
     return ""
+
+
+def _edge_distance(vertices: tuple[XY, ...], x: float, y: float) -> float:
+    """Distance [m] from (x, y) to the polygon's boundary (nearest edge)."""
+    best = math.inf
+    for k in range(len(vertices)):
+        (x1, y1), (x2, y2) = vertices[k], vertices[k - 1]
+        dx, dy = x2 - x1, y2 - y1
+        L2 = dx * dx + dy * dy
+        t = 0.0 if L2 == 0.0 else min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) / L2))
+        best = min(best, math.hypot(x - (x1 + t * dx), y - (y1 + t * dy)))
+    return best
+
+
+def _depth(area: FenceArea, r_G: Vec3) -> float:
+    """Signed distance [m] of r_G inside the area's boundary (negative: outside)."""
+    if area.vertices_G:
+        d = _edge_distance(area.vertices_G, r_G[0], r_G[1])
+        return d if _inside_polygon(area.vertices_G, r_G[0], r_G[1]) else -d
+    cx, cy = area.centre_G
+    return area.radius_m - math.hypot(r_G[0] - cx, r_G[1] - cy)
+
+
+def fence_clearance(areas: tuple[FenceArea, ...], r_G: Vec3) -> float:
+    """How far [m] r_G is inside the fence: the depth in the deepest inclusion area (inf
+    if there is none), limited by the distance outside every exclusion area; < 0 where
+    fence_breach reports a breach (a point on a boundary has clearance 0)."""
+    inclusions = [_depth(a, r_G) for a in areas if a.inclusion]
+    clearance = max(inclusions) if inclusions else math.inf
+    for a in areas:
+        if not a.inclusion:
+            clearance = min(clearance, -_depth(a, r_G))
+    return clearance
