@@ -213,3 +213,13 @@ def test_rtl_lands_at_the_nearest_rally_point_not_home():
     b.run(16.0)
     assert not b.ap.armed and b.state.r_G[2] == 0.0
     assert math.hypot(b.state.r_G[0] - 8.0, b.state.r_G[1] + 6.0) < 0.3
+
+
+def test_clearance_is_the_signed_distance_inside_the_fence():
+    square = FenceArea(0, True, vertices_G=tuple(SQUARE_5))
+    hole = FenceArea(4, False, centre_G=(0.0, 0.0), radius_m=1.0)
+    assert fence_clearance((square,), (4.0, 0.0, 0.0)) == pytest.approx(1.0)
+    assert fence_clearance((square,), (7.0, 6.0, 0.0)) == pytest.approx(-math.hypot(2, 1))
+    assert fence_clearance((square, hole), (1.5, 0.0, 0.0)) == pytest.approx(0.5)
+    assert fence_clearance((square, hole), (0.5, 0.0, 0.0)) == pytest.approx(-0.5)
+    assert fence_clearance((), (1e6, 0.0, 0.0)) == math.inf
