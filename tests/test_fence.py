@@ -10,6 +10,8 @@ plan exchange and a breach with `mavctl run` + `mavctl sim` over loopback.
 from __future__ import annotations
 
 import math
+import signal
+import time
 
 import pytest
 from app_bench import HOME, AppBench
@@ -223,3 +225,113 @@ def test_clearance_is_the_signed_distance_inside_the_fence():
     assert fence_clearance((square, hole), (1.5, 0.0, 0.0)) == pytest.approx(0.5)
     assert fence_clearance((square, hole), (0.5, 0.0, 0.0)) == pytest.approx(-0.5)
     assert fence_clearance((), (1e6, 0.0, 0.0)) == math.inf
+
+
+# --------------------------------------------------------------------------- real processes
+
+
+def _upload_over(gcs, items: list[MissionItem], kind: int):
+    """A pymavlink client's plan upload over the real link; returns (MISSION_ACK, texts)."""
+    mav = gcs.conn.mav
+    mav.mission_count_send(1, 1, len(items), kind)
+    while True:
+        m = gcs.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], 10.0)
+        assert m is not None and m.mission_type == kind, gcs.texts
+        if m.get_type() == "MISSION_ACK":
+            return m
+        it = items[m.seq]
+        mav.mission_item_int_send(
+            1, 1, it.seq, it.frame, it.command, 0, it.autocontinue, it.param1, it.param2,
+            it.param3, it.param4, it.x, it.y, it.z, kind,
+        )  # fmt: skip
+
+
+def _download_over(gcs, kind: int) -> list[MissionItem]:
+    gcs.conn.mav.mission_request_list_send(1, 1, kind)
+    count = gcs.recv(["MISSION_COUNT"], 10.0)
+    assert count is not None and count.mission_type == kind
+    got = []
+    for seq in range(count.count):
+        gcs.conn.mav.mission_request_int_send(1, 1, seq, kind)
+        m = gcs.recv(["MISSION_ITEM_INT"], 10.0, cond=lambda m, s=seq: m.seq == s)
+        assert m is not None and m.mission_type == kind
+        got.append(MissionItem.from_msg(m))
+    gcs.conn.mav.mission_ack_send(1, 1, A.MAV_MISSION_ACCEPTED, kind)
+    return got
+
+
+def _set_param(gcs, name: str, value: float) -> None:
+    gcs.conn.mav.param_set_send(1, 1, name.encode(), value, A.MAV_PARAM_TYPE_REAL32)
+    m = gcs.recv(["PARAM_VALUE"], 10.0, cond=lambda m: m.param_id == name)
+    assert m is not None and m.param_value == value
+
+
+def test_fence_and_rally_through_the_real_processes(procs, tmp_path):
+    """`mavctl sim` + `mavctl run` in lockstep over loopback, a pymavlink GCS: the fence and
+    rally plans go up and come back; a malformed fence is refused with the reason (the old
+    one kept); AUTOPILOT_VERSION has the MISSION_FENCE/RALLY bits. Then a go-to 12 m north
+    leaves the 10 m square: GF_ACTION (default: Return) with its STATUSTEXT, and the return
+    lands at the rally point (4 m north, 3 m east), nearer than home."""
+    from test_service import Gcs, assert_no_errors
+
+    from mavctl.experiments.demo import free_udp_port
+
+    veh_port, gcs_port, stats = free_udp_port(), free_udp_port(), tmp_path / "stats.json"
+    procs.start("sim", ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh_port}"])
+    procs.start(
+        "ctl",
+        ["run", "--lockstep", "--vehicle", f"udpout:127.0.0.1:{veh_port}",
+         "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--stats-json", str(stats)],
+    )  # fmt: skip
+    gcs = Gcs(gcs_port)
+    fence = polygon(0, POLY_INC, SQUARE_5)
+    rally = [rally_item(0, 4.0, -3.0, 2.0)]  # G: 4 m north, 3 m east
+    try:
+        assert gcs.recv(["HEARTBEAT"], 20) is not None, procs.output("ctl")
+        assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("sim")
+        gcs.conn.mav.command_long_send(
+            1, 1, A.MAV_CMD_REQUEST_MESSAGE, 0, A.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+        )
+        version = gcs.recv(["AUTOPILOT_VERSION"], 10.0)
+        bits = A.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | A.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+        assert version is not None and version.capabilities & bits == bits
+        assert _upload_over(gcs, fence, FENCE).type == A.MAV_MISSION_ACCEPTED
+        assert _upload_over(gcs, rally, RALLY).type == A.MAV_MISSION_ACCEPTED
+        bad = polygon(0, POLY_INC, SQUARE_5[:2])  # a polygon of 2 vertices
+        assert _upload_over(gcs, bad, FENCE).type == A.MAV_MISSION_INVALID_PARAM1
+        assert gcs.recv(["STATUSTEXT"], 5.0, cond=lambda m: "Fence item 0" in m.text)
+        assert any("polygon of 2 vertices" in t for t in gcs.texts), gcs.texts
+        assert _download_over(gcs, FENCE) == fence
+        assert _download_over(gcs, RALLY) == rally
+        _set_param(gcs, "RTL_RETURN_ALT", 2.0)  # no climb: a short return
+        _set_param(gcs, "MPC_LAND_SPEED", 1.0)
+        assert gcs.arm().result == A.MAV_RESULT_ACCEPTED
+        nan = math.nan
+        ack = gcs.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, HOME.alt_m + 2.0)
+        assert ack.result == A.MAV_RESULT_ACCEPTED
+        up = gcs.recv(["LOCAL_POSITION_NED"], 60.0, cond=lambda m: m.z < -1.9)
+        assert up is not None, gcs.texts
+        lat, lon, _ = global_from_ned(HOME, 12.0, 0.0, 0.0)
+        ack = gcs.command(A.MAV_CMD_DO_REPOSITION, -1, 0, 0, nan, lat, lon, HOME.alt_m + 2.0)
+        assert ack.result == A.MAV_RESULT_ACCEPTED
+        text = "Failsafe: geofence outside inclusion, AUTO.RTL"
+        assert gcs.recv(["STATUSTEXT"], 60.0, cond=lambda m: m.text == text), gcs.texts
+        north_max, last = 0.0, None
+        end = time.monotonic() + 90.0
+        while time.monotonic() < end:
+            m = gcs.recv(["LOCAL_POSITION_NED", "HEARTBEAT"], 5.0)
+            if m is None:
+                continue
+            if m.get_type() == "LOCAL_POSITION_NED":
+                north_max, last = max(north_max, m.x), m
+            elif m.get_srcComponent() == 1 and not m.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED:
+                break  # landed and disarmed
+        else:
+            pytest.fail(f"not landed and disarmed; {gcs.texts}")
+        assert 5.0 < north_max < 6.5  # stopped within 1.5 m past the fence
+        assert math.hypot(last.x - 4.0, last.y - 3.0) < 0.3 and last.z > -0.1  # the rally point
+    finally:
+        gcs.conn.close()
+        procs.kill("ctl", signal.SIGTERM)
+        procs.kill("sim", signal.SIGTERM)
+    assert_no_errors(stats)
