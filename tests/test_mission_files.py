@@ -239,8 +239,9 @@ def _hop(home: Home) -> Plan:
 
 def test_a_plan_uploaded_with_the_command_line_is_flown(procs, tmp_path):
     """params/missions/demo_square uploaded by `mavctl mission upload` and read back by
-    `download` (.plan and WPL) as it was written; then a short .plan uploaded the same way
-    is flown (AUTO.MISSION, lockstep): its waypoint reached, landed and disarmed there;
+    `download` (.plan and WPL) as it was written, fenced_square too (fence and rally);
+    then a short .plan uploaded the same way (its empty fence clears the vehicle's) is
+    flown (AUTO.MISSION, lockstep): its waypoint reached, landed and disarmed there;
     `clear` empties the vehicle."""
     veh, gcs_port = free_udp_port(), free_udp_port()
     procs.start("sim", ["sim", "--lockstep", "--endpoint", f"udpin:127.0.0.1:{veh}"])
@@ -253,7 +254,7 @@ def test_a_plan_uploaded_with_the_command_line_is_flown(procs, tmp_path):
     url = ["--gcs", f"udpout:127.0.0.1:{gcs_port}"]
     up = _mission("upload", "demo_square", *url)
     assert up.returncode == 0, up.stderr + procs.output("ctl")
-    assert "uploaded 7 mission items" in up.stderr
+    assert "uploaded 7 mission items" in up.stderr and "uploaded 0 fence items" in up.stderr
     back, wpl = tmp_path / "back.plan", tmp_path / "back.waypoints"
     for dest in (back, wpl):
         down = _mission("download", str(dest), *url)
@@ -264,11 +265,20 @@ def test_a_plan_uploaded_with_the_command_line_is_flown(procs, tmp_path):
     assert got.home == pytest.approx(sent.home, abs=1e-6)  # the controller's --home
     assert _same(parse_wpl(wpl.read_text()).mission, sent.mission)
 
+    fenced = parse_plan((MISSIONS / "fenced_square.plan").read_text())
+    up = _mission("upload", "fenced_square", *url)
+    assert up.returncode == 0 and "uploaded 5 fence items" in up.stderr, up.stderr
+    assert _mission("download", str(back), *url).returncode == 0
+    got = parse_plan(back.read_text())
+    for kind in ("mission", "fence", "rally"):
+        assert _same(getattr(got, kind), getattr(fenced, kind)), kind
+
     home = Home(*sent.home)
     hop = tmp_path / "hop.plan"
     hop.write_text(format_plan(_hop(home)))
     up = _mission("upload", str(hop), *url)
     assert up.returncode == 0 and "uploaded 4 mission items" in up.stderr, up.stderr
+    assert "uploaded 0 fence items" in up.stderr  # the hop's empty fence cleared the box
     north = (2.0, 0.0, -1.5)  # NED [m]
     gcs = Gcs(gcs_port)
     try:
