@@ -164,7 +164,7 @@ def _run(levels, action=LowBatteryAction.RTL, mode=Mode.OFFBOARD, on_ground=Fals
     f, s = Failsafes(), ServiceSettings(low_battery_action=action)
     out = []
     for remaining in levels:
-        x = FailsafeInputs(mode, 0.0, (0.0, 0.0, 2.0), on_ground, 0.0, remaining)
+        x = FailsafeInputs(mode, 0.0, (0.0, 0.0, 2.0), on_ground, 0.0, battery_remaining=remaining)
         a = f.battery(x, s)
         out.append(None if a is None else (a.mode, a.text))
     return out, f
@@ -188,7 +188,7 @@ def test_battery_failsafe_acts_once_per_level_with_px4s_texts():
     assert out == [(None, "Critical battery level!, executing RTL")]
     out, f = _run([0.06], on_ground=True)
     assert out[0][0] is None  # warned, no mode change on the ground
-    x = FailsafeInputs(Mode.AUTO_LOITER, 0.0, (0.0, 0.0, 0.0), True, 0.0, 0.9)
+    x = FailsafeInputs(Mode.AUTO_LOITER, 0.0, (0.0, 0.0, 0.0), True, 0.0, battery_remaining=0.9)
     assert f.battery(x, ServiceSettings()) is None and f.battery_level == 0  # a fresh pack
 
 

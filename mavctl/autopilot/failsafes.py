@@ -9,14 +9,20 @@ looks at the mode (an offboard loss that starts RTL exempts the geofence check).
 - offboard setpoint stream lost for COM_OF_LOSS_T -> COM_OBL_ACT (hold, land, RTL);
 - GCS HEARTBEAT lost for COM_DL_LOSS_T (after one was seen), while flying -> NAV_DLL_ACT;
 - geofence: horizontal distance from home > GF_MAX_HOR_DIST or altitude > GF_MAX_VER_DIST
-  (0 = off) -> GF_ACTION, once per breach (again after the vehicle is back inside);
+  (0 = off), or a breach of the uploaded fence plan's areas (mavctl.autopilot.geofence:
+  outside every inclusion area, or inside an exclusion area) -> GF_ACTION, once per breach
+  (again after the vehicle is back inside, by FENCE_REARM_M from the plan's areas). The
+  STATUSTEXT names the limit or the area: "Failsafe: geofence outside inclusion,
+  AUTO.RTL", "Failsafe: geofence in exclusion 4, AUTO.LOITER" (4: the area's first plan
+  item); GF_ACTION warning: "geofence ...: no action";
 - battery (PX4's, commander's battery_failsafe): the vehicle's BATTERY_STATUS remaining
   below BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR is the level low, critical, emergency;
   each level acts once when first reached (`BATTERY_ACTIONS`, PX4's STATUSTEXTs) and the
   level never falls back in the air (a voltage-based remaining recovers as the load drops:
-  no second warning); above low on the ground (a fresh pack) it resets. No remaining (None: not
-  estimated, a bench supply, an out-of-range value) is no level. A mode change only in the
-  air and not into a mode already on its way down (RTL or Land for RTL, Land for Land).
+  no second warning); above low on the ground (a fresh pack) it resets. No remaining
+  (None: not estimated, a bench supply, an out-of-range value) is no level. A mode change
+  only in the air and not into a mode already on its way down (RTL or Land for RTL, Land
+  for Land).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from mavctl.autopilot.geofence import FenceArea, fence_breach, fence_clearance
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.core.state import Vec3
 from mavctl.model.settings import (
@@ -53,6 +60,7 @@ FENCE_MODE = {
     FenceAction.LAND: Mode.AUTO_LAND,
 }
 FENCE_EXEMPT = (Mode.AUTO_RTL, Mode.AUTO_LAND)  # already on the way down or home
+FENCE_REARM_M = 1.0  # back inside the plan's areas by this much re-arms the fence [m]
 
 # battery slice: level (1 low, 2 critical, 3 emergency) by COM_LOW_BAT_ACT -> the mode
 # (None: warn only) and PX4's STATUSTEXT (commander's battery_failsafe)
@@ -85,6 +93,7 @@ class FailsafeInputs(NamedTuple):
     r_G: Vec3  # position about home [m], G
     on_ground: bool
     now_wall: float  # [s]
+    fence_areas: tuple[FenceArea, ...] = ()  # the fence plan's areas, G
     battery_remaining: float | None = None  # the vehicle's state of charge [0, 1], None unknown
 
 
@@ -97,14 +106,17 @@ def battery_level(remaining: float | None, s) -> int:
     return sum(remaining < thr for thr in limits)
 
 
-def fence_violated(r_G: Vec3, max_hor_m: float, max_ver_m: float) -> str:
-    """Why the geofence is violated ('' if not); a limit of 0 is off."""
+def fence_violated(
+    r_G: Vec3, max_hor_m: float, max_ver_m: float, areas: tuple[FenceArea, ...] = ()
+) -> str:
+    """Why the geofence is violated ('' if not); a limit of 0 is off; areas: the fence
+    plan's (mavctl.autopilot.geofence, PX4's inclusion/exclusion rule)."""
     horizontal = math.hypot(r_G[0], r_G[1])
     if max_hor_m > 0 and horizontal > max_hor_m:
         return f"{horizontal:.0f} m from home"
     if max_ver_m > 0 and r_G[2] > max_ver_m:
         return f"altitude {r_G[2]:.0f} m"
-    return ""
+    return fence_breach(areas, r_G)
 
 
 @dataclass
@@ -146,11 +158,11 @@ class Failsafes:
         return None
 
     def fence(self, x: FailsafeInputs, s) -> FailsafeAction | None:
-        why = fence_violated(x.r_G, s.fence_max_hor_dist_m, s.fence_max_ver_dist_m)
+        why = fence_violated(x.r_G, s.fence_max_hor_dist_m, s.fence_max_ver_dist_m, x.fence_areas)
         if why and not self.fence_breached and x.mode not in FENCE_EXEMPT:
             self.fence_breached = True
             return FailsafeAction(FENCE_MODE[s.fence_action], f"geofence {why}")
-        if not why:
+        if not why and fence_clearance(x.fence_areas, x.r_G) > FENCE_REARM_M:
             self.fence_breached = False
         return None
 

@@ -52,6 +52,7 @@ from mavctl.model.settings import (
     LinkLossAction,
     LowBatteryAction,
     OffboardLossAction,
+    RtlType,
     ServiceSettings,
 )
 from mavctl.model.tomlfile import describe
@@ -322,6 +323,8 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
           _in(0, 10000)),
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+        # --- fence slice (issue 15)
+        s("RTL_TYPE", "rtl_type", "enum", "return destination (rally points)", enum=RtlType),
         # battery slice: PX4's names, types and thresholds (QGC's Power page reads the first
         # three); remaining is the vehicle's BATTERY_STATUS battery_remaining / 100
         s("BAT_V_CHARGED", "bat_v_charged_V", "V", "full cell voltage", _in(0.5, 5)),

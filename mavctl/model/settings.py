@@ -30,6 +30,7 @@ __all__ = [
     "LinkLossAction",
     "LowBatteryAction",
     "OffboardLossAction",
+    "RtlType",
     "ServiceSettings",
 ]
 
@@ -61,6 +62,17 @@ class FenceAction(IntEnum):
     LAND = 5
 
 
+# --- fence slice (issue 15): RTL_TYPE
+class RtlType(IntEnum):
+    """RTL_TYPE, PX4's values. There is no mission landing pattern (DO_LAND_START) here, so
+    3 (closest of home, mission landing, rally point) flies as 0; PX4's 2 (follow the
+    mission path) is not offered."""
+
+    HOME_OR_RALLY = 0  # closest of home and the rally points (PX4's default)
+    RALLY = 1  # closest rally point; home only when there is none
+    CLOSEST = 3  # closest safe destination (here: as 0)
+
+
 class LowBatteryAction(IntEnum):
     """COM_LOW_BAT_ACT, PX4's values (PX4 dropped its old 1, return at critical)."""
 
@@ -90,6 +102,8 @@ class ServiceSettings:
     fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
     fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
     fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
+    # --- fence slice (issue 15)
+    rtl_type: RtlType = RtlType.HOME_OR_RALLY  # RTL_TYPE
     # battery slice
     bat_v_charged_V: float = 4.2  # BAT_V_CHARGED, per cell
     bat_v_empty_V: float = 3.3  # BAT_V_EMPTY, per cell
