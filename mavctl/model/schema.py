@@ -50,6 +50,7 @@ from mavctl.core.config import AttitudeGains, Gains, PositionGains
 from mavctl.model.settings import (
     FenceAction,
     LinkLossAction,
+    LowBatteryAction,
     OffboardLossAction,
     RtlType,
     ServiceSettings,
@@ -324,6 +325,20 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
         # --- fence slice (issue 15)
         s("RTL_TYPE", "rtl_type", "enum", "return destination (rally points)", enum=RtlType),
+        # battery slice: PX4's names, types and thresholds (QGC's Power page reads the first
+        # three); remaining is the vehicle's BATTERY_STATUS battery_remaining / 100
+        s("BAT_V_CHARGED", "bat_v_charged_V", "V", "full cell voltage", _in(0.5, 5)),
+        s("BAT_V_EMPTY", "bat_v_empty_V", "V", "empty cell voltage", _in(0.5, 5)),
+        replace(s("BAT_N_CELLS", "bat_n_cells", "-", "series cells of the pack", _in(1, 16)),
+                type=int),
+        s("BAT_LOW_THR", "bat_low_thr", "-", "low battery: remaining below it warns",
+          _in(0.12, 0.5)),
+        s("BAT_CRIT_THR", "bat_crit_thr", "-", "critical battery: COM_LOW_BAT_ACT",
+          _in(0.05, 0.25)),
+        s("BAT_EMERGEN_THR", "bat_emergency_thr", "-", "emergency battery: land",
+          _in(0.03, 0.1)),
+        s("COM_LOW_BAT_ACT", "low_battery_action", "enum",
+          "battery failsafe (critical, emergency)", enum=LowBatteryAction),
     ]  # fmt: skip
 
 
@@ -382,6 +397,19 @@ AIRFRAME_SPECS: tuple[ParamSpec, ...] = tuple(
                   cross="<= measurement_rate_hz"),
         _airframe("rig.glitch_size_counts", "counts", "rig: largest glitch", Rule(lo=1), int),
         _airframe("rig.measurement_rate_hz", "Hz", "rig: encoder sample rate", _gt(0.0)),
+    ]
+    # battery slice: the simulated pack (sim.plant.battery); OPTIONAL table
+    + [
+        _airframe("battery.cells", "-", "pack: series cells S", _in(1, 16), int),
+        _airframe("battery.capacity_mAh", "mAh", "pack: rated charge", _gt(0.0)),
+        _airframe("battery.internal_resistance_ohm", "ohm", "pack: series resistance R",
+                  _GE0),
+        _airframe("battery.cell_full_V", "V", "pack: cell OCV at 100 % charge", _in(0.5, 5.0),
+                  cross="> cell_empty_V"),
+        _airframe("battery.cell_empty_V", "V", "pack: cell OCV at 0 % charge", _in(0.5, 5.0)),
+        _airframe("battery.efficiency", "-", "pack: motor + ESC efficiency, shaft/electrical",
+                  Rule(0.0, 1.0, lo_open=True)),
+        _airframe("battery.avionics_W", "W", "pack: constant base load", _GE0),
     ]
 )  # fmt: skip
 """The airframe file's numeric keys (no MAVLink parameters), in file order. The rotor list,
@@ -515,7 +543,10 @@ def service_from(values: dict[str, Value]) -> ServiceSettings:
     kwargs: dict[str, Any] = {}
     for spec in SERVICE_SPECS:
         x = values[spec.name]
-        kwargs[spec.field] = spec.enum(int(x)) if spec.enum is not None else float(x)
+        if spec.enum is not None:
+            kwargs[spec.field] = spec.enum(int(x))
+        else:
+            kwargs[spec.field] = int(x) if spec.type is int else float(x)
     return ServiceSettings(**kwargs)
 
 
