@@ -243,6 +243,10 @@ def test_lockstep_hover_drains_the_pack_through_low_and_critical_to_rtl(procs, t
         assert rtl is not None, (gcs.texts, [r.battery_remaining for r in reports])
         land = gcs.recv(kinds, 60, cond=until(Mode.AUTO_LAND))
         assert land is not None, (gcs.texts, modes, [r.battery_remaining for r in reports])
+        # the 1 Hz report after the switch (the one before it may predate the step)
+        last = gcs.recv(["BATTERY_STATUS"], 10)
+        assert last is not None, gcs.texts
+        reports.append(last)
     finally:
         gcs.conn.close()
         procs.kill("ctl", signal.SIGTERM)
