@@ -49,8 +49,11 @@ COMPONENT_METADATA_ID = 397
 STEP_WALL_S = 90.0  # bound on the wall time of one Fly-view step (lockstep runs ~1x)
 
 # the parameters QGC's PX4 plugin reads at connect and on its setup pages (issue 15),
-# with PX4's types; BAT_V_CHARGED / BAT_V_EMPTY / BAT_N_CELLS: the battery slice
+# with PX4's types (BAT_*: the battery slice's, QGC's Power page)
 QGC_PARAMS = {
+    "BAT_V_CHARGED": REAL32,
+    "BAT_V_EMPTY": REAL32,
+    "BAT_N_CELLS": INT32,
     "SYS_AUTOSTART": INT32,
     "CAL_GYRO0_ID": INT32,
     "CAL_ACC0_ID": INT32,

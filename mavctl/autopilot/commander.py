@@ -14,8 +14,9 @@ The pieces, each in its own module and each a table where the old code switched:
 - mavctl.autopilot.flight_modes: one object per PX4 mode (`FLIGHT_MODES`);
 - mavctl.autopilot.commands: one handler per MAV_CMD (`COMMANDS`);
 - mavctl.autopilot.streams: one encoder per telemetry message (`STREAMS`);
-- mavctl.autopilot.failsafes: offboard loss, GCS link loss, geofence (each with a
-  STATUSTEXT and a visible mode change);
+- mavctl.autopilot.failsafes: offboard loss, GCS link loss, geofence, low battery (each
+  with a STATUSTEXT and a visible mode change); `battery` is the vehicle's last
+  BATTERY_STATUS (set by the service, mavctl.link.battery);
 - mavctl.autopilot.offboard: SET_POSITION_TARGET_* decoding;
 - mavctl.autopilot.param_storage: PREFLIGHT_STORAGE's files (the commander opens none).
 
@@ -30,6 +31,7 @@ import math
 from mavctl.autopilot.commands import FORCE_DISARM_MAGIC, run_command
 from mavctl.autopilot.failsafes import FailsafeInputs, Failsafes
 from mavctl.autopilot.flight_modes import FLIGHT_MODES
+from mavctl.autopilot.geofence import FenceArea, fence_areas
 from mavctl.autopilot.mission import MissionServer
 from mavctl.autopilot.navigator import (
     CurrentItem,
@@ -53,6 +55,7 @@ from mavctl.autopilot.streams import (
     encode_stream,
 )
 from mavctl.core.state import Setpoint, VehicleState
+from mavctl.link.battery import BatteryReport
 from mavctl.link.dialect import MAVLink_protocol_version_message, mavlink
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
@@ -78,13 +81,16 @@ _CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    # --- fence slice (issue 15): fence and rally plans (mavctl.autopilot.mission)
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 # --- qgc: each bit above checked against the code: MAVLINK2 (MAVLink 2 framing,
 # PROTOCOL_VERSION 200), MISSION_INT (MISSION_ITEM_INT both ways), COMMAND_INT
 # (commands.run_command), PARAM_* (param_protocol), SET_POSITION_TARGET_* (offboard).
 # Not set, because not supported: MISSION_FLOAT (downloads always answer MISSION_ITEM_INT),
 # SET_ATTITUDE_TARGET, FTP, TERRAIN, FLIGHT_TERMINATION (no DO_FLIGHTTERMINATION),
-# COMPASS_CALIBRATION, FLIGHT_INFORMATION, MISSION_FENCE / MISSION_RALLY (the fence slice).
+# COMPASS_CALIBRATION, FLIGHT_INFORMATION. MISSION_FENCE / MISSION_RALLY: the fence slice.
 
 
 class Autopilot:
@@ -100,8 +106,10 @@ class Autopilot:
         self._storage: ParamStorage | None = None
         self.params = params
         self.enc = mavlink.MAVLink(None, sysid, compid)
-        self.missions = MissionServer(sysid, compid)
+        self.missions = MissionServer(sysid, compid, on_plan_changed=self._plan_changed)
+        self.fence_areas: tuple[FenceArea, ...] = ()  # the fence plan's areas, G
         self.nav = Navigator(home, self._nav_params())
+        self.nav.rtl_type = self.params.service.rtl_type
         self.armed = False
         self.mode = Mode.AUTO_LOITER
         self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -109,6 +117,7 @@ class Autopilot:
         self._next_due: dict[str, float] = {}
         self.offboard: OffboardTarget | None = None
         self.failsafes = Failsafes()
+        self.battery: BatteryReport | None = None  # the vehicle's last BATTERY_STATUS
         self._landed_since: float | None = None
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
         self._pending: list = []  # messages produced by update()
@@ -128,6 +137,11 @@ class Autopilot:
     @storage.setter
     def storage(self, value) -> None:
         self._storage = as_storage(value)
+
+    @property
+    def battery_level(self) -> int:
+        """The low-battery failsafe's level (0 none, 1 low, 2 critical, 3 emergency)."""
+        return self.failsafes.battery_level
 
     @property
     def _gcs_hb_wall(self) -> float | None:
@@ -154,6 +168,14 @@ class Autopilot:
             max_speed_m_s=s.max_speed_m_s,  # MPC_XY_VEL_MAX (qgc)
         )
 
+    def _plan_changed(self, mission_type: int, items: tuple) -> None:
+        """A fence or rally plan was accepted: its geometry in G (about self.home, the local
+        origin, as mission items; it does not move with DO_SET_HOME)."""
+        if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            self.fence_areas = fence_areas(items, self.home)
+        elif mission_type == mavlink.MAV_MISSION_TYPE_RALLY:
+            self.nav.rally_G = tuple(it.position_G(self.home) for it in items)
+
     def set_state_rate(self, rate_hz: float) -> None:
         """Default rate [Hz] of the state streams (attitude, local position, outputs)."""
         for name in STATE_STREAMS:
@@ -162,6 +184,7 @@ class Autopilot:
     def service_changed(self) -> None:
         """A service parameter changed: the navigator takes the new speeds and altitudes."""
         self.nav.params = self._nav_params()
+        self.nav.rtl_type = self.params.service.rtl_type
         self.nav.set_speed(self.nav.params.cruise_speed_m_s)
 
     def text(self, severity: int, text: str):
@@ -235,8 +258,16 @@ class Autopilot:
         self.armed = False
         self.setpoint = None
 
-    def _failsafe(self, mode: Mode | None, state, now_wall: float, why: str) -> None:
-        """Take the failsafe action `mode` (None: warn only), with a STATUSTEXT."""
+    def _failsafe(
+        self, mode: Mode | None, state, now_wall: float, why: str, text: str = ""
+    ) -> None:
+        """Take the failsafe action `mode` (None: warn only), with a STATUSTEXT (`text` as
+        given, CRITICAL, if set: PX4's wording)."""
+        if text:
+            self._pending.append(self.text(mavlink.MAV_SEVERITY_CRITICAL, text))
+            if mode is not None:
+                self.set_mode(mode, state, now_wall)
+            return
         if mode is None:
             self._pending.append(self.text(mavlink.MAV_SEVERITY_WARNING, f"{why}: no action"))
             return
@@ -314,11 +345,14 @@ class Autopilot:
             return None, out
         ground = self.on_ground(state)
         wall = self.offboard.wall_s if self.offboard is not None else None
+        remaining = self.battery.remaining if self.battery is not None else None
         for check in Failsafes.CHECKS:  # each sees the mode the previous one left
-            inputs = FailsafeInputs(self.mode, wall, state.r_G, ground, now_wall)
+            inputs = FailsafeInputs(
+                self.mode, wall, state.r_G, ground, now_wall, self.fence_areas, remaining
+            )
             action = check(self.failsafes, inputs, s)
             if action is not None:
-                self._failsafe(action.mode, state, now_wall, action.why)
+                self._failsafe(action.mode, state, now_wall, action.why, action.text)
         out += self._pending
         self._pending = []
         sp, events = FLIGHT_MODES[self.mode].setpoint(self, state)

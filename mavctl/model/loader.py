@@ -57,6 +57,16 @@ Airframe file (``params/airframes/<name>.toml``)::
     glitch_size_counts = 20            # integer >= 1, largest glitch [counts]
     measurement_rate_hz = 500.0        # > 0, encoder sample rate [Hz]
 
+    [battery]                          # OPTIONAL (default: no pack modelled, none
+                                       # reported), not with [rig] (a bench supply)
+    cells = 3                          # integer in [1, 16], series cells S
+    capacity_mAh = 1500.0              # > 0, rated charge [mAh]
+    internal_resistance_ohm = 0.045    # >= 0, pack series resistance R [ohm]
+    cell_full_V = 4.2                  # > cell_empty_V, cell OCV at 100 % charge [V]
+    cell_empty_V = 3.3                 # > 0, cell OCV at 0 % charge [V]
+    efficiency = 0.7                   # in (0, 1], motor + ESC, shaft / electrical [-]
+    avionics_W = 2.0                   # >= 0, constant base load [W]
+
 The rotor layout must give a Gamma (18) of rank 4, otherwise the collective thrust and the
 three torques are not independently controllable.
 
@@ -99,6 +109,7 @@ from mavctl.core.config import (
     ActuatorModel,
     Airframe,
     AttitudeGains,
+    BatteryPack,
     Gains,
     PositionGains,
     RateSource,
@@ -133,10 +144,20 @@ __all__ = [
     "resolve_params_path",
 ]
 
-PARAMS_DIR: Path = Path(__file__).resolve().parents[2] / "params"
-"""The repository's ``params/`` folder (``airframes/`` and ``gains/`` below it)."""
 
-PARAMS_KINDS = ("airframes", "gains")
+def _params_dir() -> Path:
+    """``mavctl/params`` in an installed wheel (pyproject maps params/ there), else the
+    source tree's ``params/`` (a checkout, an editable install)."""
+    package = Path(__file__).resolve().parents[1]
+    installed = package / "params"
+    return installed if installed.is_dir() else package.parent / "params"
+
+
+PARAMS_DIR: Path = _params_dir()
+"""The ``params/`` folder (``airframes/``, ``gains/`` and ``missions/`` below it)."""
+
+PARAMS_SUFFIX = {"airframes": ".toml", "gains": ".toml", "missions": ".plan"}
+PARAMS_KINDS = tuple(PARAMS_SUFFIX)
 
 SERVICE_FILE: Path = PARAMS_DIR / "service.toml"
 """The default service settings file."""
@@ -158,7 +179,7 @@ _ACTUATOR_KEYS = (
     "u_max",
 )
 _ROTOR_KEYS = ("position_m", "spin")
-_AIRFRAME_OPTIONAL = ("sensors", "rig")
+_AIRFRAME_OPTIONAL = ("sensors", "rig", "battery")
 _SENSORS_KEYS = ("rate_source", "rate_filter_cutoff_hz", "rate_filter_damping")
 _RIG_KEYS = (
     "roll_limit_deg",
@@ -170,6 +191,15 @@ _RIG_KEYS = (
     "glitch_rate_per_s",
     "glitch_size_counts",
     "measurement_rate_hz",
+)
+_BATTERY_KEYS = (
+    "cells",
+    "capacity_mAh",
+    "internal_resistance_ohm",
+    "cell_full_V",
+    "cell_empty_V",
+    "efficiency",
+    "avionics_W",
 )
 _GAINS_KEYS = ("name", "attitude_rate_hz", "position_rate_hz", "attitude", "position")
 _ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
@@ -198,6 +228,9 @@ def load_airframe(path: str | Path) -> Airframe:
 
     sensors = _sensors(f, f.table("sensors", data["sensors"])) if "sensors" in data else Sensors()
     rig = _rig(f, f.table("rig", data["rig"]), actuator) if "rig" in data else None
+    battery = _battery(f, f.table("battery", data["battery"])) if "battery" in data else None
+    if battery is not None and rig is not None:
+        raise f.error("battery", "the emulated Quanser rig has a bench supply, not a pack")
 
     airframe = Airframe(
         name=name,
@@ -209,6 +242,7 @@ def load_airframe(path: str | Path) -> Airframe:
         source=str(f.path),
         sensors=sensors,
         rig=rig,
+        battery=battery,
     )
     rank = int(np.linalg.matrix_rank(gamma_matrix(airframe)))
     if rank != 4:
@@ -335,6 +369,25 @@ def _rig(f: TomlFile, t: dict[str, Any], actuator: Actuator) -> RigParams:
     )
 
 
+def _battery(f: TomlFile, t: dict[str, Any]) -> BatteryPack:
+    p = "battery"
+    f.keys(t, p, _BATTERY_KEYS)
+    v, spec = t["cells"], AIRFRAME_BY_KEY[f"{p}.cells"]
+    if isinstance(v, bool) or not isinstance(v, int) or check_value(spec, v) is not None:
+        raise f.error(f"{p}.cells", f"must be an integer {spec.rule.text} (got {describe(v)})")
+    num = {
+        k: _checked(f, AIRFRAME_BY_KEY, f"{p}.{k}", f.number(f"{p}.{k}", t[k]))
+        for k in _BATTERY_KEYS
+        if k != "cells"
+    }
+    if not num["cell_full_V"] > num["cell_empty_V"]:
+        raise f.error(
+            f"{p}.cell_full_V",
+            f"must be > cell_empty_V (got {num['cell_full_V']} <= {num['cell_empty_V']})",
+        )
+    return BatteryPack(cells=v, **num)
+
+
 # --------------------------------------------------------------------------- gains
 
 
@@ -426,14 +479,16 @@ def available_params(kind: str) -> list[str]:
     """Bare names (file stems) of the files in ``PARAMS_DIR / kind``, sorted."""
     _check_kind(kind)
     folder = PARAMS_DIR / kind
-    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+    suffix = PARAMS_SUFFIX[kind]
+    return sorted(p.stem for p in folder.glob(f"*{suffix}")) if folder.is_dir() else []
 
 
 def resolve_params_path(name_or_path: str | Path, kind: str) -> Path:
     """Path of a parameter file given as a path or as a bare name like ``"quad_x"``.
 
-    ``kind`` is ``"airframes"`` or ``"gains"``. An existing file path is returned as given;
-    otherwise a bare name (no directory part, ``.toml`` optional) is looked up in
+    ``kind`` is ``"airframes"``, ``"gains"`` or ``"missions"``. An existing file path is
+    returned as given; otherwise a bare name (no directory part, the kind's suffix
+    ``PARAMS_SUFFIX`` optional: ``.toml``, missions ``.plan``) is looked up in
     ``PARAMS_DIR / kind``. Raises ParamsError listing the available names if neither exists.
     """
     _check_kind(kind)
@@ -441,8 +496,9 @@ def resolve_params_path(name_or_path: str | Path, kind: str) -> Path:
     if given.is_file():
         return given
     if given.name == str(name_or_path) and given.name not in ("", ".", ".."):
-        stem = given.name[: -len(".toml")] if given.name.endswith(".toml") else given.name
-        candidate = PARAMS_DIR / kind / f"{stem}.toml"
+        suffix = PARAMS_SUFFIX[kind]
+        stem = given.name.removesuffix(suffix)
+        candidate = PARAMS_DIR / kind / f"{stem}{suffix}"
         if candidate.is_file():
             return candidate
     names = ", ".join(available_params(kind)) or "(none)"
