@@ -31,6 +31,8 @@ SUPPORTED_COMMANDS = (
     mavlink.MAV_CMD_NAV_LOITER_UNLIM,
     mavlink.MAV_CMD_DO_CHANGE_SPEED,
     mavlink.MAV_CMD_DO_JUMP,
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION,  # qgc
+    mavlink.MAV_CMD_DO_SET_ROI_NONE,  # qgc
 )
 # fence and rally plans (MAV_MISSION_TYPE_FENCE / _RALLY): their own commands, global frames
 FENCE_POLYGON_COMMANDS = (
@@ -51,6 +53,7 @@ POSITIONLESS_COMMANDS = (
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
     mavlink.MAV_CMD_DO_CHANGE_SPEED,
     mavlink.MAV_CMD_DO_JUMP,
+    mavlink.MAV_CMD_DO_SET_ROI_NONE,  # qgc
 )
 
 
