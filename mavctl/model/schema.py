@@ -654,7 +654,7 @@ def entries() -> list[tuple[ParamSpec, str, str, str]]:
     out: dict[tuple[str, str], tuple[ParamSpec, str, str, str]] = {}
     for spec in PARAMS + AIRFRAME_SPECS:
         name, key, text = entry(spec)
-        out.setdefault((spec.store, key), (spec, name, key, text))
+        out.setdefault((spec.store, key, name), (spec, name, key, text))
     return list(out.values())
 
 
