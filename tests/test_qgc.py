@@ -7,8 +7,12 @@ of mavlink/qgroundcontrol):
 connect   HEARTBEAT; REQUEST_MESSAGE AUTOPILOT_VERSION (capabilities), REQUEST_MESSAGE
           PROTOCOL_VERSION (no answer: QGC falls back to MAVLink 1), REQUEST_MESSAGE
           COMPONENT_METADATA (unsupported is fine), PARAM_REQUEST_LIST (the parameters QGC's
-          PX4 setup pages read, with PX4's types), mission download (MISSION_REQUEST_LIST,
-          type MISSION).
+          PX4 setup pages read, with PX4's types), plan download (MISSION_REQUEST_LIST of
+          the mission, the geofence and the rally points, the last two since
+          AUTOPILOT_VERSION has MISSION_FENCE / MISSION_RALLY).
+Plan view upload: the mission, then MISSION_TYPE_FENCE (an inclusion polygon, an exclusion
+          circle) and MISSION_TYPE_RALLY (a point 50 m north), each MISSION_ACK ACCEPTED,
+          and downloaded back the same.
 Fly view  takeoff: NAV_TAKEOFF while disarmed (altitude AMSL), then arm once it is accepted;
           go to: DO_REPOSITION (-1, CHANGE_MODE, 0, NaN, lat, lon, the current AMSL alt);
           pause: DO_REPOSITION with lat, lon, alt all NaN (a go-to in progress stops);
@@ -197,15 +201,87 @@ def _connect(q: Qgc) -> dict[str, tuple[int, float | int]]:
 
     q.until(all_params, 30.0, "PARAM_REQUEST_LIST")
 
-    # mission download (type MISSION): nothing stored yet
-    q.conn.mav.mission_request_list_send(1, 1, A.MAV_MISSION_TYPE_MISSION)
-    count = q.recv(["MISSION_COUNT"], 5.0)
-    assert count is not None and count.count == 0
-    q.conn.mav.mission_ack_send(1, 1, A.MAV_MISSION_ACCEPTED, A.MAV_MISSION_TYPE_MISSION)
-    # === PLAN UPLOAD WITH FENCE AND RALLY (the lead adds it here, after merging the fence
-    # slice: QGC's geofence and rally downloads at connect, then the plan upload of
-    # mission + MISSION_TYPE_FENCE + MISSION_TYPE_RALLY, each acked MAV_MISSION_ACCEPTED) ===
+    # plan download at connect (QGC: mission, then geofence and rally, the vehicle having
+    # MISSION_FENCE / MISSION_RALLY): nothing stored yet
+    for kind in PLAN_TYPES:
+        assert _download(q, kind) == [], kind
+        if kind != A.MAV_MISSION_TYPE_MISSION:
+            bit = PLAN_CAPABILITY[kind]
+            assert version.capabilities & bit, f"no capability for plan type {kind}"
+    # Plan view: upload mission + geofence + rally (QGC's sendToVehicle), read back alike
+    plan = _plan()
+    for kind, items in plan.items():
+        _upload(q, kind, items)
+    for kind, items in plan.items():
+        got = _download(q, kind)
+        assert [(i.command, i.x, i.y) for i in got] == [(i[1], i[6], i[7]) for i in items]
     return params
+
+
+# the plan QGC uploads: a mission (takeoff, one waypoint) the Fly view does not start, a
+# geofence the flight stays inside (a 120 m inclusion square, an exclusion circle 40 m east)
+# and a rally point 50 m north (RTL from near home still returns home: RTL_TYPE 0 picks the
+# nearest)
+PLAN_TYPES = (A.MAV_MISSION_TYPE_MISSION, A.MAV_MISSION_TYPE_FENCE, A.MAV_MISSION_TYPE_RALLY)
+PLAN_CAPABILITY = {
+    A.MAV_MISSION_TYPE_FENCE: A.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+    A.MAV_MISSION_TYPE_RALLY: A.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+}
+
+
+def _item(frame: int, command: int, p1: float, north: float, east: float, alt: float):
+    """(frame, command, p1..p4, x, y, z) as MISSION_ITEM_INT fields about HOME."""
+    lat, lon, _ = global_from_ned(HOME, north, east, 0.0)
+    return (frame, command, p1, 0.0, 0.0, math.nan, round(lat * 1e7), round(lon * 1e7), alt)
+
+
+def _plan() -> dict[int, list[tuple]]:
+    rel, glob = A.MAV_FRAME_GLOBAL_RELATIVE_ALT, A.MAV_FRAME_GLOBAL
+    square = [(-60, -60), (60, -60), (60, 60), (-60, 60)]
+    incl, excl = A.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, A.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+    return {
+        A.MAV_MISSION_TYPE_MISSION: [
+            _item(rel, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 3.0),
+            _item(rel, A.MAV_CMD_NAV_WAYPOINT, 0, 5, 0, 3.0),
+        ],
+        A.MAV_MISSION_TYPE_FENCE: [_item(glob, incl, 4, n, e, 0) for n, e in square]
+        + [_item(glob, excl, 5.0, 0, 40, 0)],
+        A.MAV_MISSION_TYPE_RALLY: [_item(rel, A.MAV_CMD_NAV_RALLY_POINT, 0, 50, 0, 10.0)],
+    }
+
+
+def _answer(q: Qgc, kind: int, names: list[str], cond=None):
+    """The vehicle's next message of `names` for plan type `kind`, bounded."""
+    m = q.recv(names, 10.0, cond=lambda m: m.mission_type == kind and (cond is None or cond(m)))
+    assert m is not None, f"no {names} for plan type {kind}; {q.texts}"
+    return m
+
+
+def _upload(q: Qgc, kind: int, items: list[tuple]) -> None:
+    """QGC's PlanManager upload: MISSION_COUNT, each MISSION_REQUEST_INT answered with its
+    MISSION_ITEM_INT, then the vehicle's MISSION_ACK ACCEPTED."""
+    q.conn.mav.mission_count_send(1, 1, len(items), kind)
+    while True:
+        m = _answer(q, kind, ["MISSION_REQUEST_INT", "MISSION_ACK"])
+        if m.get_type() == "MISSION_ACK":
+            assert m.type == A.MAV_MISSION_ACCEPTED, (kind, m.type, q.texts)
+            return
+        frame, command, p1, p2, p3, p4, x, y, z = items[m.seq]
+        q.conn.mav.mission_item_int_send(
+            1, 1, m.seq, frame, command, 0, 1, p1, p2, p3, p4, x, y, z, kind
+        )
+
+
+def _download(q: Qgc, kind: int) -> list:
+    """QGC's PlanManager download: REQUEST_LIST, COUNT, each REQUEST_INT, then our ACK."""
+    q.conn.mav.mission_request_list_send(1, 1, kind)
+    n = _answer(q, kind, ["MISSION_COUNT"]).count
+    items = []
+    for seq in range(n):
+        q.conn.mav.mission_request_int_send(1, 1, seq, kind)
+        items.append(_answer(q, kind, ["MISSION_ITEM_INT"], cond=lambda m, s=seq: m.seq == s))
+    q.conn.mav.mission_ack_send(1, 1, A.MAV_MISSION_ACCEPTED, kind)
+    return items
 
 
 def _setup_complete(params: dict[str, tuple[int, float | int]]) -> None:
