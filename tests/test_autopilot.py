@@ -378,3 +378,26 @@ def test_position_target_stream_reports_the_command_in_ned():
     assert -t.z == pytest.approx(1.0, abs=0.05) and t.vz == pytest.approx(-1.0, abs=1e-6)
     assert t.yaw == pytest.approx(-sp.psi_rad, abs=1e-6)  # MAVLink yaw = -psi
     assert t.type_mask & 0b111000000  # acceleration ignored
+
+
+def test_segment_kind_and_limits_live_over_param_set():
+    """MPC_AUTO_MODE / MPC_ACC_* / MPC_JERK_AUTO / MPC_Z_V_AUTO_* reach the navigator at once:
+    a take-off climbs on a jerk-limited reference (abar fed forward, vbar from 0), or with
+    MPC_AUTO_MODE 0 on the paper's constant-speed one (vbar steps to MPC_TKO_SPEED)."""
+    first_v = {}
+    for mode in (1, 0):
+        b = Bench()
+        b.run(0.1)  # the vehicle state first, as in a real connection
+        for name, value in (("MPC_JERK_AUTO", 2.0), ("MPC_ACC_UP_MAX", 5.0),
+                            ("MPC_Z_V_AUTO_UP", 2.5), ("MPC_AUTO_MODE", mode)):  # fmt: skip
+            assert b.params.set(name, value) is None
+        p = b.ap.nav.params
+        assert (p.jerk_m_s3, p.acc_up_m_s2, p.max_climb_speed_m_s) == (2.0, 5.0, 2.5)
+        assert p.jerk_limited is (mode == 1)
+        b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 2)
+        b.run(0.05)
+        first_v[mode] = b.ap.setpoint.v_G[2]
+        b.run(0.5)
+        assert (b.ap.setpoint.a_G[2] > 0.1) is (mode == 1)  # still speeding up: abar > 0
+    assert first_v[1] < 0.01 and first_v[0] == pytest.approx(1.0)

@@ -1,8 +1,11 @@
 """mavctl.autopilot.navigator: setpoint logic (with an ideal tracker) and closed-loop flights.
 
 The unit tests fly an ideal vehicle that is where the reference is (clipped at the ground,
-where it rests). The closed-loop tests fly the whole hierarchy (FlightController, quad_x,
-flight gains) on the 6-DOF simulator without disturbance, at 1 kHz.
+where it rests). The item and activity logic is tested on the constant-speed segments
+(LINE: MPC_AUTO_MODE 0, the paper's HIL command), whose timings are exact; the default
+jerk-limited segments have their own tests (bounds, rest at the ends, corners). The
+closed-loop tests fly the whole hierarchy (FlightController, quad_x, flight gains) on the
+6-DOF simulator without disturbance, at 1 kHz.
 """
 
 import math
@@ -34,6 +37,7 @@ from sim.plant.multirotor import Multirotor
 ROOT = Path(__file__).resolve().parent.parent
 HOME = Home(47.397742, 8.545594, 488.0)
 P = NavParams()
+LINE = NavParams(jerk_limited=False)  # constant-speed segments (MPC_AUTO_MODE 0)
 DT = 0.01
 LOCAL = mavlink.MAV_FRAME_LOCAL_NED
 REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -130,7 +134,7 @@ def test_update_before_any_command_holds_position_and_heading():
 
 # ------------------------------------------------------------------------------ segments
 def test_goto_flies_a_constant_speed_segment_then_holds():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0), psi=0.3)
     nav.goto(sim.state, (4.0, 3.0, 2.0))
     sim.run(4.0)
@@ -147,7 +151,7 @@ def test_goto_flies_a_constant_speed_segment_then_holds():
 
 
 def test_goto_speed_argument_and_climb_rate_limit():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     nav.goto(at(0.0, (0.0, 0.0, 2.0)), (3.0, 0.0, 2.0), speed_m_s=1.0)
     assert speed_of(nav.update(at(0.5, (0.5, 0.0, 2.0))).setpoint) == pytest.approx(1.0)
     # mostly vertical: the 2 m/s segment is slowed so that it climbs at 1.5 m/s
@@ -158,7 +162,7 @@ def test_goto_speed_argument_and_climb_rate_limit():
 
 
 def test_set_speed_retimes_the_segment_in_progress():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.goto(sim.state, (10.0, 0.0, 2.0))
     sim.run(1.0)
@@ -174,7 +178,7 @@ def test_set_speed_retimes_the_segment_in_progress():
 
 
 def test_reached_needs_the_reference_arrived_and_the_vehicle_within_radius():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     nav.start_mission(at(0.0, (0.0, 0.0, 2.0)), [wp(0, (10.0, 0.0, 2.0), radius=0.4)])
     assert nav.update(at(0.0, (0.0, 0.0, 2.0))).events == (CurrentItem(0),)
     # the vehicle is already there but the reference has not arrived (5 s at 2 m/s)
@@ -188,7 +192,7 @@ def test_reached_needs_the_reference_arrived_and_the_vehicle_within_radius():
 
 # ------------------------------------------------------------------------------ take-off, land
 def test_takeoff_climbs_vertically_at_takeoff_speed_and_keeps_heading():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (1.0, -1.0, 0.0), psi=math.radians(30))
     nav.takeoff(sim.state)
     sim.run(4.0)
@@ -205,7 +209,7 @@ def test_takeoff_climbs_vertically_at_takeoff_speed_and_keeps_heading():
 
 
 def test_land_descends_below_the_ground_and_reports_landed_once():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (1.0, 2.0, 3.0))
     nav.land(sim.state)
     sim.run(12.0)
@@ -225,7 +229,7 @@ def test_land_descends_below_the_ground_and_reports_landed_once():
 
 
 def test_land_at_a_point_flies_above_it_first():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 3.0))
     nav.land(sim.state, at_G=(4.0, 0.0, 99.0))
     sim.run(12.0, until=lambda e: e == Landed())
@@ -238,7 +242,7 @@ def test_land_at_a_point_flies_above_it_first():
 
 
 def test_rtl_climbs_then_flies_home_then_lands():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (3.0, -4.0, 2.0))
     nav.rtl(sim.state)
     sim.run(30.0, until=lambda e: e == Landed())
@@ -264,7 +268,7 @@ def test_rtl_climbs_then_flies_home_then_lands():
 
 # ------------------------------------------------------------------------------ missions
 def test_waypoint_hold_time_then_next_item():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.start_mission(sim.state, [wp(0, (2.0, 0.0, 2.0), hold=2.0), wp(1, (2.0, 2.0, 2.0))])
     sim.run(6.0)
@@ -283,7 +287,7 @@ def test_waypoint_hold_time_then_next_item():
 
 
 def test_mission_segments_start_at_the_previous_waypoint():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.start_mission(sim.state, [wp(0, (2.0, 0.0, 2.0)), wp(1, (2.0, 2.0, 2.0))])
     sim.run(1.0 + 0.5)
@@ -308,7 +312,7 @@ def test_do_jump_repeats_then_goes_on_and_counters_reset_on_start():
 
 
 def test_do_jump_forever_and_a_loop_without_nav_items_is_cut():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.start_mission(sim.state, [wp(0, (2, 0, 2)), wp(1, (0, 0, 2)), jump(2, 0, -1)])
     sim.run(30.0)  # 1 s per waypoint
@@ -333,7 +337,7 @@ def test_change_speed_applies_to_the_next_segments():
         speed(3, -1.0),  # no change
         wp(4, (4, 2, 2)),
     ]
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.start_mission(sim.state, items)
     sim.run(10.0)
@@ -352,7 +356,7 @@ def test_change_speed_applies_to_the_next_segments():
 
 
 def test_waypoint_yaw_turns_at_the_yaw_rate_and_nan_keeps_it():
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0), psi=0.0)
     items = [wp(0, (2, 0, 2), yaw_deg=90.0), wp(1, (6, 0, 2)), wp(2, (6, 0, 2), yaw_deg=-90.0)]
     nav.start_mission(sim.state, items)
@@ -400,7 +404,7 @@ def test_loiter_time_and_unlimited_and_unsupported_items():
         item(2, mavlink.MAV_CMD_NAV_LOITER_UNLIM, g=(2, 2, 2)),
         wp(3, (0, 0, 2)),
     ]
-    nav = Navigator(HOME)
+    nav = Navigator(HOME, LINE)
     sim = Ideal(nav, (0.0, 0.0, 2.0))
     nav.start_mission(sim.state, items)
     sim.run(30.0)
@@ -421,6 +425,114 @@ def test_end_of_mission_holds_the_last_position_and_new_command_leaves_mission()
     assert sim.log[-1][1].r_G == (1.0, 1.0, 2.0) and nav.mode is NavMode.MISSION
     nav.hold(sim.state)
     assert nav.mode is NavMode.HOLD and nav.current_seq is None
+
+
+# ------------------------------------------------------------------------------ jerk-limited
+def rows(sim: Ideal):
+    return [(t, sp) for t, sp, _, _ in sim.log]
+
+
+def test_goto_is_jerk_limited_straight_and_ends_at_rest():
+    nav = Navigator(HOME)
+    sim = Ideal(nav, (0.0, 0.0, 2.0), psi=0.3)
+    nav.goto(sim.state, (4.0, 3.0, 2.0))
+    sim.run(6.0)
+    log = rows(sim)
+    # |d| = 5 m at 2 m/s, jerk 4 m/s^3: the acceleration peaks at sqrt(v j) = 2.83 m/s^2
+    # (below MPC_ACC_HOR = 3), the profile lasts 5 / 2 + 2 sqrt(2 / 4) = 3.91 s
+    for (_, a), (_, b) in zip(log, log[1:], strict=False):
+        assert speed_of(b) <= P.cruise_speed_m_s + 1e-9
+        assert math.hypot(*b.a_G) <= P.acc_hor_m_s2 + 1e-9
+        jerk = math.dist(a.a_G, b.a_G) / DT
+        assert jerk <= P.jerk_m_s3 * (1 + 1e-6)
+        assert math.dist(a.v_G, b.v_G) <= (math.hypot(*a.a_G) + math.hypot(*b.a_G)) * DT
+        assert 3.0 * b.r_G[0] - 4.0 * b.r_G[1] == pytest.approx(0.0, abs=1e-9)  # on the line
+        assert b.psi_rad == pytest.approx(0.3)
+    assert max(speed_of(sp) for _, sp in log) == pytest.approx(P.cruise_speed_m_s)
+    ((t_reached, _),) = sim.timed(TargetReached)
+    T = 2.5 + 2 * math.sqrt(P.cruise_speed_m_s / P.jerk_m_s3)
+    assert t_reached == pytest.approx(T, abs=DT + 1e-9)
+    for t, sp in log:
+        if t >= T:
+            assert sp.r_G == (4.0, 3.0, 2.0) and sp.v_G == sp.a_G == (0.0, 0.0, 0.0)
+
+
+def test_climb_and_descent_limits_apply_to_jerk_limited_segments():
+    nav = Navigator(HOME)
+    sim = Ideal(nav, (0.0, 0.0, 0.0))
+    nav.takeoff(sim.state)
+    sim.run(5.0)
+    climb = [sp for t, sp in rows(sim)]
+    assert max(sp.v_G[2] for sp in climb) == pytest.approx(P.takeoff_speed_m_s)
+    assert all(sp.r_G[:2] == (0.0, 0.0) and sp.r_G[2] <= P.takeoff_alt_m for sp in climb)
+    sim.log.clear()
+    nav.goto(sim.state, (0.0, 0.0, 8.0), speed_m_s=5.0)  # mostly limited by the climb rate
+    sim.run(8.0)
+    up = [sp for _, sp in rows(sim)]
+    assert max(sp.v_G[2] for sp in up) == pytest.approx(P.max_climb_speed_m_s)
+    sim.log.clear()
+    nav.goto(sim.state, (0.0, 0.0, 1.0), speed_m_s=5.0)
+    sim.run(10.0)
+    down = [sp for _, sp in rows(sim)]
+    assert min(sp.v_G[2] for sp in down) == pytest.approx(-P.max_descent_speed_m_s)
+    assert all(-P.acc_down_m_s2 - 1e-9 <= sp.a_G[2] <= P.acc_up_m_s2 + 1e-9 for sp in down)
+    assert sim.state.r_G == pytest.approx((0.0, 0.0, 1.0))
+
+
+def test_set_speed_retimes_a_jerk_limited_segment_continuously():
+    nav = Navigator(HOME)
+    sim = Ideal(nav, (0.0, 0.0, 2.0))
+    nav.goto(sim.state, (10.0, 0.0, 2.0))
+    sim.run(2.0)
+    nav.set_speed(0.5)
+    sim.run(20.0)
+    log = rows(sim)
+    for (_, a), (_, b) in zip(log, log[1:], strict=False):  # no step in v or a
+        assert math.dist(a.a_G, b.a_G) <= P.jerk_m_s3 * DT * (1 + 1e-6)
+        assert math.dist(a.v_G, b.v_G) <= 2 * P.acc_hor_m_s2 * DT
+    assert max(speed_of(sp) for t, sp in log if t > 4.0) <= 0.5 + 1e-9
+    assert sim.timed(TargetReached) and log[-1][1].r_G == (10.0, 0.0, 2.0)
+
+
+def test_mission_stops_at_each_corner_and_never_passes_it():
+    corners = [(3.0, 0.0, 2.0), (3.0, -3.0, 2.0), (0.0, -3.0, 2.0)]
+    nav = Navigator(HOME)
+    sim = Ideal(nav, (0.0, 0.0, 2.0))
+    nav.start_mission(sim.state, [wp(i, c) for i, c in enumerate(corners)])
+    sim.run(30.0, until=lambda e: e == MissionFinished())
+    assert [e.seq for _, e in sim.timed(ItemReached)] == [0, 1, 2]
+    previous = (0.0, 0.0, 2.0)
+    for (t_reached, _), corner in zip(sim.timed(ItemReached), corners, strict=True):
+        sp = [sp for t, sp in rows(sim) if t == t_reached][0]
+        assert sp.r_G == corner and sp.v_G == (0.0, 0.0, 0.0)  # at rest at the corner
+        u = [(c - p) / 3.0 for p, c in zip(previous, corner, strict=True)]
+        beyond = max(
+            sum((r - c) * ui for r, c, ui in zip(sp.r_G, corner, u, strict=True))
+            for _, sp in rows(sim)
+        )
+        assert beyond <= 1e-9  # the reference never goes past a corner
+        previous = corner
+
+
+def test_closed_loop_mission_corner_overshoot_within_a_decimetre():
+    """quad_x, flight gains, 1 kHz lockstep in-process: a 3 m square corner at 1 m/s."""
+    corners = [(3.0, 0.0, 2.0), (3.0, -3.0, 2.0)]
+    vehicle = Multirotor(QUAD, dt_s=0.001, r_G=(0.0, 0.0, 2.0), at_hover=True)
+    nav = Navigator(HOME, NavParams(cruise_speed_m_s=1.0))
+    nav.start_mission(vehicle.state(), [wp(i, c) for i, c in enumerate(corners)])
+    track: list = []
+
+    def react(s, events):
+        track.append(s.r_G)
+        return MissionFinished() in events
+
+    log = fly(nav, vehicle, 15.0, react)
+    assert log[-1][1] == MissionFinished()
+    # the first corner: distance beyond it along the incoming leg (north), while the
+    # vehicle is within 1.5 m of it (before the next leg has taken it away)
+    near = [r for r in track if math.dist(r, corners[0]) < 1.5]
+    overshoot = max(r[0] - corners[0][0] for r in near)
+    assert overshoot <= 0.1, overshoot
 
 
 # ------------------------------------------------------------------------------ closed loop
@@ -471,8 +583,9 @@ def test_closed_loop_takeoff_then_mission_reaches_every_waypoint():
         assert math.dist(r, points[seq]) <= radius[seq]
     t_leave = [t for t, e, _ in log if e == CurrentItem(2)][0]
     assert t_leave - reached[0][0] == pytest.approx(1.0, abs=0.002)
-    # 1 m/s after DO_CHANGE_SPEED: 3.16 m from wp 0 to wp 2, 3.16 m to wp 3 (+ settling)
-    legs_s = 2 * math.sqrt(10.0)
+    # 1 m/s after DO_CHANGE_SPEED: 3.16 m from wp 0 to wp 2, 3.16 m to wp 3, each from rest
+    # to rest with jerk 4 m/s^3 (+ 2 sqrt(v / j) = 1 s per segment) (+ settling)
+    legs_s = 2 * (math.sqrt(10.0) + 2 * math.sqrt(1.0 / P.jerk_m_s3))
     assert legs_s - 0.002 <= reached[3][0] - t_leave <= legs_s + 1.0
 
 

@@ -122,7 +122,7 @@ def readme_schema_block() -> str:
 
 def test_table_names_unique_short_and_documented() -> None:
     names = [s.name for s in PARAMS]
-    assert len(names) == len(set(names)) == 58
+    assert len(names) == len(set(names)) == 65  # smooth: + 7 MPC_* rows
     for name in names:
         assert name.isascii() and 0 < len(name) <= 16, name
         assert re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
@@ -553,7 +553,7 @@ def test_readme_table_is_the_schema() -> None:
     stale = "README parameter table is stale: put python -m mavctl.model.schema's output there"
     assert block == markdown_table(), stale
     rows = [ln for ln in block.splitlines() if ln.startswith("| `")]
-    assert len(rows) == 58 - 2 * 12  # the three axes of the 12 gain vectors share a row
+    assert len(rows) == 65 - 2 * 12  # the three axes of the 12 gain vectors share a row
     (g1,) = [ln for ln in rows if ln.startswith("| `ATT_G1_{X,Y,Z}` |")]
     assert "| gains | `attitude.G1` | - | (1, 5] | > 1 (28) |" in g1
     (cruise,) = [ln for ln in rows if ln.startswith("| `MPC_XY_CRUISE` |")]

@@ -56,6 +56,7 @@ from mavctl.core.state import Setpoint, VehicleState
 from mavctl.link.dialect import mavlink
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
+from mavctl.model.settings import AutoMode
 
 __all__ = ["DEFAULT_INTERVALS", "FORCE_DISARM_MAGIC", "PARAM_ENCODING", "Autopilot"]
 
@@ -144,6 +145,14 @@ class Autopilot:
             takeoff_alt_m=s.takeoff_alt_m,
             rtl_return_alt_m=s.rtl_return_alt_m,
             acceptance_radius_m=s.acceptance_radius_m,
+            # smooth: the segments' kind and limits (MPC_AUTO_MODE, MPC_ACC_*, MPC_JERK_AUTO)
+            jerk_limited=s.auto_mode == AutoMode.JERK_LIMITED,
+            acc_hor_m_s2=s.acc_hor_m_s2,
+            acc_up_m_s2=s.acc_up_m_s2,
+            acc_down_m_s2=s.acc_down_m_s2,
+            jerk_m_s3=s.jerk_auto_m_s3,
+            max_climb_speed_m_s=s.climb_speed_m_s,
+            max_descent_speed_m_s=s.descent_speed_m_s,
         )
 
     def set_state_rate(self, rate_hz: float) -> None:

@@ -1,7 +1,9 @@
 """The navigator's events and steps (mavctl.autopilot.navigator builds activities of them).
 
 An activity is a queue of steps. Each step is an object with the same small interface:
-    leg(nav, t_s, start)   the reference leg it flies from `start` when it begins at t_s;
+    leg(nav, t_s, start)   the reference leg it flies from `start` when it begins at t_s
+                           (a move asks nav.segment(t_s, start, end, speed): the segment
+                           primitive, a constant-speed Leg or a jerk-limited SmoothLeg);
     psi_rad                the heading to turn to when it begins (None: keep);
     done(leg, state, p)    whether it is complete (p: NavParams);
     leg_when_done(leg, t)  the reference once it is complete;
@@ -18,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
+from mavctl.autopilot.jerk_limited import PathProfile, Sample
 from mavctl.core.state import Setpoint, Vec3, VehicleState
 from mavctl.core.trajectory import Leg
 
@@ -81,17 +84,48 @@ class NavOutput(NamedTuple):
 
 
 # ---------------------------------------------------------------------------- legs
-def leg_reference(leg: Leg, t_s: float) -> tuple[Vec3, Vec3]:
-    """(rbar, vbar) of a constant-speed leg at t_s: before t0 the start, after it the end."""
+@dataclass(frozen=True)
+class SmoothLeg:
+    """A jerk-limited segment (mavctl.autopilot.jerk_limited.PathProfile) with the fields
+    of a Leg: from t0_s along start -> end, arriving at rest; speed_m_s its speed limit."""
+
+    profile: PathProfile
+    speed_m_s: float
+
+    @property
+    def t0_s(self) -> float:
+        return self.profile.t0_s
+
+    @property
+    def start(self) -> Vec3:
+        return self.profile.start
+
+    @property
+    def end(self) -> Vec3:
+        return self.profile.end
+
+    @property
+    def duration_s(self) -> float:
+        return self.profile.duration_s
+
+
+AnyLeg = Leg | SmoothLeg
+
+
+def leg_reference(leg: AnyLeg, t_s: float) -> Sample:
+    """(rbar, vbar, abar) of a leg at t_s: before t0 the start, after it the end at rest.
+    A Leg is the paper's constant-speed segment (abar = 0, vbar steps at its ends)."""
+    if isinstance(leg, SmoothLeg):
+        return leg.profile.sample(t_s)
     T = leg.duration_s
     tau = t_s - leg.t0_s
     if T == 0.0 or tau >= T:
-        return leg.end, _ZERO3
+        return leg.end, _ZERO3, _ZERO3
     if tau <= 0.0:
         tau = 0.0
     u = tuple((e - s) / T for s, e in zip(leg.start, leg.end, strict=True))
     r = tuple(s + ui * tau for s, ui in zip(leg.start, u, strict=True))
-    return r, u  # type: ignore[return-value]
+    return r, u, _ZERO3  # type: ignore[return-value]
 
 
 def fixed(point: Vec3) -> Callable[[Vec3], Vec3]:
@@ -107,11 +141,13 @@ class Pacer(Protocol):
 
     def speed_for(self, start: Vec3, end: Vec3, speed: float | None = None) -> float: ...
 
+    def segment(self, t_s: float, start: Vec3, end: Vec3, speed_m_s: float) -> AnyLeg: ...
+
 
 # ---------------------------------------------------------------------------- steps
 @dataclass
 class Move:
-    """A constant-speed segment to target(start); speed None = the cruise speed."""
+    """A segment to target(start) (nav.segment); speed None = the cruise speed."""
 
     name: str
     target: Callable[[Vec3], Vec3]
@@ -124,16 +160,16 @@ class Move:
     def follows_cruise(self) -> bool:
         return self.speed_m_s is None
 
-    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> AnyLeg:
         end = self.target(start)
-        return Leg(t_s, start, end, nav.speed_for(start, end, self.speed_m_s))
+        return nav.segment(t_s, start, end, nav.speed_for(start, end, self.speed_m_s))
 
-    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+    def done(self, leg: AnyLeg, state: VehicleState, p: NavParams) -> bool:
         """The reference has arrived and the vehicle is within radius_m of the end (3D)."""
         arrived = state.t_s >= leg.t0_s + leg.duration_s
         return arrived and math.dist(state.r_G, leg.end) <= self.radius_m
 
-    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+    def leg_when_done(self, leg: AnyLeg, t_s: float) -> AnyLeg:
         return leg
 
 
@@ -150,16 +186,16 @@ class Hold:
     def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
         return Leg(t_s, start, start, 0.0)
 
-    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+    def done(self, leg: AnyLeg, state: VehicleState, p: NavParams) -> bool:
         return state.t_s - leg.t0_s >= self.duration_s
 
-    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+    def leg_when_done(self, leg: AnyLeg, t_s: float) -> AnyLeg:
         return leg
 
 
 @dataclass
 class Descend:
-    """Descend at land speed to z = -land_margin_m; done when landed (landed_alt_m,
+    """Descend at land speed (nav.segment) to z = -land_margin_m; done when landed (landed_alt_m,
     landed_speed_m_s held for landed_time_s); then press at the full margin."""
 
     name: str = "descend"
@@ -168,12 +204,12 @@ class Descend:
     psi_rad = None
     follows_cruise = False
 
-    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> Leg:
+    def leg(self, nav: Pacer, t_s: float, start: Vec3) -> AnyLeg:
         end = (start[0], start[1], -nav.params.land_margin_m)
         self.landed_since = None
-        return Leg(t_s, start, end, nav.params.land_speed_m_s)
+        return nav.segment(t_s, start, end, nav.params.land_speed_m_s)
 
-    def done(self, leg: Leg, state: VehicleState, p: NavParams) -> bool:
+    def done(self, leg: AnyLeg, state: VehicleState, p: NavParams) -> bool:
         t = state.t_s
         speed = math.sqrt(sum(v * v for v in state.v_G))
         if state.r_G[2] < p.landed_alt_m and speed < p.landed_speed_m_s:
@@ -183,7 +219,7 @@ class Descend:
         self.landed_since = None
         return False
 
-    def leg_when_done(self, leg: Leg, t_s: float) -> Leg:
+    def leg_when_done(self, leg: AnyLeg, t_s: float) -> Leg:
         """Touched down: the reference stays at the end, pressing on the ground."""
         return Leg(t_s, leg.end, leg.end, 0.0)
 

@@ -9,14 +9,26 @@ events that happened since the last call.
 Frames: G = North-West-Up about home (home is the origin of G), heading psi about z_G from
 x_G = North (MAVLink yaw = -psi, see mavctl.link.frames). Positions [m], speeds [m/s].
 
-Motion primitive
-    Every movement is one straight line segment flown at constant speed (as the paper's
-    HIL command, mavctl.core.trajectory): rbar moves from the segment start to its end with
-    vbar = speed * direction, then holds the end with vbar = 0 (abar = 0 throughout, vbar
-    jumps at the corners). The segment speed is limited so that its climb rate stays within
-    `max_climb_speed_m_s` and its descent rate within `max_descent_speed_m_s`. A target is
-    *reached* when the segment's reference has arrived (rbar = end) AND the vehicle is
-    within the acceptance radius of the end (3D distance).
+Motion primitive (`segment(t_s, start, end, speed_m_s)`, the one every activity uses)
+    Every movement is one straight line segment from start to end, with speed_m_s its
+    speed; the speed is limited so that its climb rate stays within `max_climb_speed_m_s`
+    and its descent rate within `max_descent_speed_m_s` (speed_for). Two kinds, chosen by
+    `jerk_limited` (MPC_AUTO_MODE):
+    - jerk-limited (1, the default, as PX4): rbar moves along the line on a time-optimal
+      profile (mavctl.autopilot.jerk_limited.PathProfile) with |vbar| <= speed, the
+      acceleration within MPC_ACC_HOR horizontally and MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX
+      vertically and the jerk within MPC_JERK_AUTO, and abar is fed forward; it starts and
+      ends at rest. A waypoint is flown to a stop: no corner blending (PX4 blends corners
+      inside the acceptance radius). Stopping keeps the reference on the straight lines
+      between the waypoints, so it never overshoots a corner and never cuts one (a fence
+      or an obstacle next to a corner stays clear), every item's reached event has the same
+      meaning as before, and a segment stays one profile that helpers (orbit, rally RTL)
+      compose; the cost is time: v/a + a/j more per corner (about 0.8 s at 1 m/s).
+    - constant speed (0, the paper's HIL command, mavctl.core.trajectory): rbar moves at
+      constant speed with vbar = speed * direction, then holds the end with vbar = 0 (abar
+      = 0 throughout, vbar jumps at the corners). The HIL mission (mavctl hil) sets it.
+    A target is *reached* when the segment's reference has arrived (rbar = end) AND the
+    vehicle is within the acceptance radius of the end (3D distance).
 
 Where a segment starts
     A command from outside (hold, takeoff, land, rtl, goto, start_mission) starts from the
@@ -107,8 +119,9 @@ pushing down. Commands while disarmed are accepted but meaningless; gate them ou
 Not implemented: arming/disarming (above); a land detector outside of landings; landing on
 ground higher than home (Landed needs z < landed_alt_m: flat ground at home altitude, no
 terrain); PX4's faster descent above MPC_LAND_ALT1/2, RTL_DESCEND_ALT, RTL_MIN_DIST and
-RTL_LAND_DELAY (the descent is at land_speed_m_s from any height); jerk/acceleration-limited
-trajectories and corner smoothing (vbar steps at the corners, as in the paper); heading
+RTL_LAND_DELAY (the descent is at land_speed_m_s from any height); corner blending (each
+waypoint is flown to a stop, above) and braking from the vehicle's velocity when a command
+from outside starts a segment (it starts at rest from the vehicle's position); heading
 towards the next waypoint (MPC_YAW_MODE) and yaw acceptance (MIS_YAW_TMT); separate
 horizontal/vertical acceptance (NAV_MC_ALT_RAD: one 3D radius here); geofence;
 DO_SET_HOME; DO_REPOSITION's radius/loiter-direction fields; braking before a hold (hold
@@ -123,6 +136,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import StrEnum
 
+from mavctl.autopilot.jerk_limited import JerkLimits, PathProfile
 from mavctl.autopilot.mission_types import GLOBAL_FRAMES_AMSL, GLOBAL_FRAMES_RELATIVE, MissionItem
 from mavctl.autopilot.nav_steps import (
     CurrentItem,
@@ -135,6 +149,7 @@ from mavctl.autopilot.nav_steps import (
     Move,
     NavEvent,
     NavOutput,
+    SmoothLeg,
     Step,
     TakeoffComplete,
     TargetReached,
@@ -187,10 +202,17 @@ class NavParams:
     landed_speed_m_s: float = 0.25  # ... and |v| below this [LNDMC_Z_VEL_MAX role]
     landed_time_s: float = 1.0  # ... for this long [LNDMC_TRIG_TIME]
     land_margin_m: float = 0.5  # the landing reference ends this far below the ground [-]
+    jerk_limited: bool = True  # segments jerk-limited (else constant speed) [MPC_AUTO_MODE]
+    acc_hor_m_s2: float = 3.0  # horizontal acceleration of segments [MPC_ACC_HOR]
+    acc_up_m_s2: float = 4.0  # upward acceleration of segments [MPC_ACC_UP_MAX]
+    acc_down_m_s2: float = 3.0  # downward acceleration of segments [MPC_ACC_DOWN_MAX]
+    jerk_m_s3: float = 4.0  # jerk of segments [MPC_JERK_AUTO]
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, bool):
+                continue
             # RTL_RETURN_ALT 0 (PX4's minimum, as the parameter allows): RTL does not climb
             lo_ok = value >= 0.0 if f.name == "rtl_return_alt_m" else value > 0.0
             if not (math.isfinite(value) and lo_ok):
@@ -303,7 +325,7 @@ class Navigator:
         speed_m_s: float | None = None,
         psi_rad: float | None = None,
     ) -> None:
-        """Fly one constant-speed segment to target_G, then hold there.
+        """Fly one segment (the segment primitive) to target_G, then hold there.
 
         speed_m_s: segment speed (None, NaN or <= 0: the cruise speed, following set_speed);
         psi_rad: heading psibar to turn to (G, None or NaN: keep the current heading).
@@ -350,8 +372,9 @@ class Navigator:
             step = self._step
             if step is not None and step.follows_cruise and self._leg is not None:
                 if t < self._leg.t0_s + self._leg.duration_s:
-                    start, _ = leg_reference(self._leg, t)
-                    self._leg = Leg(t, start, self._leg.end, self.speed_for(start, self._leg.end))
+                    r, v, a = leg_reference(self._leg, t)
+                    end = self._leg.end
+                    self._leg = self.segment(t, r, end, self.speed_for(r, end), v, a)
         for _ in range(MAX_ITEMS_PER_UPDATE):
             if self._step is None:
                 if not self._steps:
@@ -373,9 +396,9 @@ class Navigator:
             if self._index != self._reported:
                 self._reported = self._index
                 self._events.append(CurrentItem(self._items[self._index].seq))
-        r, v = leg_reference(self._leg, t)  # type: ignore[arg-type]
+        r, v, a = leg_reference(self._leg, t)  # type: ignore[arg-type]
         events, self._events = tuple(self._events), []
-        return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t)), events)
+        return NavOutput(Setpoint(r_G=r, v_G=v, psi_rad=self.heading(t), a_G=a), events)
 
     # ------------------------------------------------------------------ internals
     def _command(self, state: VehicleState, mode: NavMode, steps: list[Step]) -> None:
@@ -412,6 +435,24 @@ class Navigator:
             vz_max = p.max_climb_speed_m_s if dz > 0 else p.max_descent_speed_m_s
             s = min(s, vz_max * d / abs(dz))
         return s
+
+    def segment(
+        self,
+        t_s: float,
+        start: Vec3,
+        end: Vec3,
+        speed_m_s: float,
+        v0_G: Vec3 = _ZERO3,
+        a0_G: Vec3 = _ZERO3,
+    ) -> Leg | SmoothLeg:
+        """The segment primitive: from t_s, start -> end with speed limit speed_m_s [m/s]
+        (module doc); v0_G, a0_G: the reference's state at start (a re-timed segment;
+        projected on the line; a constant-speed segment ignores them)."""
+        p = self.params
+        if not p.jerk_limited or speed_m_s <= 0.0 or start == end:
+            return Leg(t_s, start, end, speed_m_s)
+        limits = JerkLimits(speed_m_s, p.acc_hor_m_s2, p.acc_up_m_s2, p.acc_down_m_s2, p.jerk_m_s3)
+        return SmoothLeg(PathProfile(t_s, start, end, limits, v0_G, a0_G), speed_m_s)
 
     def _start(self, step: Step, state: VehicleState) -> None:
         t = state.t_s

@@ -48,6 +48,7 @@ import numpy as np
 
 from mavctl.core.config import AttitudeGains, Gains, PositionGains
 from mavctl.model.settings import (
+    AutoMode,
     FenceAction,
     LinkLossAction,
     OffboardLossAction,
@@ -321,6 +322,19 @@ def _service_specs() -> list[ParamSpec]:
         s("GF_MAX_VER_DIST", "fence_max_ver_dist_m", "m", "fence: max height above home, 0 off",
           _in(0, 10000)),
         s("GF_ACTION", "fence_action", "enum", "fence breach action", enum=FenceAction),
+        # smooth: the navigator's segments (jerk-limited or the paper's constant speed)
+        s("MPC_AUTO_MODE", "auto_mode", "enum", "auto segments", enum=AutoMode),
+        s("MPC_ACC_HOR", "acc_hor_m_s2", "m/s^2", "horizontal acceleration of auto segments",
+          _in(2, 15)),
+        s("MPC_ACC_UP_MAX", "acc_up_m_s2", "m/s^2", "upward acceleration of auto segments",
+          _in(2, 15)),
+        s("MPC_ACC_DOWN_MAX", "acc_down_m_s2", "m/s^2",
+          "downward acceleration of auto segments", _in(2, 15)),
+        s("MPC_JERK_AUTO", "jerk_auto_m_s3", "m/s^3", "jerk of auto segments", _in(1, 80)),
+        s("MPC_Z_V_AUTO_UP", "climb_speed_m_s", "m/s", "climb-rate limit of auto segments",
+          _in(0.5, 8)),
+        s("MPC_Z_V_AUTO_DN", "descent_speed_m_s", "m/s",
+          "descent-rate limit of auto segments", _in(0.5, 4)),
     ]  # fmt: skip
 
 

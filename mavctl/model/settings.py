@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["FenceAction", "LinkLossAction", "OffboardLossAction", "ServiceSettings"]
+__all__ = ["AutoMode", "FenceAction", "LinkLossAction", "OffboardLossAction", "ServiceSettings"]
 
 
 class OffboardLossAction(IntEnum):
@@ -50,6 +50,14 @@ class FenceAction(IntEnum):
     LAND = 5
 
 
+class AutoMode(IntEnum):
+    """MPC_AUTO_MODE, PX4's values (v1.10-1.11; later PX4 always flies jerk-limited): the
+    navigator's segments (mavctl.autopilot.navigator)."""
+
+    LINE = 0  # constant-speed line tracking: the paper's HIL command, vbar steps at corners
+    JERK_LIMITED = 1  # jerk-limited trajectories, stopping at each waypoint
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """The service's settings (the defaults are the schema's). Units are in the field names;
@@ -71,3 +79,12 @@ class ServiceSettings:
     fence_max_hor_dist_m: float = 100.0  # GF_MAX_HOR_DIST
     fence_max_ver_dist_m: float = 50.0  # GF_MAX_VER_DIST
     fence_action: FenceAction = FenceAction.RTL  # GF_ACTION
+    # smooth: jerk-limited segments and offboard jumps (PX4's defaults except the vertical
+    # speeds, the navigator's own: PX4 3 and 1.5 m/s)
+    auto_mode: AutoMode = AutoMode.JERK_LIMITED  # MPC_AUTO_MODE
+    acc_hor_m_s2: float = 3.0  # MPC_ACC_HOR
+    acc_up_m_s2: float = 4.0  # MPC_ACC_UP_MAX
+    acc_down_m_s2: float = 3.0  # MPC_ACC_DOWN_MAX
+    jerk_auto_m_s3: float = 4.0  # MPC_JERK_AUTO
+    climb_speed_m_s: float = 1.5  # MPC_Z_V_AUTO_UP
+    descent_speed_m_s: float = 1.0  # MPC_Z_V_AUTO_DN
