@@ -199,10 +199,12 @@ def test_geofence_breach_takes_the_action():
 
 
 def test_setting_a_gain_changes_the_flight():
-    """POS_C4_Z live: a stiffer vertical reaching law climbs the first second faster."""
+    """POS_C4_Z live: a stiffer vertical reaching law climbs the first second faster (from
+    a 2 m step of the offboard target: MPC_AUTO_MODE 0 flies it as sent, unsmoothed)."""
     heights = []
     for c4 in (None, 4.0):
         b = Bench()
+        assert b.params.set("MPC_AUTO_MODE", 0) is None
         if c4 is not None:
             assert b.params.set("POS_C4_Z", c4) is None  # the app rebuilds its controller
             assert b.params.gains.position.C4[2] == c4
@@ -369,15 +371,21 @@ def test_position_target_stream_reports_the_command_in_ned():
     assert targets() == []  # disarmed: no command, no target (as PX4)
     b.command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     b.command(A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 3.0)
-    b.run(1.0)  # climbing at MPC_TKO_SPEED (1 m/s)
+    b.run(0.5)  # speeding up: jerk 4 m/s^3 for 0.5 s, abar = 2 m/s^2 up, vbar = 0.5 m/s
     b.ap._next_due.clear()
     (t,) = targets()
     sp = b.ap.setpoint
     assert t.coordinate_frame == A.MAV_FRAME_LOCAL_NED
     assert (t.x, t.y, t.z) == pytest.approx((sp.r_G[0], -sp.r_G[1], -sp.r_G[2]), abs=1e-6)
+    assert (t.vz, t.afz) == pytest.approx((-sp.v_G[2], -sp.a_G[2]), abs=1e-6)
+    assert -t.afz == pytest.approx(2.0, abs=0.1) and -t.vz == pytest.approx(0.5, abs=0.05)
+    assert not t.type_mask & 0b111000000  # with acceleration
+    b.run(1.0)  # climbing at MPC_TKO_SPEED (1 m/s): 0.5 m in the first second, 1 m/s on
+    b.ap._next_due.clear()
+    (t,) = targets()
     assert -t.z == pytest.approx(1.0, abs=0.05) and t.vz == pytest.approx(-1.0, abs=1e-6)
-    assert t.yaw == pytest.approx(-sp.psi_rad, abs=1e-6)  # MAVLink yaw = -psi
-    assert t.type_mask & 0b111000000  # acceleration ignored
+    assert t.afz == 0.0
+    assert t.yaw == pytest.approx(-b.ap.setpoint.psi_rad, abs=1e-6)  # MAVLink yaw = -psi
 
 
 def test_segment_kind_and_limits_live_over_param_set():

@@ -30,6 +30,7 @@ import math
 from mavctl.autopilot.commands import FORCE_DISARM_MAGIC, run_command
 from mavctl.autopilot.failsafes import FailsafeInputs, Failsafes
 from mavctl.autopilot.flight_modes import FLIGHT_MODES
+from mavctl.autopilot.jerk_limited import JerkLimits
 from mavctl.autopilot.mission import MissionServer
 from mavctl.autopilot.navigator import (
     CurrentItem,
@@ -41,7 +42,7 @@ from mavctl.autopilot.navigator import (
     NavParams,
     TakeoffComplete,
 )
-from mavctl.autopilot.offboard import OffboardTarget, decode_target
+from mavctl.autopilot.offboard import JumpSmoother, OffboardTarget, decode_target
 from mavctl.autopilot.param_protocol import ParamEncoding, ParameterServer, param_capabilities
 from mavctl.autopilot.param_storage import ParamStorage, as_storage
 from mavctl.autopilot.px4_modes import Mode
@@ -103,6 +104,7 @@ class Autopilot:
         self.intervals = dict(DEFAULT_INTERVALS)
         self._next_due: dict[str, float] = {}
         self.offboard: OffboardTarget | None = None
+        self.jump_smoother = JumpSmoother()  # offboard position-only jumps, jerk-limited
         self.failsafes = Failsafes()
         self._landed_since: float | None = None
         self._mission_state = mavlink.MISSION_STATE_NO_MISSION
@@ -154,6 +156,16 @@ class Autopilot:
             max_climb_speed_m_s=s.climb_speed_m_s,
             max_descent_speed_m_s=s.descent_speed_m_s,
         )
+
+    def offboard_limits(self) -> JerkLimits | None:
+        """The limits of offboard position-only jumps (None: MPC_AUTO_MODE 0, as sent)."""
+        p = self.nav.params
+        if not p.jerk_limited:
+            return None
+        return JerkLimits(
+            p.cruise_speed_m_s, p.acc_hor_m_s2, p.acc_up_m_s2, p.acc_down_m_s2, p.jerk_m_s3,
+            p.max_climb_speed_m_s, p.max_descent_speed_m_s,
+        )  # fmt: skip
 
     def set_state_rate(self, rate_hz: float) -> None:
         """Default rate [Hz] of the state streams (attitude, local position, outputs)."""

@@ -105,15 +105,15 @@ class Offboard(FlightMode):
         return ""
 
     def enter(self, ap, state):
-        pass  # the stream is the activity
+        ap.jump_smoother.reset()  # the stream is the activity, from the vehicle's state
 
     def on_arm(self, ap, state):
-        pass
+        ap.jump_smoother.reset()
 
     def setpoint(self, ap, state):
         if ap.offboard is None:  # no stream yet: the failsafe switches away at once
             return super().setpoint(ap, state)
-        return ap.offboard.setpoint(state.t_s), ()
+        return ap.jump_smoother.follow(ap.offboard, state, ap.offboard_limits()), ()
 
 
 FLIGHT_MODES: dict[Mode, FlightMode] = {

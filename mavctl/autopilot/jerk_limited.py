@@ -28,11 +28,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from mavctl.core.state import Vec3
 
-__all__ = ["JerkLimits", "PathProfile", "PointProfile", "Sample"]
+__all__ = ["JerkLimits", "NoProfile", "PathProfile", "PointProfile", "Sample"]
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 _OK = (Result.Working, Result.Finished)
@@ -62,11 +62,19 @@ class JerkLimits:
             raise ValueError("JerkLimits climb_m_s and descent_m_s must be > 0")
 
 
+class NoProfile(ValueError):
+    """ruckig found no profile: a move beyond its range (about 1e11 m at 1 m/s: the
+    duration's precision runs out); the caller flies it otherwise (and says so)."""
+
+
 def _plan(inp: InputParameter, dofs: int) -> Trajectory:
     traj = Trajectory(dofs)
-    result = Ruckig(dofs).calculate(inp, traj)
-    if result not in _OK:  # the inputs are checked finite and > 0: a library failure
-        raise RuntimeError(f"ruckig could not plan the move: {result}")
+    try:
+        result = Ruckig(dofs).calculate(inp, traj)
+    except RuckigError as exc:
+        raise NoProfile(str(exc).splitlines()[0]) from None
+    if result not in _OK:
+        raise NoProfile(f"ruckig: {result}")
     return traj
 
 
@@ -75,7 +83,8 @@ def _dot(a: Vec3, b: Vec3) -> float:
 
 
 class PathProfile:
-    """A move along the line start -> end from t0_s, arriving at end at rest (module doc)."""
+    """A move along the line start -> end from t0_s, arriving at end at rest (module doc).
+    NoProfile if ruckig finds none (a move of ~1e11 m or more)."""
 
     __slots__ = ("t0_s", "start", "end", "_u", "_traj", "duration_s")
 

@@ -136,7 +136,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import StrEnum
 
-from mavctl.autopilot.jerk_limited import JerkLimits, PathProfile
+from mavctl.autopilot.jerk_limited import JerkLimits, NoProfile, PathProfile
 from mavctl.autopilot.mission_types import GLOBAL_FRAMES_AMSL, GLOBAL_FRAMES_RELATIVE, MissionItem
 from mavctl.autopilot.nav_steps import (
     CurrentItem,
@@ -269,6 +269,7 @@ class Navigator:
         self._reported: int | None = None
         self._jumps: dict[int, int] = {}
         self.mission_finished = False
+        self.profile_failures = 0  # segments ruckig could not plan (flown at constant speed)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -452,7 +453,11 @@ class Navigator:
         if not p.jerk_limited or speed_m_s <= 0.0 or start == end:
             return Leg(t_s, start, end, speed_m_s)
         limits = JerkLimits(speed_m_s, p.acc_hor_m_s2, p.acc_up_m_s2, p.acc_down_m_s2, p.jerk_m_s3)
-        return SmoothLeg(PathProfile(t_s, start, end, limits, v0_G, a0_G), speed_m_s)
+        try:
+            return SmoothLeg(PathProfile(t_s, start, end, limits, v0_G, a0_G), speed_m_s)
+        except NoProfile:  # ~1e11 m or more (a bad item): any finite length flies at speed
+            self.profile_failures += 1
+            return Leg(t_s, start, end, speed_m_s)
 
     def _start(self, step: Step, state: VehicleState) -> None:
         t = state.t_s

@@ -284,12 +284,10 @@ class PositionTargetLocalNed(Stream):
             src.enc.position_target_local_ned_encode(
                 kin.t_ms,
                 mavlink.MAV_FRAME_LOCAL_NED,
-                _IGNORE_ACC | _IGNORE_YAW_RATE,
+                _IGNORE_YAW_RATE,  # with abar (jerk-limited references feed it forward)
                 *vec_ned_from_g(sp.r_G),
                 *vec_ned_from_g(sp.v_G),
-                0.0,
-                0.0,
-                0.0,
+                *vec_ned_from_g(sp.a_G),
                 yaw_ned_from_heading_g(sp.psi_rad),
                 0.0,
             )

@@ -12,7 +12,9 @@ The two processes a user would run, on loopback, in lockstep:
                                                         airframe file ([sensors])
 
 and this module as the ground station, for each law: it sets the take-off climb speed
-(MPC_TKO_SPEED = 0.5 m/s), uploads the mission (MISSION_ITEM_INT, MAV_FRAME_LOCAL_NED)
+(MPC_TKO_SPEED = 0.5 m/s) and the paper's constant-speed segments (MPC_AUTO_MODE = 0: vbar
+steps at the corners, as Sec. IV-B's command; the navigator's default is jerk-limited),
+uploads the mission (MISSION_ITEM_INT, MAV_FRAME_LOCAL_NED)
 
     0 DO_CHANGE_SPEED 0.5 m/s      the paper's vbar
     1 NAV_TAKEOFF     10 m, yaw 0  w0 = (0, 0, 0) -> w1 = (0, 0, 10) m, heading North
@@ -21,10 +23,10 @@ and this module as the ground station, for each law: it sets the take-off climb 
 
 switches to AUTO.MISSION, arms (the mission starts at arming) and records until the
 vehicle time since arming passes the in-process run's duration (mavctl.experiments.hil: 60 s of
-segments + HIL_HOLD_S at w3). The navigator flies every item as one straight segment at
-constant speed (mavctl.autopilot.navigator), so the command is the paper's r_G bar; it moves on to
-the next item once the vehicle is within NAV_ACC_RAD (0.5 m) of the reached one, which with
-these errors (centimetres) is at once.
+segments + HIL_HOLD_S at w3). With MPC_AUTO_MODE = 0 the navigator flies every item as one
+straight segment at constant speed (mavctl.autopilot.navigator), so the command is the
+paper's r_G bar; it moves on to the next item once the vehicle is within NAV_ACC_RAD
+(0.5 m) of the reached one, which with these errors (centimetres) is at once.
 
 Where the record comes from (mavctl.experiments.hil.HilRecord, source "mavlink-lockstep")
     t_s, r_G, euler_rad   the simulator's --trace-csv (the true rig attitude and simulated
@@ -74,6 +76,7 @@ from mavctl.experiments.hil import (
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.model.loader import load_airframe, resolve_params_path
+from mavctl.model.settings import AutoMode
 
 AIRFRAME = "quanser_hover"
 GAINS = "hil"
@@ -178,7 +181,8 @@ class Gcs:
 
 
 def start_mission(gcs: Gcs, intervals_us: dict[int, int] | None = None) -> None:
-    """As a ground station: MPC_TKO_SPEED = 0.5 m/s, upload mission_items(), set the
+    """As a ground station: MPC_TKO_SPEED = 0.5 m/s, MPC_AUTO_MODE = 0 (constant-speed
+    segments, the paper's command), upload mission_items(), set the
     stream intervals asked for ({message id: interval [us]}), AUTO.MISSION, arm (the
     mission starts at arming). HilFlightError if any step is refused."""
     if gcs.recv("HEARTBEAT", 30.0) is None:
@@ -186,6 +190,8 @@ def start_mission(gcs: Gcs, intervals_us: dict[int, int] | None = None) -> None:
     if gcs.recv("LOCAL_POSITION_NED", 30.0) is None:
         raise HilFlightError("no vehicle state (LOCAL_POSITION_NED) within 30 s")
     gcs.set_param("MPC_TKO_SPEED", HIL_SPEED_M_S)
+    # INT32 0 is the float 0.0 in PX4's bytewise encoding (and in the C cast)
+    gcs.set_param("MPC_AUTO_MODE", float(AutoMode.LINE))
     gcs.upload(mission_items())
     for msg_id, interval_us in (intervals_us or {}).items():
         gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
