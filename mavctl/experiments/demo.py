@@ -5,14 +5,20 @@ loopback ports (`--real-time`: without --lockstep; `--autopilot px4` / `ardupilo
 vehicle is a PX4 / ArduCopter personality and mavctl flies it with
 `--vehicle-interface attitude`) and
 acts as the ground station: waits for the vehicle, sends a take-off
-target and arms, flies a square of waypoints by streaming position + velocity targets
-(SET_POSITION_TARGET_LOCAL_NED, straight segments at constant speed from
-mavctl.core.trajectory), descends, disarms once on the ground, then stops both processes and
-writes to the output folder:
+target and arms, flies a square of waypoints by streaming position + velocity +
+acceleration targets (SET_POSITION_TARGET_LOCAL_NED), descends, disarms once on the ground,
+then stops both processes and writes to the output folder:
     demo.tlog        the GCS link, both directions (mavlogdump.py reads it)
-    demo.png         position vs command, attitude, rotor commands (from the tlog)
+    demo.png         position vs command, attitude and tilt, rotor commands (from the tlog)
     controller.json  the controller's loop statistics
-    summary.json     waypoint errors and timings
+    summary.json     waypoint errors and timings, corner overshoot, peak tilt
+The targets are straight segments from rest to rest on jerk-limited profiles
+(mavctl.autopilot.jerk_limited, the navigator's segments, with the service's MPC_ACC_HOR,
+MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and MPC_JERK_AUTO defaults), 2 s of hold at each waypoint.
+Corner overshoot of waypoint i [m]: the largest distance of the vehicle beyond w_i along the
+incoming leg's direction u_i, max((r - w_i) . u_i, 0), from the start of that leg to the
+start of the next. Tilt [deg]: the angle of the body z axis from the vertical,
+acos(cos(roll) cos(pitch)), from ATTITUDE; its peak over the flight.
 Exit 0 on success. On any failure (a process dies, no vehicle, arming refused, a waypoint
 not reached in time) it prints what failed, stops every process it started and exits 1.
 """
@@ -29,13 +35,21 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from mavctl.core.trajectory import Trajectory
+from mavctl.autopilot.jerk_limited import JerkLimits, PathProfile
+from mavctl.core.state import Setpoint, Vec3
 from mavctl.link.dialect import mavlink, open_link
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
+from mavctl.model.settings import ServiceSettings
 
-# position-only + velocity + yaw (ignore accel, force, yaw rate): bits 6-9 and 11
-_MASK_POS_VEL_YAW = 0b101111000000
+# position + velocity + acceleration + yaw (ignore the yaw rate): bit 11
+_MASK_POS_VEL_ACC_YAW = 0b100000000000
 _ACCEPT_M = 0.3  # waypoint acceptance radius [m]
+# The demo's segment limits: the service defaults (PX4's MPC_ACC_HOR 3, MPC_ACC_UP_MAX 4,
+# MPC_ACC_DOWN_MAX 3 m/s^2) but MPC_JERK_AUTO 2 m/s^3, not PX4's 4: at 1 m/s the reference
+# then peaks at sqrt(v j) = 1.41 m/s^2 (8.1 deg of tilt) instead of 2 m/s^2 (11.5 deg), and
+# the controller's tracking adds about 3 deg at the corners (PX4's 4 m/s^3 flies the square
+# with 14.7 deg peaks, above the demo's 12 deg target)
+DEMO_SETTINGS = ServiceSettings(jerk_auto_m_s3=2.0)
 _AUTOPILOT_DISARM_S = 10.0  # after landing, the autopilot disarms within this wall time [s]
 
 
@@ -57,7 +71,68 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def square_mission(side_m: float, alt_m: float, speed_m_s: float) -> tuple[Trajectory, list]:
+class SmoothPath:
+    """A position command of jerk-limited straight segments (rest to rest) and holds."""
+
+    def __init__(self, start: Vec3, settings: ServiceSettings | None = None) -> None:
+        s = settings or ServiceSettings()
+        self._acc = (s.acc_hor_m_s2, s.acc_up_m_s2, s.acc_down_m_s2, s.jerk_auto_m_s3)
+        self.legs: list[PathProfile] = []
+        self._end: Vec3 = tuple(map(float, start))  # type: ignore[assignment]
+        self._t = 0.0
+
+    @property
+    def end_time_s(self) -> float:
+        return self._t
+
+    def hold(self, duration_s: float) -> SmoothPath:
+        """Stay at the current end point for duration_s [s]."""
+        self._t += duration_s
+        return self
+
+    def line_to(self, point: Vec3, speed_m_s: float) -> SmoothPath:
+        """A straight segment to point, at most speed_m_s [m/s], from rest to rest."""
+        end: Vec3 = tuple(map(float, point))  # type: ignore[assignment]
+        leg = PathProfile(self._t, self._end, end, JerkLimits(speed_m_s, *self._acc))
+        self.legs.append(leg)
+        self._t += leg.duration_s
+        self._end = end
+        return self
+
+    def setpoint(self, t_s: float) -> Setpoint:
+        """rbar_G, vbar_G, abar_G at t_s (before the first leg its start, after a leg its end)."""
+        leg = None
+        for candidate in self.legs:
+            if candidate.t0_s > t_s:
+                break
+            leg = candidate
+        if leg is None:
+            return Setpoint(r_G=self.legs[0].start if self.legs else self._end)
+        r, v, a = leg.sample(t_s)
+        return Setpoint(r_G=r, v_G=v, a_G=a)
+
+
+def corner_overshoots(
+    samples: list[tuple[float, Vec3]], path: SmoothPath, legs: range
+) -> list[float]:
+    """Overshoot [m] (module doc) at the end of each of path.legs[i], i in legs, from the
+    leg's start to the next leg's start (the last leg: to the end of the samples)."""
+    out = []
+    starts = [leg.t0_s for leg in path.legs] + [math.inf]
+    for i in legs:
+        leg = path.legs[i]
+        d = math.dist(leg.start, leg.end)
+        u = [(e - s) / d for s, e in zip(leg.start, leg.end, strict=True)]
+        beyond = [
+            sum((x - c) * ui for x, c, ui in zip(r, leg.end, u, strict=True))
+            for t, r in samples
+            if starts[i] <= t < starts[i + 1]
+        ]
+        out.append(max([0.0, *beyond]))
+    return out
+
+
+def square_mission(side_m: float, alt_m: float, speed_m_s: float) -> tuple[SmoothPath, list]:
     """Take-off, a square (north, then east), back to the start and down.
 
     Waypoints in G [m]: North-West-Up (mavctl.link.frames), so east is -y_G.
@@ -69,7 +144,7 @@ def square_mission(side_m: float, alt_m: float, speed_m_s: float) -> tuple[Traje
         (0.0, -side_m, alt_m),
         (0.0, 0.0, alt_m),
     ]
-    traj = Trajectory((0.0, 0.0, 0.0)).line_to(wps[0], 0.5).hold(2.0)
+    traj = SmoothPath((0.0, 0.0, 0.0), DEMO_SETTINGS).line_to(wps[0], 0.5).hold(2.0)
     for wp in wps[1:]:
         traj.line_to(wp, speed_m_s).hold(2.0)
     traj.line_to((0.0, 0.0, 0.0), 0.4).hold(2.0)
@@ -119,6 +194,7 @@ class Demo:
         self.timeout_s = timeout_s
         self.procs: list[subprocess.Popen] = []
         self.samples: list[tuple[float, tuple, tuple]] = []  # t, r_G, rbar_G
+        self.tilt_deg: list[float] = []  # from ATTITUDE
         self._next_hb = 0.0
 
     def run(self) -> dict:
@@ -214,22 +290,22 @@ class Demo:
 
     def _send_target(self, gcs, t_s: float) -> tuple:
         sp = self.traj.setpoint(t_s)
-        r, v = vec_ned_from_g(sp.r_G), vec_ned_from_g(sp.v_G)
+        r, v, a = vec_ned_from_g(sp.r_G), vec_ned_from_g(sp.v_G), vec_ned_from_g(sp.a_G)
         gcs.mav.set_position_target_local_ned_send(
             int(t_s * 1000),
             1,
             1,
             mavlink.MAV_FRAME_LOCAL_NED,
-            _MASK_POS_VEL_YAW,
+            _MASK_POS_VEL_ACC_YAW,
             r[0],
             r[1],
             r[2],
             v[0],
             v[1],
             v[2],
-            0,
-            0,
-            0,
+            a[0],
+            a[1],
+            a[2],
             0.0,
             0,
         )
@@ -264,11 +340,15 @@ class Demo:
                     f"mission not finished within {self.timeout_s:.0f} s wall time "
                     f"(waypoints reached: {sorted(reached)})"
                 )
-            msg = self._recv(gcs, ["LOCAL_POSITION_NED", "STATUSTEXT"], 5.0)
+            msg = self._recv(gcs, ["LOCAL_POSITION_NED", "STATUSTEXT", "ATTITUDE"], 5.0)
             if msg is None:
                 raise DemoError("telemetry stopped")
             if msg.get_type() == "STATUSTEXT":
                 print(f"demo: vehicle says: {msg.text}", flush=True)
+                continue
+            if msg.get_type() == "ATTITUDE":
+                if t_arm is not None:
+                    self.tilt_deg.append(_tilt_deg(msg.roll, msg.pitch))
                 continue
             t = msg.time_boot_ms * 1e-3
             t_arm = t if t_arm is None else t_arm
@@ -311,6 +391,15 @@ class Demo:
             f"({time.monotonic() - wall0:.1f} s wall time)",
             flush=True,
         )
+        # the square's legs: after the take-off, before the descent
+        square = range(1, len(self.traj.legs) - 1)
+        overshoot = corner_overshoots([(t, r) for t, r, _ in self.samples], self.traj, square)
+        peak_tilt = max(self.tilt_deg, default=math.nan)
+        print(
+            f"demo: corner overshoot {', '.join(f'{x:.3f}' for x in overshoot)} m "
+            f"(max {max(overshoot):.3f} m), peak tilt {peak_tilt:.1f} deg",
+            flush=True,
+        )
         return {
             "flight_time_s": tm,
             "wall_time_s": time.monotonic() - wall0,
@@ -318,11 +407,20 @@ class Demo:
             "reached_at_s": [reached[i] for i in range(len(self.wps))],
             "closest_approach_m": closest,
             "max_tracking_error_m": max(math.dist(r, rb) for _, r, rb in self.samples),
+            "corner_overshoot_m": overshoot,
+            "max_corner_overshoot_m": max(overshoot),
+            "peak_tilt_deg": peak_tilt,
         }
 
 
-def plot_tlog(tlog: Path, png: Path) -> None:
-    """Position vs command, attitude and rotor commands, read back from the tlog."""
+def _tilt_deg(roll: float, pitch: float) -> float:
+    """Angle of the body z axis from the vertical [deg] (any Euler order with yaw first)."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
+
+
+def plot_tlog(tlog: Path, png: Path, summary: dict | None = None) -> None:
+    """Position vs command, attitude and tilt, rotor commands, read back from the tlog;
+    the summary's corner overshoot and peak tilt in the title (when given)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -366,6 +464,8 @@ def plot_tlog(tlog: Path, png: Path) -> None:
     axes[0].legend()
     for i, name in enumerate(("roll", "pitch", "yaw")):
         axes[1].plot([a[0] for a in att], [a[1 + i] for a in att], label=name)
+    tilt = [_tilt_deg(math.radians(a[1]), math.radians(a[2])) for a in att]
+    axes[1].plot([a[0] for a in att], tilt, "k", lw=0.8, label="tilt")
     axes[1].set_ylabel("attitude [deg]")
     axes[1].legend()
     if act:
@@ -376,7 +476,13 @@ def plot_tlog(tlog: Path, png: Path) -> None:
     axes[2].legend()
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle("mavctl demo: square mission over MAVLink (sim + controller, lockstep)")
+    title = "mavctl demo: square mission over MAVLink (sim + controller, lockstep)"
+    if summary is not None:
+        title += (
+            f"\ncorner overshoot max {summary['max_corner_overshoot_m']:.3f} m, "
+            f"peak tilt {summary['peak_tilt_deg']:.1f} deg"
+        )
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(png, dpi=100)
     plt.close(fig)
@@ -429,7 +535,7 @@ def main(argv: list[str] | None = None) -> int:
         print("mavctl demo: interrupted", file=sys.stderr)
         return 1
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    plot_tlog(out / "demo.tlog", out / "demo.png")
+    plot_tlog(out / "demo.tlog", out / "demo.png", summary)
     print(
         f"demo: wrote {out}/demo.tlog, {out}/demo.png, {out}/controller.json, {out}/summary.json",
         flush=True,
