@@ -8,18 +8,23 @@ on loopback, bounded in time."""
 from __future__ import annotations
 
 import json
+import math
 import threading
 
 import pytest
 from relay import Faults, UdpRelay
 from test_service import assert_no_errors
 
-from mavctl.experiments.demo import Demo, free_udp_port
+from mavctl.experiments.demo import Demo, SmoothPath, _tilt_deg, corner_overshoots, free_udp_port
 from mavctl.service.app import LATENCY_MAX_S
 
 # the demo square's bounds for this interface (README, "Vehicle interfaces")
 CLOSEST_M = 0.05  # every waypoint passed within this [m]
 TRACKING_M = 0.6  # position never further than this from the streamed command [m]
+OVERSHOOT_M = 0.1  # jerk-limited targets: no corner passed by more than this [m]
+# ... and no tilt above this [deg]: the demo's 12 deg (mavctl's own attitude loop: 9.7 deg;
+# PX4's: 9.6 deg); ArduCopter's untuned default attitude gains overshoot to 15.5 deg
+TILT_DEG = {"none": 12.0, "px4": 12.0, "ardupilot": 17.0}
 
 
 def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None, autopilot: str = "px4"):
@@ -57,12 +62,38 @@ def test_demo_square_through_the_autopilot_personalities(tmp_path, lockstep, aut
     summary, stats, sim_log = _fly_square(tmp_path, lockstep, autopilot=autopilot)
     assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
     assert summary["max_tracking_error_m"] < TRACKING_M
+    assert len(summary["corner_overshoot_m"]) == 4
+    assert summary["max_corner_overshoot_m"] <= OVERSHOOT_M, summary["corner_overshoot_m"]
+    assert 3.0 < summary["peak_tilt_deg"] <= TILT_DEG[autopilot]  # it leant into the corners
     for said in SAID[autopilot]:
         assert said in sim_log, sim_log
     assert stats["counters"]["latency_warnings"] == 0
     if autopilot == "ardupilot":  # GUID_OPTIONS bit 3 set by mavctl, the GCS told
         ctl_log = (tmp_path / "controller.log").read_text()
         assert "setting ArduPilot GUID_OPTIONS 0 -> 8" in ctl_log, ctl_log
+
+
+def test_demo_square_on_the_rotors_interface_meets_the_smoothness_targets(tmp_path):
+    """`mavctl demo` itself (mavctl flies the rotors), lockstep: the summary's figures."""
+    summary, stats, _ = _fly_square(tmp_path, lockstep=True, autopilot="none")
+    assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
+    assert summary["max_corner_overshoot_m"] <= OVERSHOOT_M, summary["corner_overshoot_m"]
+    assert 3.0 < summary["peak_tilt_deg"] <= TILT_DEG["none"]
+
+
+def test_demo_corner_overshoot_and_tilt_measures():
+    """The summary's measures on known samples: beyond the corner along the incoming leg,
+    within the leg's window only; tilt from roll and pitch."""
+    path = SmoothPath((0.0, 0.0, 2.0)).line_to((4.0, 0.0, 2.0), 1.0).hold(2.0)
+    path.line_to((4.0, -4.0, 2.0), 1.0)
+    t1 = path.legs[1].t0_s
+    samples = [(1.0, (2.0, 0.5, 2.0)), (t1 - 0.5, (4.2, 0.0, 2.0)), (t1 + 1, (4.3, -1.0, 2.0))]
+    samples += [(t1 + 5.0, (4.0, -4.05, 2.0))]
+    assert corner_overshoots(samples, path, range(2)) == pytest.approx([0.2, 0.05])
+    assert corner_overshoots([(1.0, (1.0, 0.0, 2.0))], path, range(1)) == [0.0]  # short of it
+    assert _tilt_deg(0.0, 0.0) == 0.0
+    assert _tilt_deg(math.radians(9.0), 0.0) == pytest.approx(9.0)
+    assert _tilt_deg(math.radians(3.0), math.radians(4.0)) == pytest.approx(5.0, abs=0.01)
 
 
 def test_demo_square_over_a_radio_like_link(tmp_path):
