@@ -23,7 +23,7 @@ Motion primitive (`segment(t_s, start, end, speed_m_s)`, the one every activity 
       between the waypoints, so it never overshoots a corner and never cuts one (a fence
       or an obstacle next to a corner stays clear), every item's reached event has the same
       meaning as before, and a segment stays one profile that helpers (orbit, rally RTL)
-      compose; the cost is time: v/a + a/j more per corner (about 0.8 s at 1 m/s).
+      compose; the cost is time: about 2 sqrt(v / j) per corner (1 s at 1 m/s, 4 m/s^3).
     - constant speed (0, the paper's HIL command, mavctl.core.trajectory): rbar moves at
       constant speed with vbar = speed * direction, then holds the end with vbar = 0 (abar
       = 0 throughout, vbar jumps at the corners). The HIL mission (mavctl hil) sets it.
