@@ -256,9 +256,18 @@ def _as_received(state: VehicleState) -> VehicleState:
     return out
 
 
-def test_actuator_output_status_equals_the_allocator_output(procs):
+def test_actuator_output_status_equals_the_allocator_output(procs, tmp_path):
     """Act as the vehicle (lockstep): the controller's HIL_ACTUATOR_CONTROLS and its GCS
-    ACTUATOR_OUTPUT_STATUS both equal what the FlightController computes for that state."""
+    ACTUATOR_OUTPUT_STATUS both equal what the FlightController computes for that state
+    (the offboard target as sent: MPC_AUTO_MODE 0 does not smooth a position-only target)."""
+    from dataclasses import replace
+
+    from mavctl.model.settings import AutoMode, ServiceSettings
+    from mavctl.model.writer import save_service_settings
+
+    service = save_service_settings(
+        replace(ServiceSettings(), auto_mode=AutoMode.LINE), tmp_path / "service.toml"
+    )
     veh_port, gcs_port = free_udp_port(), free_udp_port()
     vehicle = open_link(f"udpin:127.0.0.1:{veh_port}", 1, 1)
     procs.start(
@@ -266,6 +275,8 @@ def test_actuator_output_status_equals_the_allocator_output(procs):
         [
             "run",
             "--lockstep",
+            "--service",
+            str(service),
             "--vehicle",
             f"udpout:127.0.0.1:{veh_port}",
             "--gcs",
