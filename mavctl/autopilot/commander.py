@@ -32,6 +32,7 @@ from mavctl.autopilot.commands import FORCE_DISARM_MAGIC, run_command
 from mavctl.autopilot.failsafes import FailsafeInputs, Failsafes
 from mavctl.autopilot.flight_modes import FLIGHT_MODES
 from mavctl.autopilot.geofence import FenceArea, fence_areas
+from mavctl.autopilot.jerk_limited import JerkLimits
 from mavctl.autopilot.mission import MissionServer
 from mavctl.autopilot.navigator import (
     CurrentItem,
@@ -43,7 +44,7 @@ from mavctl.autopilot.navigator import (
     NavParams,
     TakeoffComplete,
 )
-from mavctl.autopilot.offboard import OffboardTarget, decode_target
+from mavctl.autopilot.offboard import JumpSmoother, OffboardTarget, decode_target
 from mavctl.autopilot.param_protocol import ParamEncoding, ParameterServer, param_capabilities
 from mavctl.autopilot.param_storage import ParamStorage, as_storage
 from mavctl.autopilot.px4_modes import Mode
@@ -59,6 +60,7 @@ from mavctl.link.battery import BatteryReport
 from mavctl.link.dialect import MAVLink_protocol_version_message, mavlink
 from mavctl.link.frames import vec_g_from_ned, vec_ned_from_g
 from mavctl.link.geodesy import Home, global_from_ned, ned_from_global
+from mavctl.model.settings import AutoMode
 
 __all__ = ["DEFAULT_INTERVALS", "FORCE_DISARM_MAGIC", "PARAM_ENCODING", "Autopilot"]
 
@@ -116,6 +118,7 @@ class Autopilot:
         self.intervals = dict(DEFAULT_INTERVALS)
         self._next_due: dict[str, float] = {}
         self.offboard: OffboardTarget | None = None
+        self.jump_smoother = JumpSmoother()  # offboard position-only jumps, jerk-limited
         self.failsafes = Failsafes()
         self.battery: BatteryReport | None = None  # the vehicle's last BATTERY_STATUS
         self._landed_since: float | None = None
@@ -166,7 +169,25 @@ class Autopilot:
             rtl_return_alt_m=s.rtl_return_alt_m,
             acceptance_radius_m=s.acceptance_radius_m,
             max_speed_m_s=s.max_speed_m_s,  # MPC_XY_VEL_MAX (qgc)
+            # smooth: the segments' kind and limits (MPC_AUTO_MODE, MPC_ACC_*, MPC_JERK_AUTO)
+            jerk_limited=s.auto_mode == AutoMode.JERK_LIMITED,
+            acc_hor_m_s2=s.acc_hor_m_s2,
+            acc_up_m_s2=s.acc_up_m_s2,
+            acc_down_m_s2=s.acc_down_m_s2,
+            jerk_m_s3=s.jerk_auto_m_s3,
+            max_climb_speed_m_s=s.climb_speed_m_s,
+            max_descent_speed_m_s=s.descent_speed_m_s,
         )
+
+    def offboard_limits(self) -> JerkLimits | None:
+        """The limits of offboard position-only jumps (None: MPC_AUTO_MODE 0, as sent)."""
+        p = self.nav.params
+        if not p.jerk_limited:
+            return None
+        return JerkLimits(
+            p.cruise_speed_m_s, p.acc_hor_m_s2, p.acc_up_m_s2, p.acc_down_m_s2, p.jerk_m_s3,
+            p.max_climb_speed_m_s, p.max_descent_speed_m_s,
+        )  # fmt: skip
 
     def _plan_changed(self, mission_type: int, items: tuple) -> None:
         """A fence or rally plan was accepted: its geometry in G (about self.home, the local
