@@ -199,7 +199,7 @@ def test_inclusion_polygon_breach_takes_gf_action(action, mode, text):
         assert 5.0 < b.state.r_G[0] < 6.5 and abs(b.state.r_G[1]) < 0.3
         assert math.hypot(*b.state.v_G) < 0.2  # stopped
     else:
-        b.run(12.0)
+        b.run(20.0)  # return, land and disarm (jerk-limited segments: about 15 s)
         assert not b.ap.armed and math.hypot(*b.state.r_G[:2]) < 0.3
 
 
@@ -219,7 +219,7 @@ def test_rtl_lands_at_the_nearest_rally_point_not_home():
     assert b.go_to(9.0, -4.0) == A.MAV_RESULT_ACCEPTED
     b.run(6.0)
     assert b.command(A.MAV_CMD_NAV_RETURN_TO_LAUNCH) == A.MAV_RESULT_ACCEPTED
-    b.run(16.0)
+    b.run(24.0)  # on jerk-limited segments, stopping at each leg
     assert not b.ap.armed and b.state.r_G[2] == 0.0
     assert math.hypot(b.state.r_G[0] - 8.0, b.state.r_G[1] + 6.0) < 0.3
 
