@@ -200,7 +200,7 @@ def test_lockstep_hover_drains_the_pack_through_low_and_critical_to_rtl(procs, t
     the controller forwards BATTERY_STATUS (voltage and remaining falling, current = hover
     power / voltage), warns at BAT_LOW_THR, returns (RTL, COM_LOW_BAT_ACT 3) at BAT_CRIT_THR
     (~4 s of sim time) and lands at BAT_EMERGEN_THR (0.03 here, so that the return lasts
-    ~2 s of sim time: several wall-clock HEARTBEATs show it)."""
+    ~2 s of sim time: HEARTBEAT at 20 Hz wall time shows it)."""
     veh_port, gcs_port = free_udp_port(), free_udp_port()
     stats, service = tmp_path / "stats.json", tmp_path / "service.toml"
     text = (ROOT / "params/service.toml").read_text()
@@ -233,6 +233,10 @@ def test_lockstep_hover_drains_the_pack_through_low_and_critical_to_rtl(procs, t
 
     try:
         assert gcs.recv(["LOCAL_POSITION_NED"], 20) is not None, procs.output("ctl")
+        # HEARTBEAT (the mode) at 20 Hz of wall time: lockstep runs several times faster than
+        # real time, and at 1 Hz the ~2 s of sim time in RTL could fall between two
+        ack = gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 50_000)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, gcs.texts
         first = gcs.recv(["BATTERY_STATUS"], 20)  # before arming: the pack as it starts
         assert first is not None and first.battery_remaining == 16, first  # 15.5 %
         reports.append(first)
