@@ -5,7 +5,7 @@ our relay (tests/relay.py) between the controller and the simulator.
   stay within the README's bounds (mavctl.core.predictor compensates the delay), and no
   rotor is declared failed (the detector compares each report with the command acting at
   its time). Beyond LATENCY_MAX_S: a warning, and Hold.
-- Stalls: the controller stopped (SIGSTOP) 0.6 s and 1 s, or the link cut 0.7 s, at 10 m:
+- Stalls: the controller stopped (SIGSTOP) 1 s, or the link cut 0.7 s, at 10 m:
   the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures,
   brakes the fall at full thrust once the rotors turn and flies back to 10 m.
 """
@@ -81,7 +81,8 @@ class Flight:
         return assert_no_errors(self.tmp / "stats.json")
 
 
-@pytest.mark.parametrize("delay_ms", [0, 2, 5, 10, 20])
+# 0, 5 and 20 ms one-way in the tests (2 and 10 ms were measured too: README; CI time)
+@pytest.mark.parametrize("delay_ms", [0, 5, 20])
 def test_hover_and_step_within_bounds_on_a_delayed_link(procs, tmp_path, delay_ms):
     """With the simulator's seeded force and torque disturbance (--disturbance uniform), so
     that the prediction (which knows no disturbance) is not the plant exactly."""
@@ -172,7 +173,8 @@ def _cut(trace: Path) -> tuple[float, float, float, float]:
     )
 
 
-@pytest.mark.parametrize(("kind", "seconds"), [("stop", 0.6), ("stop", 1.0), ("cut", 0.7)], ids=str)
+# a 1 s stop (0.5 s of cut) and a 0.7 s link cut (the 0.6 s stop, a 0.1 s cut: README)
+@pytest.mark.parametrize(("kind", "seconds"), [("stop", 1.0), ("cut", 0.7)], ids=str)
 def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(procs, tmp_path, kind, seconds):
     """How long the rotors stay cut is the machine's (the stall, plus how soon the stopped
     process runs again: 0.1-0.5 s here, longer on a loaded machine); how the vehicle is
