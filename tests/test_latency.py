@@ -40,6 +40,10 @@ STEP_HEIGHT_M = 1.0  # the height within this of the command during the step
 # plus BRAKE_RATIO times the ideal braking distance at full thrust
 BRAKE_REACTION_S = 0.2
 BRAKE_RATIO = 1.25
+# ... plus the time to level the vehicle first: the stopped controller's last command flew
+# open-loop until the watchdog's cut, so the vehicle comes back tilted (20 deg here, 54 deg
+# once in CI) and CA2 puts roll/pitch before thrust; levelled at this rate at least
+LEVEL_RATE_RAD_S = 3.0
 AIRFRAMES = Path(__file__).resolve().parents[1] / "params" / "airframes"
 
 
@@ -152,23 +156,26 @@ def _interrupt(flight: Flight, kind: str, seconds: float) -> None:
         threading.Timer(seconds, restore).start()
 
 
-def _cut(trace: Path) -> tuple[float, float, float, float]:
+def _cut(trace: Path) -> tuple[float, float, float, float, float]:
     """From a --trace-csv: the vehicle's cut as it happened, whatever the machine's load
-    made of the stall: (its duration [s], the height [m] and the vertical velocity [m/s,
-    z up] when the rotors were back, the lowest height [m] after)."""
+    made of the stall: (its duration [s], the height [m], the vertical velocity [m/s, z up]
+    and the tilt [rad] when the rotors were back, the lowest height [m] after)."""
     with open(trace) as fh:
         head, *rows = list(csv.reader(fh))
     f = [i for i, name in enumerate(head) if name.startswith("f_")]
-    t, z, vz = (head.index(k) for k in ("t_s", "r_G_z_m", "v_G_z_m_s"))
+    t, z, vz, q1 = (head.index(k) for k in ("t_s", "r_G_z_m", "v_G_z_m_s", "q_GB_1"))
     rows = [[float(x) for x in r] for r in rows if len(r) == len(head)]
     up = next(i for i, r in enumerate(rows) if r[z] > 9.5)  # climbed to the 10 m hover
     cut = [i for i in range(up, len(rows)) if sum(rows[i][k] for k in f) < 0.5]
     assert cut, "the rotors were never cut"
     start, end = cut[0], cut[-1]
+    qx, qy = rows[end][q1], rows[end][q1 + 1]
+    tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy))))  # z_B from z_G
     return (
         rows[end][t] - rows[start][t],
         rows[end][z],
         rows[end][vz],
+        tilt,
         min(r[z] for r in rows[end:]),
     )
 
@@ -178,10 +185,9 @@ def _cut(trace: Path) -> tuple[float, float, float, float]:
 def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(procs, tmp_path, kind, seconds):
     """How long the rotors stay cut is the machine's (the stall, plus how soon the stopped
     process runs again: 0.1-0.5 s here, longer on a loaded machine); how the vehicle is
-    caught once they turn is the controller's. It must brake within |v| BRAKE_REACTION_S
-    plus BRAKE_RATIO times the airframe's ideal distance v^2 / (2 (nr f_max / m - g)) at
-    full thrust, and fly on back to 10 m; with the nominal 0.5 s watchdog a 1 s stop then
-    ends above 5 m."""
+    caught once they turn is the controller's. It must brake within |v| (BRAKE_REACTION_S
+    + tilt / LEVEL_RATE_RAD_S) plus BRAKE_RATIO times the airframe's ideal distance
+    v^2 / (2 (nr f_max / m - g)) at full thrust, and fly on back to 10 m."""
     flight = Flight(procs, tmp_path)
     try:
         assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
@@ -195,14 +201,16 @@ def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(procs, tmp_path, 
     texts = flight.gcs.texts
     assert "rotors cut" in procs.output("sim")  # the vehicle's watchdog did cut them
     assert counters["rotor_failures"] == 0, texts
-    duration, z_back, vz_back, lowest = _cut(flight.trace)
+    duration, z_back, vz_back, tilt, lowest = _cut(flight.trace)
     frame = load_airframe(AIRFRAMES / "quad_x.toml")  # mavctl run's default airframe
     a_max = frame.nr * frame.actuator.f_max_N / frame.mass_kg - frame.gravity_m_s2
     ideal = vz_back**2 / (2 * a_max) if vz_back < 0 else 0.0
     braked = z_back - lowest
-    assert braked <= abs(vz_back) * BRAKE_REACTION_S + BRAKE_RATIO * ideal, (
-        f"cut {duration:.2f} s, back at {z_back:.2f} m and {vz_back:.2f} m/s: braked in "
-        f"{braked:.2f} m, the ideal {ideal:.2f} m; {texts}"
+    reaction_s = BRAKE_REACTION_S + tilt / LEVEL_RATE_RAD_S
+    assert braked <= abs(vz_back) * reaction_s + BRAKE_RATIO * ideal, (
+        f"cut {duration:.2f} s, back at {z_back:.2f} m, {vz_back:.2f} m/s and "
+        f"{math.degrees(tilt):.0f} deg of tilt: braked in {braked:.2f} m, the ideal "
+        f"{ideal:.2f} m; {texts}"
     )
     heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
     # still flying at the end, back near 10 m (it may overshoot by about 1 m first)
