@@ -88,93 +88,85 @@ class _Exchange:
         raise MissionTransferError(f"{TYPE_NAMES[self.kind]}: {reason}{said}")
 
 
-def upload(
-    conn,
-    target: Target,
-    mission_type: int,
-    items: Sequence[PlanItem],
-    clock: Callable[[], float],
-    timeout_s: float = DEFAULT_TIMEOUT_S,
-    retries: int = DEFAULT_RETRIES,
-) -> None:
-    """Write `items` as the vehicle's plan of `mission_type` (none: the plan is cleared)."""
-    x = _Exchange(conn, target, mission_type, timeout_s, retries, clock)
-    t, c = target
+class MissionClient:
+    """One vehicle's plans over `conn`: upload, download and clear one type at a time."""
 
-    def requested(m):
-        if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            return m.seq
-        if m.get_type() == "MISSION_ACK" and m.type == mavlink.MAV_MISSION_ACCEPTED:
-            return -1  # done (an empty plan is acknowledged at once)
-        return None
+    def __init__(
+        self,
+        conn,
+        target: Target,
+        clock: Callable[[], float],
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        retries: int = DEFAULT_RETRIES,
+    ) -> None:
+        self.conn, self.target, self.clock = conn, target, clock
+        self.timeout_s, self.retries = timeout_s, retries
 
-    def send_count():
-        conn.mav.mission_count_send(t, c, len(items), mission_type)
+    def _exchange(self, mission_type: int) -> _Exchange:
+        return _Exchange(
+            self.conn, self.target, mission_type, self.timeout_s, self.retries, self.clock
+        )
 
-    seq = x.ask(send_count, requested, "MISSION_COUNT")
-    while seq != -1:
-        if not 0 <= seq < len(items):
-            x.fail(f"the vehicle asked for item {seq} of {len(items)}")
-        it = items[seq]
+    def upload(self, mission_type: int, items: Sequence[PlanItem]) -> None:
+        """Write `items` as the vehicle's plan of `mission_type` (none: it is cleared)."""
+        x, mav, (t, c) = self._exchange(mission_type), self.conn.mav, self.target
 
-        def send_item(seq=seq, it=it):
-            conn.mav.mission_item_int_send(
-                t, c, seq, it.frame, it.command, 0, it.autocontinue, it.param1, it.param2,
-                it.param3, it.param4, it.x, it.y, it.z, mission_type,
-            )  # fmt: skip
-
-        seq = x.ask(send_item, requested, f"item {seq}")
-
-
-def download(
-    conn,
-    target: Target,
-    mission_type: int,
-    clock: Callable[[], float],
-    timeout_s: float = DEFAULT_TIMEOUT_S,
-    retries: int = DEFAULT_RETRIES,
-) -> list[PlanItem]:
-    """The vehicle's plan of `mission_type`."""
-    x = _Exchange(conn, target, mission_type, timeout_s, retries, clock)
-    t, c = target
-
-    def count(m):
-        return m.count if m.get_type() == "MISSION_COUNT" else None
-
-    n = x.ask(lambda: conn.mav.mission_request_list_send(t, c, mission_type), count, "LIST")
-    items = []
-    for seq in range(n):
-
-        def item(m, seq=seq):
-            if m.get_type() == "MISSION_ITEM_INT" and m.seq == seq:
-                return PlanItem(
-                    m.frame, m.command, m.autocontinue, m.param1, m.param2, m.param3,
-                    m.param4, m.x, m.y, m.z,
-                )  # fmt: skip
+        def requested(m):
+            if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                return m.seq
+            if m.get_type() == "MISSION_ACK" and m.type == mavlink.MAV_MISSION_ACCEPTED:
+                return -1  # done (an empty plan is acknowledged at once)
             return None
 
-        def ask(seq=seq):
-            conn.mav.mission_request_int_send(t, c, seq, mission_type)
+        def send_count():
+            mav.mission_count_send(t, c, len(items), mission_type)
 
-        items.append(x.ask(ask, item, f"REQUEST_INT {seq}"))
-    conn.mav.mission_ack_send(t, c, mavlink.MAV_MISSION_ACCEPTED, mission_type)
-    return items
+        seq = x.ask(send_count, requested, "MISSION_COUNT")
+        while seq != -1:
+            if not 0 <= seq < len(items):
+                x.fail(f"the vehicle asked for item {seq} of {len(items)}")
+            it = items[seq]
 
+            def send_item(seq=seq, it=it):
+                mav.mission_item_int_send(
+                    t, c, seq, it.frame, it.command, 0, it.autocontinue, it.param1,
+                    it.param2, it.param3, it.param4, it.x, it.y, it.z, mission_type,
+                )  # fmt: skip
 
-def clear(
-    conn,
-    target: Target,
-    mission_type: int,
-    clock: Callable[[], float],
-    timeout_s: float = DEFAULT_TIMEOUT_S,
-    retries: int = DEFAULT_RETRIES,
-) -> None:
-    """Clear the vehicle's plan of `mission_type`."""
-    x = _Exchange(conn, target, mission_type, timeout_s, retries, clock)
-    t, c = target
+            seq = x.ask(send_item, requested, f"item {seq}")
 
-    def acked(m):
-        ok = m.get_type() == "MISSION_ACK" and m.type == mavlink.MAV_MISSION_ACCEPTED
-        return True if ok else None
+    def download(self, mission_type: int) -> list[PlanItem]:
+        """The vehicle's plan of `mission_type`."""
+        x, mav, (t, c) = self._exchange(mission_type), self.conn.mav, self.target
 
-    x.ask(lambda: conn.mav.mission_clear_all_send(t, c, mission_type), acked, "CLEAR_ALL")
+        def count(m):
+            return m.count if m.get_type() == "MISSION_COUNT" else None
+
+        n = x.ask(lambda: mav.mission_request_list_send(t, c, mission_type), count, "LIST")
+        items = []
+        for seq in range(n):
+
+            def item(m, seq=seq):
+                if m.get_type() == "MISSION_ITEM_INT" and m.seq == seq:
+                    return PlanItem(
+                        m.frame, m.command, m.autocontinue, m.param1, m.param2, m.param3,
+                        m.param4, m.x, m.y, m.z,
+                    )  # fmt: skip
+                return None
+
+            def ask(seq=seq):
+                mav.mission_request_int_send(t, c, seq, mission_type)
+
+            items.append(x.ask(ask, item, f"REQUEST_INT {seq}"))
+        mav.mission_ack_send(t, c, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        return items
+
+    def clear(self, mission_type: int) -> None:
+        """Clear the vehicle's plan of `mission_type`."""
+        x, mav, (t, c) = self._exchange(mission_type), self.conn.mav, self.target
+
+        def acked(m):
+            ok = m.get_type() == "MISSION_ACK" and m.type == mavlink.MAV_MISSION_ACCEPTED
+            return True if ok else None
+
+        x.ask(lambda: mav.mission_clear_all_send(t, c, mission_type), acked, "CLEAR_ALL")

@@ -25,14 +25,7 @@ import time
 from pathlib import Path
 
 from mavctl.link.dialect import mavlink, open_link
-from mavctl.link.mission_client import (
-    MissionTransferError,
-    Target,
-    clear,
-    download,
-    upload,
-    wait_vehicle,
-)
+from mavctl.link.mission_client import MissionClient, MissionTransferError, Target, wait_vehicle
 from mavctl.link.plan_files import (
     FENCE,
     MISSION,
@@ -161,17 +154,18 @@ def _transfer(conn, action, path, plan, types, gcs_url) -> int:
     _say(f"waiting for the vehicle on {gcs_url}")
     target = wait_vehicle(conn, HEARTBEAT_WAIT_S, clock)
     types = _supported(types, _capabilities(conn, target), plan)
+    client = MissionClient(conn, target, clock)
     if action == "upload":
         for t in types:
-            upload(conn, target, t, plan.items(t), clock)
+            client.upload(t, plan.items(t))
             _say(f"uploaded {len(plan.items(t))} {TYPE_NAMES[t]} items")
         return 0
     if action == "clear":
         for t in types:
-            clear(conn, target, t, clock)
+            client.clear(t)
             _say(f"cleared the {TYPE_NAMES[t]}")
         return 0
-    got = {t: tuple(download(conn, target, t, clock)) for t in types}
+    got = {t: tuple(client.download(t)) for t in types}
     home = _home(conn, target)
     dest = Path(path)
     if dest.suffix == ".plan":
