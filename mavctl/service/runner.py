@@ -290,6 +290,10 @@ class ControllerService:
         return 0
 
     def close(self) -> None:
+        # run() froze the long-lived objects out of the collector: give them back, so that
+        # they are freed at exit (nanobind, ruckig's binding, reports objects still alive
+        # at interpreter shutdown as "leaked")
+        gc.unfreeze()
         if self.tlog:
             self.tlog.close()
         for c in (self.vehicle, self.gcs):
