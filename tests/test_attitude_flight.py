@@ -7,13 +7,14 @@ on loopback, bounded in time."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import threading
 
 import pytest
 from relay import Faults, UdpRelay
-from test_service import assert_no_errors
+from test_service import assert_no_errors, side_by_side
 
 from mavctl.experiments.demo import Demo, SmoothPath, _tilt_deg, corner_overshoots, free_udp_port
 from mavctl.service.app import LATENCY_MAX_S
@@ -25,8 +26,9 @@ TRACKING_M = 0.6  # position never further than this from the streamed command [
 # 0.000 m; PX4's about 0.03 m; ArduCopter's untuned attitude gains 0.07-0.11 m, CI 0.108)
 OVERSHOOT_M = {"none": 0.1, "px4": 0.1, "ardupilot": 0.15}
 # ... and no tilt above this [deg]: the demo's 12 deg (mavctl's own attitude loop: 9.7 deg;
-# PX4's: 9.6 deg); ArduCopter's untuned default attitude gains overshoot to 15.5 deg
-TILT_DEG = {"none": 12.0, "px4": 12.0, "ardupilot": 17.0}
+# PX4's: 9.6 deg); ArduCopter's untuned default attitude gains overshoot to 15.5-18.2 deg in
+# lockstep (where the arming instant still follows the wall clock) and 18.8 deg in real time
+TILT_DEG = {"none": 12.0, "px4": 12.0, "ardupilot": 20.0}
 
 
 def _fly_square(tmp_path, lockstep: bool, faults: Faults | None = None, autopilot: str = "px4"):
@@ -58,15 +60,9 @@ SAID = {
 }
 
 
-# both personalities in lockstep, PX4's in real time too (ArduPilot's real-time square, 47 s
-# of CI, tilts to 18.8 deg with its untuned gains: README "Smooth trajectories")
-@pytest.mark.parametrize(
-    ("lockstep", "autopilot"),
-    [(True, "px4"), (True, "ardupilot"), (False, "px4")],
-    ids=["lockstep-px4", "lockstep-ardupilot", "real-time-px4"],
-)
-def test_demo_square_through_the_autopilot_personalities(tmp_path, lockstep, autopilot):
-    summary, stats, sim_log = _fly_square(tmp_path, lockstep, autopilot=autopilot)
+def _assert_square(tmp_path, autopilot: str, summary: dict, stats: dict, sim_log: str) -> None:
+    """The demo square's bounds for this interface, and the companion's part, as the
+    autopilot itself reported it."""
     assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
     assert summary["max_tracking_error_m"] < TRACKING_M
     assert len(summary["corner_overshoot_m"]) == 4
@@ -79,6 +75,20 @@ def test_demo_square_through_the_autopilot_personalities(tmp_path, lockstep, aut
     if autopilot == "ardupilot":  # GUID_OPTIONS bit 3 set by mavctl, the GCS told
         ctl_log = (tmp_path / "controller.log").read_text()
         assert "setting ArduPilot GUID_OPTIONS 0 -> 8" in ctl_log, ctl_log
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_demo_square_through_the_autopilot_personalities_in_lockstep(tmp_path, autopilot):
+    _assert_square(tmp_path, autopilot, *_fly_square(tmp_path, True, autopilot=autopilot))
+
+
+def test_demo_square_through_both_personalities_in_real_time(tmp_path):
+    """Both personalities on the wall clock, flown side by side."""
+    for autopilot in ("px4", "ardupilot"):
+        (tmp_path / autopilot).mkdir()
+    jobs = {a: functools.partial(_fly_square, tmp_path / a, False, autopilot=a) for a in SAID}
+    for autopilot, result in side_by_side(jobs, 200.0).items():
+        _assert_square(tmp_path / autopilot, autopilot, *result)
 
 
 def test_demo_square_on_the_rotors_interface_meets_the_smoothness_targets(tmp_path):

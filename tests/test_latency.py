@@ -1,11 +1,11 @@
 """Link latency and stalls on the vehicle link, real time, real processes on loopback with
 our relay (tests/relay.py) between the controller and the simulator.
 
-- Latency: 0-20 ms one-way with 5 ms jitter, each way: the 2 m hover and a 5 m step north
-  stay within the README's bounds (mavctl.core.predictor compensates the delay), and no
-  rotor is declared failed (the detector compares each report with the command acting at
+- Latency: 0, 2, 5, 10 and 20 ms one-way with 5 ms jitter, each way (two flights side by
+  side): the 2 m hover and a 5 m step north stay within the README's bounds
+  (mavctl.core.predictor compensates the delay), and no rotor is declared failed (the detector compares each report with the command acting at
   its time). Beyond LATENCY_MAX_S: a warning, and Hold.
-- Stalls: the controller stopped (SIGSTOP) 1 s, or the link cut 0.7 s, at 10 m:
+- Stalls: the controller stopped (SIGSTOP) 0.6 s or 1 s, or the link cut 0.7 s, at 10 m:
   the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures,
   brakes the fall at full thrust once the rotors turn and flies back to 10 m.
 """
@@ -13,6 +13,7 @@ our relay (tests/relay.py) between the controller and the simulator.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import signal
@@ -23,7 +24,7 @@ from pathlib import Path
 import pytest
 from relay import Faults, UdpRelay
 from test_restart import _heights, _hover
-from test_service import Gcs, Procs, assert_no_errors
+from test_service import Gcs, Procs, assert_no_errors, side_by_side
 
 from mavctl.autopilot.px4_modes import Mode
 from mavctl.experiments.demo import free_udp_port
@@ -85,35 +86,47 @@ class Flight:
         return assert_no_errors(self.tmp / "stats.json")
 
 
-# 0, 5 and 20 ms one-way in the tests (2 and 10 ms were measured too: README; CI time)
-@pytest.mark.parametrize("delay_ms", [0, 5, 20])
-def test_hover_and_step_within_bounds_on_a_delayed_link(procs, tmp_path, delay_ms):
-    """With the simulator's seeded force and torque disturbance (--disturbance uniform), so
-    that the prediction (which knows no disturbance) is not the plant exactly."""
+def _fly_delayed(tmp: Path, delay_ms: float) -> tuple[dict, dict, list, list[str], float]:
+    """The 2 m hover for 3 s, then a 5 m step north flown for 8 s, through the relay at
+    delay_ms one-way plus 0-5 ms jitter each way, with the simulator's seeded force and
+    torque disturbance (--disturbance uniform) so that the prediction (which knows no
+    disturbance) is not the plant exactly: (counters, stats, rows, texts, step time)."""
+    tmp.mkdir()
+    procs = Procs(tmp)
     faults = Faults(delay_s=delay_ms * 1e-3, jitter_s=0.005)
-    flight = Flight(procs, tmp_path, faults, ("--disturbance", "uniform", "--seed", "3"))
     try:
-        assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
-        _hover(flight.gcs, 2.0)
-        flight.record(3.0)
-        t_step = flight.rows[-1][0]
-        flight.gcs._target = (5.0, 0.0, -2.0)  # the stream moves 5 m north (OFFBOARD)
-        flight.record(8.0)
+        flight = Flight(procs, tmp, faults, ("--disturbance", "uniform", "--seed", "3"))
+        try:
+            assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+            _hover(flight.gcs, 2.0)
+            flight.record(3.0)
+            t_step = flight.rows[-1][0]
+            flight.gcs._target = (5.0, 0.0, -2.0)  # the stream moves 5 m north (OFFBOARD)
+            flight.record(8.0)
+        finally:
+            counters = flight.close()
     finally:
-        counters = flight.close()
-    texts = flight.gcs.texts
-    stats = json.loads((tmp_path / "stats.json").read_text())
-    assert stats["vehicle_rtt_ms"]["mean"] >= 2 * delay_ms, stats["vehicle_rtt_ms"]
-    assert counters["rotor_failures"] == 0, texts
-    assert not [t for t in texts if "failed" in t or "latency" in t], texts
-    hover = [r for r in flight.rows if r[0] <= t_step]
-    rms = math.sqrt(sum(x * x + y * y + (z + 2) ** 2 for _, x, y, z in hover) / len(hover))
-    assert rms < HOVER_RMS_M, f"hover RMS {rms:.3f} m"
-    step = [r for r in flight.rows if r[0] > t_step]
-    settled = max(math.dist(r[1:], (5.0, 0.0, -2.0)) for r in step if r[0] > t_step + 6.0)
-    assert settled < STEP_SETTLED_M, f"{settled:.3f} m from the target 6 s after the step"
-    height = max(abs(z + 2.0) for *_, z in step)
-    assert height < STEP_HEIGHT_M, f"height {height:.2f} m off during the step"
+        procs.stop_all()
+    stats = json.loads((tmp / "stats.json").read_text())
+    return counters, stats, flight.rows, flight.gcs.texts, t_step
+
+
+# the README's sweep, 0-20 ms one-way, two flights side by side (CI time)
+@pytest.mark.parametrize("delays_ms", [(0, 2), (5, 10), (20,)], ids=str)
+def test_hover_and_step_within_bounds_on_a_delayed_link(tmp_path, delays_ms):
+    jobs = {d: functools.partial(_fly_delayed, tmp_path / f"{d}ms", d) for d in delays_ms}
+    for delay_ms, (counters, stats, rows, texts, t_step) in side_by_side(jobs, 120.0).items():
+        assert stats["vehicle_rtt_ms"]["mean"] >= 2 * delay_ms, stats["vehicle_rtt_ms"]
+        assert counters["rotor_failures"] == 0, texts
+        assert not [t for t in texts if "failed" in t or "latency" in t], texts
+        hover = [r for r in rows if r[0] <= t_step]
+        rms = math.sqrt(sum(x * x + y * y + (z + 2) ** 2 for _, x, y, z in hover) / len(hover))
+        assert rms < HOVER_RMS_M, f"{delay_ms} ms: hover RMS {rms:.3f} m"
+        step = [r for r in rows if r[0] > t_step]
+        settled = max(math.dist(r[1:], (5.0, 0.0, -2.0)) for r in step if r[0] > t_step + 6.0)
+        assert settled < STEP_SETTLED_M, f"{delay_ms} ms: {settled:.3f} m off 6 s after the step"
+        height = max(abs(z + 2.0) for *_, z in step)
+        assert height < STEP_HEIGHT_M, f"{delay_ms} ms: height {height:.2f} m off in the step"
 
 
 def test_latency_beyond_the_maximum_is_warned_and_held(procs, tmp_path):
@@ -180,41 +193,55 @@ def _cut(trace: Path) -> tuple[float, float, float, float, float]:
     )
 
 
-# a 1 s stop (0.5 s of cut) and a 0.7 s link cut (the 0.6 s stop, a 0.1 s cut: README)
-@pytest.mark.parametrize(("kind", "seconds"), [("stop", 1.0), ("cut", 0.7)], ids=str)
-def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(procs, tmp_path, kind, seconds):
+def _stall(tmp: Path, kind: str, seconds: float) -> tuple[dict, list[str], str]:
+    """A 10 m hover, the stall, 8 s flown after it: (counters, GCS texts, the sim's log)."""
+    tmp.mkdir()
+    procs = Procs(tmp)
+    try:
+        flight = Flight(procs, tmp)
+        try:
+            assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
+            _hover(flight.gcs, 10.0)
+            _interrupt(flight, kind, seconds)
+            t_hit = time.monotonic()
+            flight.record(8.0)
+            assert time.monotonic() - t_hit > seconds  # the fault was over before the end
+        finally:
+            counters = flight.close()
+    finally:
+        procs.stop_all()
+    return counters, flight.gcs.texts, procs.output("sim")
+
+
+# a 0.6 s and a 1 s stop side by side (about 0.1 s and 0.5 s of cut), and a 0.7 s link cut
+@pytest.mark.parametrize("stalls", [(("stop", 0.6), ("stop", 1.0)), (("cut", 0.7),)], ids=str)
+def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(tmp_path, stalls):
     """How long the rotors stay cut is the machine's (the stall, plus how soon the stopped
     process runs again: 0.1-0.5 s here, longer on a loaded machine); how the vehicle is
     caught once they turn is the controller's. It must brake within |v| (BRAKE_REACTION_S
     + tilt / LEVEL_RATE_RAD_S) plus BRAKE_RATIO times the airframe's ideal distance
     v^2 / (2 (nr f_max / m - g)) at full thrust, and fly on back to 10 m."""
-    flight = Flight(procs, tmp_path)
-    try:
-        assert flight.gcs.recv(["LOCAL_POSITION_NED"], 30) is not None, procs.output("ctl")
-        hover = _hover(flight.gcs, 10.0)
-        _interrupt(flight, kind, seconds)
-        t_hit = time.monotonic()
-        flight.record(8.0)
-        assert time.monotonic() - t_hit > seconds  # the fault was over before the end
-    finally:
-        counters = flight.close()
-    texts = flight.gcs.texts
-    assert "rotors cut" in procs.output("sim")  # the vehicle's watchdog did cut them
-    assert counters["rotor_failures"] == 0, texts
-    duration, z_back, vz_back, tilt, lowest = _cut(flight.trace)
+    jobs = {
+        (kind, s): functools.partial(_stall, tmp_path / f"{kind}{s}", kind, s) for kind, s in stalls
+    }
     frame = load_airframe(AIRFRAMES / "quad_x.toml")  # mavctl run's default airframe
     a_max = frame.nr * frame.actuator.f_max_N / frame.mass_kg - frame.gravity_m_s2
-    ideal = vz_back**2 / (2 * a_max) if vz_back < 0 else 0.0
-    braked = z_back - lowest
-    reaction_s = BRAKE_REACTION_S + tilt / LEVEL_RATE_RAD_S
-    assert braked <= abs(vz_back) * reaction_s + BRAKE_RATIO * ideal, (
-        f"cut {duration:.2f} s, back at {z_back:.2f} m, {vz_back:.2f} m/s and "
-        f"{math.degrees(tilt):.0f} deg of tilt: braked in {braked:.2f} m, the ideal "
-        f"{ideal:.2f} m; {texts}"
-    )
-    heights = [z for t, z in _heights(flight.trace) if t > hover.time_boot_ms / 1e3]
-    # still flying at the end, back near 10 m (it may overshoot by about 1 m first)
-    assert 9.0 < heights[-1] < 12.0, f"ended at {heights[-1]:.2f} m; {texts}"
-    if kind == "stop":  # the reports of the cut reached the controller: told as a cut
-        assert counters["rotor_cuts"] == 1, texts
-        assert any("not failed" in t for t in texts), texts
+    for (kind, s), (counters, texts, sim_log) in side_by_side(jobs, 120.0).items():
+        trace = tmp_path / f"{kind}{s}" / "trace.csv"
+        assert "rotors cut" in sim_log  # the vehicle's watchdog did cut them
+        assert counters["rotor_failures"] == 0, texts
+        duration, z_back, vz_back, tilt, lowest = _cut(trace)
+        ideal = vz_back**2 / (2 * a_max) if vz_back < 0 else 0.0
+        braked = z_back - lowest
+        reaction_s = BRAKE_REACTION_S + tilt / LEVEL_RATE_RAD_S
+        assert braked <= abs(vz_back) * reaction_s + BRAKE_RATIO * ideal, (
+            f"{kind} {s} s: cut {duration:.2f} s, back at {z_back:.2f} m, {vz_back:.2f} m/s "
+            f"and {math.degrees(tilt):.0f} deg of tilt: braked in {braked:.2f} m, the ideal "
+            f"{ideal:.2f} m; {texts}"
+        )
+        # still flying at the end, back near 10 m (it may overshoot by about 1 m first)
+        last = _heights(trace)[-1][1]
+        assert 9.0 < last < 12.0, f"{kind} {s} s: ended at {last:.2f} m; {texts}"
+        if kind == "stop":  # the reports of the cut reached the controller: told as a cut
+            assert counters["rotor_cuts"] == 1, texts
+            assert any("not failed" in t for t in texts), texts

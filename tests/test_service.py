@@ -15,7 +15,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -72,6 +74,31 @@ class Procs:
     def stop_all(self) -> None:
         for name in list(self.procs):
             self.kill(name, signal.SIGTERM)
+
+
+def side_by_side(jobs: dict[str, Callable[[], object]], timeout_s: float) -> dict[str, object]:
+    """Run real-time flights at once, one thread each (their processes are idle for most of
+    each period, so two cost the CI time of one): {name: result}; the first error is raised
+    in the caller's thread, naming its job."""
+    results: dict[str, object] = {}
+    errors: dict[str, BaseException] = {}
+
+    def run(name: str) -> None:
+        try:
+            results[name] = jobs[name]()
+        except BaseException as exc:  # noqa: BLE001 - re-raised below, in the test's thread
+            errors[name] = exc
+
+    threads = [threading.Thread(target=run, args=(name,), daemon=True) for name in jobs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout_s)
+    for name, exc in errors.items():
+        raise AssertionError(f"{name}: {exc}") from exc
+    late = [name for name in jobs if name not in results]
+    assert not late, f"not ended within {timeout_s} s: {late}"
+    return results
 
 
 def assert_no_errors(stats: Path, allowed: tuple[str, ...] = ()) -> dict:
