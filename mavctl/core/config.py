@@ -295,8 +295,67 @@ class PositionGains:
 
 
 @dataclass(frozen=True)
+class Px4CascadeGains:
+    """PX4's multicopter cascade (the `px4` baseline law, mavctl.core.px4_cascade), by PX4's
+    parameter names with PX4's defaults (mc_pos_control, mc_att_control, mc_rate_control).
+
+    Position P [1/s]: MPC_XY_P, MPC_Z_P. Velocity PID (acceleration form, [1/s], [1/s^2], [-]):
+    MPC_{XY,Z}_VEL_{P,I,D}_ACC. Velocity limits [m/s] MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN.
+    MPC_TILTMAX_AIR [deg]. MPC_THR_MIN, MPC_THR_MAX: collective thrust range [-] (1: every
+    rotor at f_max). Attitude P [1/s]: MC_ROLL_P, MC_PITCH_P, MC_YAW_P; MC_YAW_WEIGHT [-].
+    Rate limits MC_*RATE_MAX [deg/s]. Rate PID (normalised torque per rad/s, per rad, per
+    rad/s^2): MC_*RATE_P/I/D, times MC_*RATE_K; integrator limits MC_RR/PR/YR_INT_LIM [-].
+    Vectors are (roll, pitch, yaw) = body (x, y, z) axes.
+    """
+
+    xy_p: float = 0.95  # MPC_XY_P
+    z_p: float = 1.0  # MPC_Z_P
+    xy_vel_p: float = 1.8  # MPC_XY_VEL_P_ACC
+    xy_vel_i: float = 0.4  # MPC_XY_VEL_I_ACC
+    xy_vel_d: float = 0.2  # MPC_XY_VEL_D_ACC
+    z_vel_p: float = 4.0  # MPC_Z_VEL_P_ACC
+    z_vel_i: float = 2.0  # MPC_Z_VEL_I_ACC
+    z_vel_d: float = 0.0  # MPC_Z_VEL_D_ACC
+    xy_vel_max_m_s: float = 12.0  # MPC_XY_VEL_MAX
+    z_vel_max_up_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
+    z_vel_max_dn_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
+    tilt_max_deg: float = 45.0  # MPC_TILTMAX_AIR
+    thr_min: float = 0.12  # MPC_THR_MIN
+    thr_max: float = 1.0  # MPC_THR_MAX
+    att_p: Vec3 = (6.5, 6.5, 2.8)  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+    yaw_weight: float = 0.4  # MC_YAW_WEIGHT
+    rate_max_deg_s: Vec3 = (220.0, 220.0, 200.0)  # MC_ROLLRATE_MAX, ..PITCH.., ..YAW..
+    rate_p: Vec3 = (0.15, 0.15, 0.2)  # MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P
+    rate_i: Vec3 = (0.2, 0.2, 0.1)  # MC_*RATE_I
+    rate_d: Vec3 = (0.003, 0.003, 0.0)  # MC_*RATE_D
+    rate_k: Vec3 = (1.0, 1.0, 1.0)  # MC_*RATE_K
+    int_lim: Vec3 = (0.3, 0.3, 0.3)  # MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM
+
+
+@dataclass(frozen=True)
+class Se3Gains:
+    """The geometric SE(3) controller (the `se3` baseline law, mavctl.core.se3_control), in
+    RotorPy's SE3Control form: gains per unit mass and per unit inertia, so the physical
+    gains of an airframe are kx = m kp_pos [N/m], kv = m kd_pos [N s/m], kR = J kp_att
+    [N m/rad], kW = J kd_att [N m s/rad]. Each axis is a second-order loop, kp = wn^2,
+    kd = 2 zeta wn. Defaults (ours, the flight gains' [se3]): critically damped, position
+    wn 2 rad/s (xy), 2.5 (z); attitude 15 (roll, pitch), 5 (yaw). RotorPy's own defaults
+    (kp_pos (6.5, 6.5, 15), kd_pos (4, 4, 9), kp_att 544, kd_att 46.64, for the Crazyflie)
+    flip the paper's 0.7 kg quad: its yaw authority saturates CA2.
+    """
+
+    kp_pos: Vec3 = (4.0, 4.0, 6.25)  # wn^2: wn = 2, 2, 2.5 rad/s [1/s^2]
+    kd_pos: Vec3 = (4.0, 4.0, 5.0)  # 2 zeta wn, zeta = 1 [1/s]
+    kp_att: Vec3 = (225.0, 225.0, 25.0)  # wn^2: wn = 15, 15, 5 rad/s [1/s^2]
+    kd_att: Vec3 = (30.0, 30.0, 10.0)  # 2 zeta wn, zeta = 1 [1/s]
+
+
+@dataclass(frozen=True)
 class Gains:
-    """A complete controller tuning plus the loop rates (Assumption 1.1)."""
+    """A complete controller tuning plus the loop rates (Assumption 1.1).
+
+    px4, se3: the baseline laws' gains (the gains file's [px4] and [se3] tables; defaults
+    PX4's and RotorPy's when a file has none)."""
 
     name: str
     attitude: AttitudeGains
@@ -304,6 +363,8 @@ class Gains:
     attitude_rate_hz: float
     position_rate_hz: float
     source: str = ""
+    px4: Px4CascadeGains = field(default_factory=Px4CascadeGains)
+    se3: Se3Gains = field(default_factory=Se3Gains)
 
     def as_ntsmc(self) -> Gains:
         """The NTSMC baseline of reference [11]: the same gains with L1 = L3 = 0 (Sec. IV-A)."""

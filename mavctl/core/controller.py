@@ -13,24 +13,52 @@ thrusts on a non-finite demand (see mavctl.core.allocator2).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from enum import StrEnum
 from typing import NamedTuple
 
 from mavctl.core.allocator1 import AttitudeCommand, allocate_attitude
 from mavctl.core.allocator2 import AllocationResult, AllocationStatus, ThrustAllocator
-from mavctl.core.attitude_controller import AttitudeOutput, attitude_law
+from mavctl.core.attitude_controller import AttitudeOutput
 from mavctl.core.config import Airframe, Gains
-from mavctl.core.position_controller import PositionOutput, position_law
+from mavctl.core.law_blocks import LawBlocks, Px4Blocks, Se3Blocks, SmcBlocks
+from mavctl.core.position_controller import PositionOutput
 from mavctl.core.reference_governor import GovernorSettings, ReferenceGovernor
 from mavctl.core.so3 import attitude_matrix, heading_of
 from mavctl.core.state import Setpoint, VehicleState
 
 
 class Law(StrEnum):
-    """FNTSMC: the paper's laws. NTSMC: the baseline of [11], the same with L1 = L3 = 0."""
+    """FNTSMC: the paper's laws. NTSMC: the baseline of [11], the same with L1 = L3 = 0.
+    PX4: PX4's multicopter cascade (mavctl.core.px4_cascade). SE3: the geometric controller
+    of Lee et al. (2010) (mavctl.core.se3_control). All four share CA1 and CA2."""
 
     FNTSMC = "fntsmc"
     NTSMC = "ntsmc"
+    PX4 = "px4"
+    SE3 = "se3"
+
+
+def _smc(airframe: Airframe, gains: Gains) -> LawBlocks:
+    return SmcBlocks(airframe, gains)
+
+
+def _ntsmc(airframe: Airframe, gains: Gains) -> LawBlocks:
+    return SmcBlocks(airframe, gains.as_ntsmc())
+
+
+LAW_BLOCKS: dict[Law, Callable[[Airframe, Gains], LawBlocks]] = {
+    Law.FNTSMC: _smc,
+    Law.NTSMC: _ntsmc,
+    Law.PX4: Px4Blocks,
+    Law.SE3: Se3Blocks,
+}
+"""Each law's PC and AC blocks (mavctl.core.law_blocks), built for an airframe and a tuning."""
+
+
+def law_blocks(law: Law | str, airframe: Airframe, gains: Gains) -> LawBlocks:
+    """The PC and AC blocks of ``law`` for ``airframe`` and ``gains`` (LAW_BLOCKS)."""
+    return LAW_BLOCKS[Law(law)](airframe, gains)
 
 
 class ControlOutput(NamedTuple):
@@ -79,6 +107,7 @@ class FlightController:
         self.attitude_period_s = 1.0 / gains.attitude_rate_hz
         self.ratio = max(1, round(gains.attitude_rate_hz / gains.position_rate_hz))
         self.allocator = ThrustAllocator(airframe, self.attitude_period_s)
+        self.blocks = law_blocks(self.law, airframe, gains)  # PC and AC of this law
         self.governor: ReferenceGovernor | None = None
         if governor is not None and governor.enabled:
             self.governor = ReferenceGovernor(
@@ -98,6 +127,7 @@ class FlightController:
         self._setpoint: Setpoint | None = None
         self._governed: Setpoint | None = None
         self.allocator.reset(f_prev)
+        self.blocks.reset()
         if self.governor is not None:
             self.governor.reset()
 
@@ -144,17 +174,16 @@ class FlightController:
         if run_position:
             if self.governor is not None:  # Remark 4: RG between the command and PC
                 sp = self._governed = self.governor.update(state, sp)
-            self._pos = position_law(
-                self.gains.position, self.m, self.g, state.r_G, state.v_G, sp.r_G, sp.v_G, sp.a_G
+            self._pos = self.blocks.position(  # PC (54) or a baseline's
+                state.r_G, state.v_G, sp.r_G, sp.v_G, sp.a_G, self.ratio * self.attitude_period_s
             )
             self._cmd = allocate_attitude(self._pos.Fbar_G, sp.psi_rad)
         cmd = self._cmd
         if self.allocator.degraded:  # yaw lost (declare_rotor_failure): heading follows
             cmd = allocate_attitude(self._pos.Fbar_G, heading_of(state.q_GB))  # 1-2-3 psi (58)
-        att = attitude_law(
-            self.gains.attitude, self.J, attitude_matrix(state.q_GB), cmd.Dbar, state.Omega_B
-        )
-        alloc = self.allocator.allocate(cmd.Fbar, att.Tbar_B)
+        D = attitude_matrix(state.q_GB)
+        att = self.blocks.attitude(D, cmd.Dbar, state.Omega_B, self.attitude_period_s)  # AC
+        alloc = self.allocator.allocate(self.blocks.thrust(cmd, D), att.Tbar_B)
         if self.governor is not None:
             self.governor.observe(alloc.status in _EXACT)
         return ControlOutput(

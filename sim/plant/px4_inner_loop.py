@@ -33,8 +33,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from mavctl.core.config import Airframe
-from mavctl.core.effectiveness import gamma_matrix
-from mavctl.core.so3 import quat_from_attitude_matrix, quat_multiply
+from mavctl.core.px4_cascade import (  # noqa: F401 (re-exported: ardupilot_inner_loop)
+    _z_axis,
+    attitude_error,
+    hover_thrust,
+    mix_matrix,
+    pinv_effectiveness,
+)
+from mavctl.core.px4_cascade import attitude_rate_setpoint as _rate_setpoint
+from mavctl.core.so3 import quat_from_attitude_matrix
 from mavctl.core.state import VehicleState
 
 __all__ = [
@@ -105,102 +112,17 @@ class AttitudeSetpoint:
     thrust: float
 
 
-# --------------------------------------------------------------------------- quaternions
-
-
-_qmul = quat_multiply  # the Hamilton product (mavctl.core.so3)
-
-
-def _qconj(q: Sequence[float]) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _canonical(q: Quat) -> Quat:
-    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
-
-
-def _z_axis(q: Sequence[float]) -> Vec3:
-    """R(q) e3: the body z axis written in G."""
-    q0, q1, q2, q3 = q
-    return (2.0 * (q1 * q3 + q0 * q2), 2.0 * (q2 * q3 - q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-
-
-def _quat_between(u: Vec3, v: Vec3) -> Quat:
-    """The shortest rotation taking unit u to unit v (PX4's Quatf(src, dst))."""
-    c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    if d < -1.0 + 1e-6:  # antiparallel: any axis orthogonal to u
-        axis = (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)
-        c = (
-            u[1] * axis[2] - u[2] * axis[1],
-            u[2] * axis[0] - u[0] * axis[2],
-            u[0] * axis[1] - u[1] * axis[0],
-        )
-        n = math.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2)
-        return (0.0, c[0] / n, c[1] / n, c[2] / n)
-    q = (1.0 + d, c[0], c[1], c[2])
-    n = math.sqrt(sum(x * x for x in q))
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def attitude_error(q: Quat, qd: Quat, yaw_weight: float) -> Vec3:
-    """The reduced-attitude error eq = 2 Im(q^-1 qd_w) [rad] (B), PX4 AttitudeControl::update.
-
-    The thrust direction (roll/pitch) is corrected first: qd_red reaches e_z_d by the shortest
-    rotation; the rotation about z that is left is mixed in with weight yaw_weight in [0, 1]
-    (qd_w; 1: the full heading error). Also ArduCopter's split (thrust vector, then heading;
-    AC_AttitudeControl::thrust_heading_rotation_angles) with yaw_weight = 1."""
-    e_z, e_z_d = _z_axis(q), _z_axis(qd)
-    qd_red = _quat_between(e_z, e_z_d)
-    if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
-        qd_red = qd  # the reduced attitude is undefined (thrust axes opposite): take qd
-    else:
-        qd_red = _qmul(qd_red, q)  # the full attitude with only the thrust axis corrected
-    q_mix = _canonical(_qmul(_qconj(qd_red), qd))  # what is left: a rotation about z
-    w = min(max(yaw_weight, 0.0), 1.0)
-    m0, m3 = min(max(q_mix[0], -1.0), 1.0), min(max(q_mix[3], -1.0), 1.0)
-    qd_w = _qmul(qd_red, (math.cos(w * math.acos(m0)), 0.0, 0.0, math.sin(w * math.asin(m3))))
-    qe = _canonical(_qmul(_qconj(q), qd_w))
-    return (2.0 * qe[1], 2.0 * qe[2], 2.0 * qe[3])  # small-angle rotation vector (B)
+# PX4's attitude error and its normalised mix are the core's (mavctl.core.px4_cascade, the
+# `px4` baseline law flies the same maths); only the setpoint types and the loop are here.
 
 
 def attitude_rate_setpoint(q: Quat, qd: Quat, gains: Px4Gains) -> Vec3:
-    """PX4 AttitudeControl::update: body-rate setpoint [rad/s] (B) from the attitude error
-    (:func:`attitude_error` with MC_YAW_WEIGHT); the yaw gain is divided by that weight (so
-    MC_YAW_P acts on the full yaw error when roll/pitch are settled)."""
-    w = min(max(gains.yaw_weight, 0.0), 1.0)
-    eq = attitude_error(q, qd, w)
-    k = gains.att_p
-    k_yaw = k[2] / w if w > 1e-4 else k[2]
-    return (k[0] * eq[0], k[1] * eq[1], k_yaw * eq[2])
+    """PX4 AttitudeControl::update with the personality's gains: body-rate setpoint [rad/s]
+    (B); see mavctl.core.px4_cascade.attitude_rate_setpoint."""
+    return _rate_setpoint(q, qd, gains.att_p, gains.yaw_weight)
 
 
 # --------------------------------------------------------------------------- allocation
-
-
-def pinv_effectiveness(airframe: Airframe) -> np.ndarray:
-    """pinv(B) (nr, 4), B = f_max Gamma (18): [F; T_B] -> motor outputs u in [0, 1]."""
-    return np.linalg.pinv(airframe.actuator.f_max_N * gamma_matrix(airframe))
-
-
-def mix_matrix(airframe: Airframe) -> np.ndarray:
-    """M (nr, 4): normalised [thrust; tau_x; tau_y; tau_z] -> motor outputs u, as PX4's
-    ControlAllocationPseudoInverse: M = pinv(B), B = f_max Gamma (18); the roll and pitch
-    columns share one scale sqrt(|m_x|^2 / (n_x / 2)) (max of the two), yaw is scaled by its
-    largest entry, thrust by the mean of its entries' magnitudes (a quad X: every motor 1 at
-    full thrust, +-1/sqrt(2) per unit roll/pitch torque, +-1 per unit yaw)."""
-    M = pinv_effectiveness(airframe)
-    scale = np.ones(4)
-
-    def rp_scale(col: np.ndarray) -> float:
-        n = int(np.count_nonzero(np.abs(col) > 1e-3))
-        return math.sqrt(float(col @ col) / (n / 2.0)) if n else 1.0
-
-    scale[1] = scale[2] = max(rp_scale(M[:, 1]), rp_scale(M[:, 2]))
-    scale[3] = float(np.max(M[:, 3])) if np.max(M[:, 3]) > 1e-9 else 1.0
-    nz = np.abs(M[:, 0]) > 1e-9
-    scale[0] = float(np.mean(np.abs(M[nz, 0]))) if nz.any() else 1.0
-    return M / scale
 
 
 # --------------------------------------------------------------------------- the loop
@@ -279,11 +201,6 @@ class Px4InnerLoop:
         """Thrust of each rotor [N] for the outputs u: u_i f_max (THR_MDL_FAC = 0)."""
         f_max = self.airframe.actuator.f_max_N
         return tuple(ui * f_max for ui in self.u)
-
-
-def hover_thrust(airframe: Airframe) -> float:
-    """MPC_THR_HOVER for the airframe: m g / (nr f_max) (normalised collective thrust)."""
-    return airframe.mass_kg * airframe.gravity_m_s2 / (airframe.nr * airframe.actuator.f_max_N)
 
 
 # --------------------------------------------------------------------------- Hold / Land
