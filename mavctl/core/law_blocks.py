@@ -90,7 +90,8 @@ class Px4Blocks:
         tau, self.rate_state = rate_control(self.k, w_sp, Omega_B, self.rate_state, dt_s)  # type: ignore[arg-type]
         r = self.torque_range_Nm
         p = mrp(mat_mul_transpose(D, Dbar))
-        return AttitudeOutput((tau[0] * r[0], tau[1] * r[1], tau[2] * r[2]), p, F1(p, Omega_B), NAN3)
+        Tbar_B = (tau[0] * r[0], tau[1] * r[1], tau[2] * r[2])  # normalised -> N m
+        return AttitudeOutput(Tbar_B, p, F1(p, Omega_B), NAN3)
 
     def thrust(self, cmd: AttitudeCommand, D: Mat3) -> float:
         return cmd.Fbar  # PX4: thrust_body = -|thr_sp| (the full vector's length)

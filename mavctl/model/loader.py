@@ -87,6 +87,11 @@ Gains file (``params/gains/<name>.toml``)::
     [position]                         # law (53), (54), (46)
     L3, L4 (> 0), G3 (> 1), G4 (in (1, 2)), C3, C4 (> 0), rho_F_N (> 0) [N], delta (> 0) [m]
 
+    [px4]                              # OPTIONAL: the px4 baseline law (default: PX4's
+                                       # defaults); every key of Px4CascadeGains
+    [se3]                              # OPTIONAL: the se3 baseline law; kp_pos, kd_pos,
+                                       # kp_att, kd_att (3-vectors, > 0)
+
     Caps (the paper has no upper bounds): G1, G3 <= 5, the rates <= 10 kHz, every other
     gain <= 1e6 (the table: ``python -m mavctl.model.schema``).
 
@@ -98,6 +103,7 @@ The dataclasses' ``source`` field is set to the path of the file that was loaded
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -112,15 +118,18 @@ from mavctl.core.config import (
     BatteryPack,
     Gains,
     PositionGains,
+    Px4CascadeGains,
     RateSource,
     RigParams,
     Rotor,
+    Se3Gains,
     Sensors,
     Vec3,
 )
 from mavctl.core.effectiveness import gamma_matrix
 from mavctl.model.schema import (
     AIRFRAME_BY_KEY,
+    BASELINE_BY_KEY,
     GAINS_BY_KEY,
     SERVICE_SPECS,
     ParamSpec,
@@ -202,6 +211,7 @@ _BATTERY_KEYS = (
     "avionics_W",
 )
 _GAINS_KEYS = ("name", "attitude_rate_hz", "position_rate_hz", "attitude", "position")
+_BASELINE_TABLES = {"px4": Px4CascadeGains, "se3": Se3Gains}  # OPTIONAL tables
 _ATTITUDE_KEYS = ("L1", "L2", "G1", "G2", "C1", "C2", "rho_T_Nm", "delta")
 _POSITION_KEYS = ("L3", "L4", "G3", "G4", "C3", "C4", "rho_F_N", "delta")
 
@@ -397,7 +407,7 @@ def load_gains(path: str | Path) -> Gains:
     under its file key, the loop rates also by :func:`mavctl.model.schema.rates_fault`."""
     f = TomlFile(Path(path))
     data = f.read()
-    f.keys(data, "", _GAINS_KEYS)
+    f.keys(data, "", _GAINS_KEYS, optional=tuple(_BASELINE_TABLES))
 
     name = f.string("name", data["name"])
     att_hz = _checked(
@@ -416,6 +426,11 @@ def load_gains(path: str | Path) -> Gains:
     q = f.table("position", data["position"])
     f.keys(q, "position", _POSITION_KEYS)
     position = PositionGains(**_law(f, "position", q, _POSITION_KEYS))
+    baselines = {
+        section: _baseline(f, section, kind, data[section])
+        for section, kind in _BASELINE_TABLES.items()
+        if section in data
+    }
 
     return Gains(
         name=name,
@@ -424,7 +439,30 @@ def load_gains(path: str | Path) -> Gains:
         attitude_rate_hz=att_hz,
         position_rate_hz=pos_hz,
         source=str(f.path),
+        **baselines,
     )
+
+
+def _baseline(f: TomlFile, section: str, kind: type, value: Any) -> Any:
+    """A baseline law's gains table ([px4] or [se3]): every field of ``kind`` required, each
+    judged by check_value under its file key (mavctl.model.schema.BASELINE_BY_KEY)."""
+    t = f.table(section, value)
+    names = tuple(x.name for x in dataclasses.fields(kind))
+    f.keys(t, section, names)
+    out: dict[str, Any] = {}
+    for n in names:
+        key = f"{section}.{n}"
+        if f"{key}[0]" in BASELINE_BY_KEY:
+            v = f.vec3(key, t[n])
+            for i, x in enumerate(v):
+                _checked(f, BASELINE_BY_KEY, f"{key}[{i}]", x)
+            out[n] = v
+        else:
+            out[n] = _checked(f, BASELINE_BY_KEY, key, f.number(key, t[n]))
+    if section == "px4" and not out["thr_min"] < out["thr_max"]:
+        got = f"got {out['thr_min']} >= {out['thr_max']}"
+        raise f.error("px4.thr_min", f"must be < thr_max ({got})")
+    return kind(**out)
 
 
 def _checked(f: TomlFile, by_key: dict[str, ParamSpec], key: str, x: float) -> float:

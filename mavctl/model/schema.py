@@ -61,6 +61,8 @@ from mavctl.model.tomlfile import describe
 __all__ = [
     "AIRFRAME_BY_KEY",
     "AIRFRAME_SPECS",
+    "BASELINE_BY_KEY",
+    "BASELINE_SPECS",
     "GAIN_SPECS",
     "GAINS_BY_KEY",
     "PARAMS",
@@ -135,6 +137,9 @@ class Rule:
 
 def _gt(lo: float) -> Rule:
     return Rule(lo=lo, lo_open=True)
+
+
+_GE0_RULE = Rule(lo=0.0)
 
 
 def _in(lo: float, hi: float) -> Rule:
@@ -266,6 +271,85 @@ def _gain_specs() -> list[ParamSpec]:
         spec = _gain(name, attr, "Hz", text, _gt(0.0), "", CAP_RATE_HZ)
         specs.append(replace(spec, restart=True, cross=RATES_CONDITION))
     return specs
+
+
+# --- baselines: the px4 and se3 laws' gains (gains-file tables [px4], [se3]; file keys only,
+# not MAVLink parameters: the laws are chosen at start-up, --law). Ranges are ours (wide;
+# PX4's own ranges are in its parameter reference); the PX4 column names PX4's parameter.
+_RATE_AXES = ("ROLL", "PITCH", "YAW")
+_INT_LIM = ("MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM")
+_UNIT_RULE = Rule(0.0, 1.0)
+# (file key, unit, description, rule, PX4 name(s): one, or three for a (roll, pitch, yaw) vector)
+_PX4_KEYS: tuple[tuple[str, str, str, Rule, tuple[str, ...]], ...] = (
+    ("xy_p", "1/s", "px4: horizontal position P", _gt(0.0), ("MPC_XY_P",)),
+    ("z_p", "1/s", "px4: vertical position P", _gt(0.0), ("MPC_Z_P",)),
+    ("xy_vel_p", "1/s", "px4: horizontal velocity P", _gt(0.0), ("MPC_XY_VEL_P_ACC",)),
+    ("xy_vel_i", "1/s^2", "px4: horizontal velocity I", _GE0_RULE, ("MPC_XY_VEL_I_ACC",)),
+    ("xy_vel_d", "-", "px4: horizontal velocity D", _GE0_RULE, ("MPC_XY_VEL_D_ACC",)),
+    ("z_vel_p", "1/s", "px4: vertical velocity P", _gt(0.0), ("MPC_Z_VEL_P_ACC",)),
+    ("z_vel_i", "1/s^2", "px4: vertical velocity I", _GE0_RULE, ("MPC_Z_VEL_I_ACC",)),
+    ("z_vel_d", "-", "px4: vertical velocity D", _GE0_RULE, ("MPC_Z_VEL_D_ACC",)),
+    ("xy_vel_max_m_s", "m/s", "px4: horizontal velocity setpoint bound", _gt(0.0),
+     ("MPC_XY_VEL_MAX",)),
+    ("z_vel_max_up_m_s", "m/s", "px4: climb velocity bound", _gt(0.0), ("MPC_Z_VEL_MAX_UP",)),
+    ("z_vel_max_dn_m_s", "m/s", "px4: descent velocity bound", _gt(0.0),
+     ("MPC_Z_VEL_MAX_DN",)),
+    ("tilt_max_deg", "deg", "px4: largest tilt of the thrust vector", Rule(0.0, 90.0, True, True),
+     ("MPC_TILTMAX_AIR",)),
+    ("thr_min", "-", "px4: least collective thrust (1: every rotor at f_max)",
+     Rule(0.0, 1.0, hi_open=True), ("MPC_THR_MIN",)),
+    ("thr_max", "-", "px4: largest collective thrust", Rule(0.0, 1.0, lo_open=True),
+     ("MPC_THR_MAX",)),
+    ("att_p", "1/s", "px4: attitude P", _gt(0.0), tuple(f"MC_{a}_P" for a in _RATE_AXES)),
+    ("yaw_weight", "-", "px4: yaw weight of the reduced attitude", _UNIT_RULE,
+     ("MC_YAW_WEIGHT",)),
+    ("rate_max_deg_s", "deg/s", "px4: body-rate setpoint bound", _gt(0.0),
+     tuple(f"MC_{a}RATE_MAX" for a in _RATE_AXES)),
+    ("rate_p", "1/(rad/s)", "px4: rate P (normalised torque)", _GE0_RULE,
+     tuple(f"MC_{a}RATE_P" for a in _RATE_AXES)),
+    ("rate_i", "1/rad", "px4: rate I", _GE0_RULE, tuple(f"MC_{a}RATE_I" for a in _RATE_AXES)),
+    ("rate_d", "1/(rad/s^2)", "px4: rate D", _GE0_RULE,
+     tuple(f"MC_{a}RATE_D" for a in _RATE_AXES)),
+    ("rate_k", "-", "px4: rate PID multiplier", _gt(0.0),
+     tuple(f"MC_{a}RATE_K" for a in _RATE_AXES)),
+    ("int_lim", "-", "px4: rate integrator limit", _UNIT_RULE, _INT_LIM),
+)  # fmt: skip
+_SE3_KEYS: tuple[tuple[str, str, str, Rule, tuple[str, ...]], ...] = (
+    ("kp_pos", "1/s^2", "se3: position gain per unit mass, kx = m kp_pos", _gt(0.0), ()),
+    ("kd_pos", "1/s", "se3: velocity gain per unit mass, kv = m kd_pos", _gt(0.0), ()),
+    ("kp_att", "1/s^2", "se3: attitude gain per unit inertia, kR = J kp_att", _gt(0.0), ()),
+    ("kd_att", "1/s", "se3: rate gain per unit inertia, kW = J kd_att", _gt(0.0), ()),
+)
+BASELINE_VECTOR_AXES = {"px4": "roll, pitch, yaw", "se3": "x, y, z"}
+
+
+def _baseline_specs() -> list[ParamSpec]:
+    specs: list[ParamSpec] = []
+    for section, keys in (("px4", _PX4_KEYS), ("se3", _SE3_KEYS)):
+        for key, unit, text, rule, px4 in keys:
+            n = 3 if (len(px4) == 3 or section == "se3") else 1
+            px4_name = px4[0] if len(px4) == 1 else None
+            if len(px4) == 3:
+                common = px4[0].split("ROLL")
+                px4_name = (
+                    f"{common[0]}{{ROLL,PITCH,YAW}}{common[1]}"
+                    if len(common) == 2
+                    else ", ".join(px4)
+                )
+            for i in range(n):
+                where = f"{section}.{key}" + (f"[{i}]" if n == 3 else "")
+                cross = "< thr_max" if where == "px4.thr_min" else ""
+                specs.append(
+                    ParamSpec("", unit, text, float, None, rule, "gains", where, where,
+                              cap=CAP_GAIN, px4=px4_name, cross=cross)
+                )  # fmt: skip
+    return specs
+
+
+BASELINE_SPECS: tuple[ParamSpec, ...] = tuple(_baseline_specs())
+"""The baseline laws' gains-file keys ([px4], [se3]): in the table, not MAVLink parameters."""
+BASELINE_BY_KEY: dict[str, ParamSpec] = {s.where: s for s in BASELINE_SPECS}
+# --- end baselines
 
 
 _DEFAULTS = ServiceSettings()
@@ -655,18 +739,20 @@ def entry(spec: ParamSpec) -> tuple[str, str, str]:
     if idx is None:
         return spec.name, spec.where, spec.description
     key = f"{section}.{attr}" if section else attr
-    if spec.store == "airframe":
-        return "", key, spec.description
+    if spec.store == "airframe" or not spec.name:  # an airframe or baseline vector
+        axes_text = BASELINE_VECTOR_AXES.get(section)
+        return "", key, spec.description + (f"; {axes_text}" if axes_text else "")
     axes = _ATT_AXES if section == "attitude" else _POS_AXES
     text = spec.description.rsplit(", ", 1)[0]
     return spec.name[:-1] + "{X,Y,Z}", key, f"{text}; {', '.join(axes.values())}"
 
 
 def entries() -> list[tuple[ParamSpec, str, str, str]]:
-    """Every table entry: the MAVLink parameters in param_index order, then the airframe
-    keys in file order, each (first spec, name, file key, description)."""
+    """Every table entry: the MAVLink parameters in param_index order, then the baseline
+    laws' gains-file keys ([px4], [se3]), then the airframe keys in file order, each (first
+    spec, name, file key, description)."""
     out: dict[tuple[str, str], tuple[ParamSpec, str, str, str]] = {}
-    for spec in PARAMS + AIRFRAME_SPECS:
+    for spec in PARAMS + BASELINE_SPECS + AIRFRAME_SPECS:
         name, key, text = entry(spec)
         out.setdefault((spec.store, key, name), (spec, name, key, text))
     return list(out.values())

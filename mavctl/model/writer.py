@@ -16,6 +16,7 @@ from pathlib import Path
 
 from mavctl.core.config import Gains
 from mavctl.model.schema import (
+    BASELINE_BY_KEY,
     GAINS_BY_KEY,
     SERVICE_SPECS,
     ParamSpec,
@@ -43,8 +44,10 @@ def _one_line(text: str) -> str:
 
 def _gain_comment(key: str) -> str:
     """ "# ATT_L1_{X,Y,Z} [-] (0, 1e6]: Lambda_1 (28); ..." for the gains-file key ``key``."""
-    spec = GAINS_BY_KEY.get(key) or GAINS_BY_KEY[f"{key}[0]"]
+    by_key = {**GAINS_BY_KEY, **BASELINE_BY_KEY}
+    spec = by_key.get(key) or by_key[f"{key}[0]"]
     name, _, text = entry(spec)
+    name = name or spec.px4 or key  # a baseline key: PX4's name where it has one
     return f"# {name} [{spec.unit}] {range_text(spec)}: {text.split(';')[0]}"
 
 
@@ -67,7 +70,13 @@ def format_gains(gains: Gains) -> str:
     out.append(f"name = {json.dumps(gains.name)}")
     for key in ("attitude_rate_hz", "position_rate_hz"):
         out.append(line(key, _toml_float(getattr(gains, key)), key))
-    for section, obj in (("attitude", gains.attitude), ("position", gains.position)):
+    sections = (
+        ("attitude", gains.attitude),
+        ("position", gains.position),
+        ("px4", gains.px4),
+        ("se3", gains.se3),
+    )
+    for section, obj in sections:
         out += ["", f"[{section}]"]
         for f in fields(obj):
             v = getattr(obj, f.name)
