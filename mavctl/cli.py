@@ -18,13 +18,15 @@
 
 Runs in-process (no sockets). Prints a one-line summary per run; --json FILE (or - for
 stdout) writes the metrics, --plot FILE.png the time histories and phase planes, --csv FILE
-the time histories. --law both runs FNTSMC and NTSMC on the same seed and overlays them.
+the time histories. --law both runs FNTSMC and NTSMC on the same seed and overlays them;
+--law px4 / se3 fly the baseline laws (README, "Baseline laws"), --law all the four.
 
 hil-waypoints is the paper's HIL experiment (Sec. IV-B, Figs. 6-8, mavctl.experiments.hil) on the
 emulated Quanser 3-DOF Hover rig: airframe quanser_hover and gains hil by default (the
 airframe must have voltage actuators), --seed seeds the encoder glitches, --duration
 defaults to the whole mission (75 s). --json writes {"fntsmc": metrics, "ntsmc": metrics,
-"claims": paper claims} (only the laws run; "claims" is null unless both ran); --plot
+"claims": paper claims} (only the laws run; "claims" is null unless both of the paper's
+laws ran); --plot
 DIR/NAME.png writes the three figures DIR/NAME_fig6_hil_position.png,
 DIR/NAME_fig7_hil_attitude.png, DIR/NAME_fig8_hil_inputs.png; --csv the HIL records.
 """
@@ -61,6 +63,10 @@ DEFAULT_GAINS = {
     "rotor-failure": "flight",
 }
 DEFAULT_AIRFRAME = {"hil-waypoints": "quanser_hover"}  # the others: quad_x
+# the values of mavctl.core.controller.Law (not imported here: it loads the QP solver);
+# tests/test_baselines.py holds them equal
+LAWS = ("fntsmc", "ntsmc", "px4", "se3")
+LAW_SETS = {"both": ("fntsmc", "ntsmc"), "all": LAWS}  # --law both: the paper's two
 HIL_SCENARIO = "hil-waypoints"
 FAULT_SCENARIOS = ("aggressive-steps", "rotor-failure")  # mavctl.experiments.fault_scenarios
 CHECK_SECONDS = 14.0  # mavctl check: listening time [s] (the whole run: about 15 s)
@@ -83,7 +89,7 @@ def _build_parser() -> argparse.ArgumentParser:
         choices=["on", "off", "both"],
         help="aggressive-steps: fly with the reference governor, without, or both (default)",
     )
-    sim.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc", "both"])
+    sim.add_argument("--law", default="fntsmc", choices=[*LAWS, *LAW_SETS])
     sim.add_argument(
         "--airframe",
         default=None,
@@ -136,7 +142,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--airframe", default="quad_x", help="airframe file or name")
     run.add_argument("--gains", default="flight", help="gains file or name (loop rates too)")
-    run.add_argument("--law", default="fntsmc", choices=["fntsmc", "ntsmc"])
+    run.add_argument("--law", default="fntsmc", choices=list(LAWS))
     run.add_argument(
         "--service",
         default=None,
@@ -296,8 +302,9 @@ def _run(args: argparse.Namespace) -> list:
     for law in laws:
         if args.scenario == "attitude-step":
             res = scenarios.attitude_step(
-                gains, airframe.inertia_kg_m2, law, args.seed, args.duration or 10.0
-            )
+                gains, airframe.inertia_kg_m2, law, args.seed, args.duration or 10.0,
+                airframe=airframe,
+            )  # fmt: skip
         elif args.scenario == "position-step":
             res = scenarios.position_step(
                 gains,
@@ -306,6 +313,7 @@ def _run(args: argparse.Namespace) -> list:
                 law,
                 args.seed,
                 args.duration or 10.0,
+                airframe=airframe,
             )
         else:
             res = scenarios.flight(airframe, gains, law, args.seed, args.duration)
@@ -318,7 +326,7 @@ def _load_simulate_inputs(args: argparse.Namespace) -> tuple:
     name = args.airframe or DEFAULT_AIRFRAME.get(args.scenario, "quad_x")
     airframe = load_airframe(resolve_params_path(name, "airframes"))
     gains = load_gains(resolve_params_path(args.gains or DEFAULT_GAINS[args.scenario], "gains"))
-    laws = ["fntsmc", "ntsmc"] if args.law == "both" else [args.law]
+    laws = list(LAW_SETS.get(args.law, (args.law,)))
     if args.duration is not None and not args.duration > 0:
         raise ParamsError(f"--duration: must be > 0 s (got {args.duration})")
     return airframe, gains, laws
@@ -385,7 +393,7 @@ def _simulate_hil(args: argparse.Namespace) -> int:
             file=sys.stderr if args.json == "-" else sys.stdout,
         )
     if args.json:
-        claims = hil.paper_claims(metrics) if len(metrics) == 2 else None
+        claims = hil.paper_claims(metrics) if {"fntsmc", "ntsmc"} <= metrics.keys() else None
         _write_json({**metrics, "claims": claims}, args.json)
     if args.plot:
         from mavctl.experiments.plots import plot_hil_figures

@@ -59,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavctl.core.controller import Law
 from mavctl.core.effectiveness import gamma_matrix
 from mavctl.core.so3 import euler_zyx_from_quat
 from mavctl.experiments.demo import DemoError, _spawn, _stop, free_udp_port
@@ -317,7 +318,7 @@ def run(out: Path, laws: tuple[str, ...] = LAWS, seed: int = 0, timeout_s: float
         rec, facts = fly(law, out, seed, timeout_s)
         records.append(rec)
         doc[law] = {**hil_metrics(rec), "run": facts}
-    if len(laws) == 2:
+    if set(LAWS) <= set(laws):  # the paper's claims compare its two laws
         doc["claims"] = paper_claims({law: doc[law] for law in laws})
     doc["figures"] = [str(p) for p in plot_hil_figures(records, out)]
     doc["hold_s"] = HIL_HOLD_S
@@ -327,12 +328,13 @@ def run(out: Path, laws: tuple[str, ...] = LAWS, seed: int = 0, timeout_s: float
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mavctl hil", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--law", default="both", choices=["fntsmc", "ntsmc", "both"])
+    every = tuple(law.value for law in Law)
+    parser.add_argument("--law", default="both", choices=[*every, "both", "all"])
     parser.add_argument("--out", default="out/hil", help="output folder (default out/hil)")
     parser.add_argument("--seed", type=int, default=0, help="encoder-glitch seed (default 0)")
     parser.add_argument("--timeout", type=float, default=600.0, help="wall seconds per law")
     args = parser.parse_args(argv)
-    laws = LAWS if args.law == "both" else (args.law,)
+    laws = {"both": LAWS, "all": every}.get(args.law, (args.law,))
     try:
         doc = run(Path(args.out), laws, args.seed, args.timeout)
     except DemoError as exc:

@@ -26,7 +26,8 @@ import numpy as np
 
 from mavctl.core.attitude_controller import attitude_law
 from mavctl.core.config import Airframe, Gains
-from mavctl.core.controller import FlightController, Law
+from mavctl.core.controller import FlightController, Law, law_blocks
+from mavctl.core.law_blocks import LawBlocks
 from mavctl.core.position_controller import position_law
 from mavctl.core.so3 import attitude_matrix, euler123_attitude_matrix
 from mavctl.core.state import Setpoint
@@ -45,14 +46,16 @@ PAPER_RHO_F_N = 0.7  # |Fd|_inf bound [N]
 # closed-loop dynamics are ~10 Hz; halving the step changes a flight by < 1e-6 m
 # (tests/test_scenarios.py::test_flight_integration_step_is_converged).
 SIM_DT_S = 0.001
+SMC_LAWS = (Law.FNTSMC, Law.NTSMC)  # the paper's laws: their own blocks on the design models
 
 
 @dataclass
 class ScenarioResult:
     """Time histories (rows = samples, columns = x, y, z) and summary metrics.
 
-    error: p (attitude, [-]) or rtilde (position/flight, [m]); error_rate: pdot [1/s] or
-    vtilde [m/s]; control: Tbar_B [N m] or Fbar_G [N]; sliding: Sa or Sp.
+        error: p (attitude, [-]) or rtilde (position/flight, [m]); error_rate: pdot [1/s] or
+        vtilde [m/s]; control: Tbar_B [N m] or Fbar_G [N]; sliding: Sa or Sp (NaN for the
+    baseline laws px4 and se3, which have no sliding variable).
     """
 
     scenario: str
@@ -106,6 +109,14 @@ def _result(scenario, law, seed, band, rows, extra=None, counts=None) -> Scenari
     )
 
 
+def _baseline_blocks(law: Law | str, gains: Gains, airframe: Airframe | None) -> LawBlocks:
+    """A baseline law's PC and AC blocks for the design-model steps: PX4's need the
+    airframe's thrust and torque ranges, so a baseline step needs the airframe."""
+    if airframe is None:
+        raise ValueError(f"law {Law(law).value}: the design-model steps need the airframe")
+    return law_blocks(law, airframe, gains)
+
+
 def attitude_step(
     gains: Gains,
     J: tuple[float, float, float],
@@ -114,17 +125,31 @@ def attitude_step(
     duration_s: float = 10.0,
     target_rad: tuple[float, float, float] = (math.pi / 6,) * 3,
     rho_T_Nm: float = PAPER_RHO_T_NM,
+    airframe: Airframe | None = None,
 ) -> ScenarioResult:
-    """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target."""
-    g = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).attitude
+    """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target.
+
+    A baseline law (px4, se3) flies its own AC block (mavctl.core.law_blocks) built for
+    ``airframe`` (required for them; its inertia should be J)."""
     dt = 1.0 / gains.attitude_rate_hz
+    if Law(law) in SMC_LAWS:
+        g = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).attitude
+
+        def ac(D, Dbar, Omega):
+            return attitude_law(g, J, D, Dbar, Omega)
+    else:
+        blocks = _baseline_blocks(law, gains, airframe)
+
+        def ac(D, Dbar, Omega):
+            return blocks.attitude(D, Dbar, Omega, dt)
+
     Dbar = euler123_attitude_matrix(*target_rad)
     model = AttitudeDesignModel(J)
     dist = UniformDisturbance(0.0, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
     rows = []
     for k in range(int(round(duration_s / dt)) + 1):
         t = k * dt
-        out = attitude_law(g, J, attitude_matrix(model.q_GB), Dbar, model.Omega_B)
+        out = ac(attitude_matrix(model.q_GB), Dbar, model.Omega_B)
         rows.append((t, out.p, out.pdot, out.Tbar_B, out.Sa))
         model.step(out.Tbar_B, dist.torque_B(t), dt)
     return _result("attitude-step", law, seed, ATTITUDE_BAND, rows)
@@ -139,17 +164,31 @@ def position_step(
     duration_s: float = 10.0,
     target_m: tuple[float, float, float] = (1.0, 1.0, 1.0),
     rho_F_N: float = PAPER_RHO_F_N,
+    airframe: Airframe | None = None,
 ) -> ScenarioResult:
-    """Fig. 4: the position law on its design model, step to target_m."""
-    pg = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).position
+    """Fig. 4: the position law on its design model, step to target_m.
+
+    A baseline law (px4, se3) flies its own PC block, built for ``airframe`` (required for
+    them; its mass and gravity should be m, g), every control period as the paper's law."""
     dt = 1.0 / gains.attitude_rate_hz
+    zero = (0.0, 0.0, 0.0)
+    if Law(law) in SMC_LAWS:
+        pg = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).position
+
+        def pc(r, v):
+            return position_law(pg, m, g, r, v, target_m, zero)
+    else:
+        blocks = _baseline_blocks(law, gains, airframe)
+
+        def pc(r, v):
+            return blocks.position(r, v, target_m, zero, zero, dt)
+
     model = PositionDesignModel(m, g)
     dist = UniformDisturbance(rho_F_N, 0.0, np.random.default_rng(seed), hold_s=dt)
-    zero = (0.0, 0.0, 0.0)
     rows = []
     for k in range(int(round(duration_s / dt)) + 1):
         t = k * dt
-        out = position_law(pg, m, g, model.r_G, model.v_G, target_m, zero)
+        out = pc(model.r_G, model.v_G)
         rows.append((t, out.rt, out.vt, out.Fbar_G, out.Sp))
         model.step(out.Fbar_G, dist.force_G(t), dt)
     return _result("position-step", law, seed, POSITION_BAND, rows)
@@ -188,7 +227,7 @@ def flight(
     vehicle = Multirotor(airframe, dt_s=sim_dt_s, disturbance=dist)
     act = airframe.actuator
     counts: Counter[str] = Counter()
-    rows, att_err, thrusts = [], [], []
+    rows, att_err, thrusts, tilt = [], [], [], []
     for _ in range(int(round(duration_s / dt)) + 1):
         state = vehicle.state()
         sp: Setpoint = traj.setpoint(state.t_s)
@@ -198,7 +237,13 @@ def flight(
             (state.t_s, out.position.rt, out.position.vt, out.position.Fbar_G, out.position.Sp)
         )
         att_err.append(out.attitude.p)
+        q = state.q_GB
+        tilt.append(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])))))
         thrusts.append(out.f)
         vehicle.advance([act.command_for_thrust(f) for f in out.f], dt)
-    extra = {"attitude_error": np.array(att_err), "thrust": np.array(thrusts)}
+    extra = {
+        "attitude_error": np.array(att_err),
+        "thrust": np.array(thrusts),
+        "tilt_rad": np.array(tilt),  # angle of z_B from z_G [rad]
+    }
     return _result("flight", law, seed, POSITION_BAND, rows, extra, dict(counts))
