@@ -32,7 +32,8 @@ from typing import NamedTuple
 
 from mavctl.core.allocator1 import AttitudeCommand, allocate_attitude
 from mavctl.core.config import Airframe, Gains
-from mavctl.core.position_controller import PositionOutput, position_law
+from mavctl.core.controller import Law, law_blocks
+from mavctl.core.position_controller import PositionOutput
 from mavctl.core.so3 import Mat3, quat_from_attitude_matrix
 from mavctl.core.state import Quat, Setpoint, Vec3, VehicleState
 
@@ -77,10 +78,18 @@ class AttitudeSetpointLaw:
     """PC (54) + CA1 (55)-(58) at the position rate, with (a) and the rate feed-forward.
 
     `step(state, setpoint)` once per position period (1 / gains.position_rate_hz);
-    `t_hover` may be changed when the autopilot reports its hover thrust."""
+    `t_hover` may be changed when the autopilot reports its hover thrust. law: whose PC
+    block runs (mavctl.core.controller.LAW_BLOCKS; a baseline's PC replaces (54))."""
 
-    def __init__(self, airframe: Airframe, gains: Gains, t_hover: float | None = None) -> None:
+    def __init__(
+        self,
+        airframe: Airframe,
+        gains: Gains,
+        t_hover: float | None = None,
+        law: Law | str = Law.FNTSMC,
+    ) -> None:
         self.gains = gains
+        self.blocks = law_blocks(law, airframe, gains)
         self.m = airframe.mass_kg
         self.g = airframe.gravity_m_s2
         self.period_s = 1.0 / gains.position_rate_hz
@@ -89,18 +98,12 @@ class AttitudeSetpointLaw:
 
     def reset(self) -> None:
         self._D_prev: Mat3 | None = None
+        self.blocks.reset()
 
     def step(self, state: VehicleState, setpoint: Setpoint) -> AttitudeSetpoint:
-        pos = position_law(
-            self.gains.position,
-            self.m,
-            self.g,
-            state.r_G,
-            state.v_G,
-            setpoint.r_G,
-            setpoint.v_G,
-            setpoint.a_G,
-        )  # (54)
+        pos = self.blocks.position(
+            state.r_G, state.v_G, setpoint.r_G, setpoint.v_G, setpoint.a_G, self.period_s
+        )  # (54), or a baseline's PC
         cmd = allocate_attitude(pos.Fbar_G, setpoint.psi_rad)  # (55)-(58)
         D = cmd.Dbar
         w = (0.0, 0.0, 0.0)

@@ -224,7 +224,7 @@ class ControllerApp:
         self._attitude_cmd: AttitudeTarget | None = None
         self._companion_texts: list = []
         if vehicle_interface == "attitude":
-            self.attitude_law = AttitudeSetpointLaw(airframe, gains)
+            self.attitude_law = AttitudeSetpointLaw(airframe, gains, law=law)
             self.period_s = self.attitude_law.period_s
         self.lockstep = lockstep
         self.home = home
@@ -824,7 +824,7 @@ class ControllerApp:
             self.ctl.reset(self._f_last)
             if self.attitude_law is not None:
                 law = AttitudeSetpointLaw(
-                    self.airframe, self.params.gains, self.attitude_law.t_hover
+                    self.airframe, self.params.gains, self.attitude_law.t_hover, law=self.law
                 )
                 self.attitude_law = law
             self.period_s = (
