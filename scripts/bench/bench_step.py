@@ -3,7 +3,8 @@
 A closed-loop flight (FlightController + the 6-DOF sim.Multirotor: hover at 1.5 m, then a
 (1, 1, 0) m position step, paper disturbance bounds) is recorded, then replayed with CA2's
 previous thrusts f^- restored before each call: the full step (all four blocks on every
-call), each block alone, FlightController.step as deployed, CA2 alone, and (nr > 4) CA2's
+call), each block alone, FlightController.step as deployed (FNTSMC, then the baseline laws
+px4 and se3 on the same inputs), CA2 alone, and (nr > 4) CA2's
 PIQP path on recorded and synthetic bound-active demands. See scripts/bench/__main__.py.
 """
 
@@ -37,7 +38,7 @@ from mavctl.core.allocator1 import allocate_attitude
 from mavctl.core.allocator2 import AllocationStatus, ThrustAllocator
 from mavctl.core.attitude_controller import attitude_law
 from mavctl.core.config import Airframe, Gains
-from mavctl.core.controller import FlightController
+from mavctl.core.controller import FlightController, Law
 from mavctl.core.position_controller import position_law
 from mavctl.core.so3 import attitude_matrix
 from mavctl.core.trajectory import Trajectory
@@ -46,6 +47,7 @@ from sim.plant.disturbances import UniformDisturbance
 from sim.plant.multirotor import Multirotor
 
 HOVER_Z_M = 1.5
+BASELINE_LAWS = (Law.PX4, Law.SE3)
 STEP_M = (1.0, 1.0, 0.0)
 
 
@@ -148,13 +150,18 @@ def time_blocks(airframe: Airframe, gains: Gains, samples: Sequence[Sample]):
 
 
 def time_controller_step(
-    airframe: Airframe, gains: Gains, samples: Sequence[Sample], passes: int
+    airframe: Airframe,
+    gains: Gains,
+    samples: Sequence[Sample],
+    passes: int,
+    law: Law | str = Law.FNTSMC,
 ) -> list[int]:
-    """Per-call times [ns] of FlightController.step replaying the flight in order."""
+    """Per-call times [ns] of FlightController.step (of ``law``) replaying the flight in
+    order (the flight FNTSMC flew: the same inputs for every law)."""
     ns = time.perf_counter_ns
 
     def one_pass(keep: bool) -> list[int]:
-        ctl = FlightController(airframe, gains)
+        ctl = FlightController(airframe, gains, law)
         ctl.reset(f_prev=samples[0].f_prev)
         step = ctl.step
         out = []
@@ -285,6 +292,18 @@ def step_rows(
             f"as deployed: position loop every {ratio}th call",
         )
     )
+    fntsmc_med = us_stats(times)[0]
+    for law in BASELINE_LAWS:  # the baselines (README "Baseline laws"), the same inputs
+        times = time_controller_step(airframe, gains, samples, settings.passes, law)
+        med = us_stats(times)[0]
+        rows.append(
+            timing_row(
+                name,
+                f"FlightController.step {law.value} [us]",
+                times,
+                f"{med / fntsmc_med:.2f}x FNTSMC's; replaying FNTSMC's flight",
+            )
+        )
 
     allocator = ThrustAllocator(airframe, 1.0 / gains.attitude_rate_hz)
     demands = [(s.f_prev, s.Fbar, s.Tbar_B) for s in samples]
