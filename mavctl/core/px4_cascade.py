@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -48,6 +48,7 @@ __all__ = [
     "DTERM_CUTOFF_HZ",
     "I_FACTOR_RATE",
     "VELD_CUTOFF_HZ",
+    "RatePidGains",
     "RateState",
     "VelocityState",
     "attitude_error",
@@ -141,6 +142,22 @@ def attitude_rate_setpoint(q: Quat, qd: Quat, att_p: Vec3, yaw_weight: float) ->
 # --------------------------------------------------------------------------- rate PID
 
 
+class RatePidGains(Protocol):
+    """What the rate PID reads (Px4CascadeGains, and the PX4 personality's own gains):
+    MC_*RATE_P, _I, _D, _K and MC_*R_INT_LIM per body axis."""
+
+    @property
+    def rate_p(self) -> Vec3: ...
+    @property
+    def rate_i(self) -> Vec3: ...
+    @property
+    def rate_d(self) -> Vec3: ...
+    @property
+    def rate_k(self) -> Vec3: ...
+    @property
+    def int_lim(self) -> Vec3: ...
+
+
 class RateState(NamedTuple):
     """The rate loop's memory: integrator [-] per axis, last measured rate [rad/s] (None
     before the first step) and the low-passed angular acceleration [rad/s^2] (B)."""
@@ -151,7 +168,7 @@ class RateState(NamedTuple):
 
 
 def rate_control(
-    g: Px4CascadeGains, w_sp: Vec3, w: Vec3, s: RateState, dt_s: float, landed: bool = False
+    g: RatePidGains, w_sp: Vec3, w: Vec3, s: RateState, dt_s: float, landed: bool = False
 ) -> tuple[Vec3, RateState]:
     """PX4 RateControl::update: normalised torque tau in [-1, 1] (B) and the next state.
 

@@ -34,11 +34,15 @@ import numpy as np
 
 from mavctl.core.config import Airframe
 from mavctl.core.px4_cascade import (  # noqa: F401 (re-exported: ardupilot_inner_loop)
+    DTERM_CUTOFF_HZ,
+    I_FACTOR_RATE,
+    RateState,
     _z_axis,
     attitude_error,
     hover_thrust,
     mix_matrix,
     pinv_effectiveness,
+    rate_control,
 )
 from mavctl.core.px4_cascade import attitude_rate_setpoint as _rate_setpoint
 from mavctl.core.so3 import quat_from_attitude_matrix
@@ -64,8 +68,6 @@ Quat = tuple[float, float, float, float]
 
 ATTITUDE_PERIOD_S = 0.004  # mc_att_control runs on vehicle_attitude (EKF2 output, 250 Hz)
 RATE_PERIOD_S = 0.001  # mc_rate_control runs on the gyro (here every physics sub-step)
-DTERM_CUTOFF_HZ = 30.0  # IMU_DGYRO_CUTOFF default: the angular acceleration's low-pass
-I_FACTOR_RATE = math.radians(400.0)  # RateControl: integrator de-weighted for big errors
 
 
 @dataclass(frozen=True)
@@ -149,9 +151,7 @@ class Px4InnerLoop:
     def reset(self) -> None:
         """Integrators, the D-term filter and the attitude loop's held output back to 0."""
         self._w_sp: Vec3 = (0.0, 0.0, 0.0)  # held between attitude updates [rad/s]
-        self._integral = [0.0, 0.0, 0.0]
-        self._w_prev: Vec3 | None = None
-        self._wdot_f = [0.0, 0.0, 0.0]  # low-passed angular acceleration [rad/s^2]
+        self._rate = RateState()  # integrator, last rate, low-passed angular acceleration
         self._t_att = math.inf  # time since the last attitude update [s]
         self.tau: Vec3 = (0.0, 0.0, 0.0)
         self.u: tuple[float, ...] = (0.0,) * self.nr
@@ -174,24 +174,8 @@ class Px4InnerLoop:
             self._w_sp = tuple(  # type: ignore[assignment]
                 min(max(wi, -lim), lim) for wi, lim in zip(w, g.rate_max, strict=True)
             )
-        w_meas = x.Omega_B
-        # D on the measured angular acceleration, first-order low-pass (IMU_DGYRO_CUTOFF)
-        alpha = dt_s / (dt_s + 1.0 / (2.0 * math.pi * DTERM_CUTOFF_HZ))
-        if self._w_prev is not None:
-            for i in range(3):
-                wdot = (w_meas[i] - self._w_prev[i]) / dt_s
-                self._wdot_f[i] += alpha * (wdot - self._wdot_f[i])
-        self._w_prev = w_meas
-        tau = []
-        for i in range(3):
-            k = g.rate_k[i]
-            e = self._w_sp[i] - w_meas[i]
-            tau.append(k * (g.rate_p[i] * e - g.rate_d[i] * self._wdot_f[i]) + self._integral[i])
-            if not landed:
-                i_factor = max(0.0, 1.0 - (e / I_FACTOR_RATE) ** 2)
-                ii = self._integral[i] + i_factor * k * g.rate_i[i] * e * dt_s
-                self._integral[i] = min(max(ii, -g.int_lim[i]), g.int_lim[i])
-        self.tau = tuple(min(max(t, -1.0), 1.0) for t in tau)  # type: ignore[assignment]
+        # the rate PID is the core's (the px4 baseline law flies the same one)
+        self.tau, self._rate = rate_control(g, self._w_sp, x.Omega_B, self._rate, dt_s, landed)
         T = min(max(sp.thrust, 0.0), 1.0)
         u = self.M @ np.array((T, *self.tau))
         self.u = tuple(float(min(max(ui, 0.0), 1.0)) for ui in u)
