@@ -23,7 +23,12 @@ _LABELS = {
     "position-step": (r"$\tilde r_{%s}$ [m]", r"$\tilde v_{%s}$ [m/s]", "position error"),
     "flight": (r"$\tilde r_{%s}$ [m]", r"$\tilde v_{%s}$ [m/s]", "position error"),
 }
-_STYLES = {"fntsmc": dict(color="C0", ls="-"), "ntsmc": dict(color="C3", ls="--")}
+_STYLES = {  # one colour per law (the baselines dotted / dash-dotted)
+    "fntsmc": dict(color="C0", ls="-"),
+    "ntsmc": dict(color="C3", ls="--"),
+    "px4": dict(color="C2", ls=":"),
+    "se3": dict(color="C1", ls="-."),
+}
 
 
 def plot_results(results: Sequence[ScenarioResult], path: str | Path) -> Path:
