@@ -32,6 +32,7 @@ from mavctl.core.px4_cascade import (
 from mavctl.core.se3_control import collective_thrust, se3_force, se3_moment
 from mavctl.core.so3 import attitude_matrix, quat_from_euler_zyx
 from mavctl.experiments import hil, scenarios
+from mavctl.link.dialect import mavlink
 from mavctl.model.loader import ParamsError, load_airframe, load_gains, resolve_params_path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -283,3 +284,34 @@ def test_baseline_flies_the_hil_mission_to_w1(law):
     assert w1["reached"]
     assert max(w1["peak_roll_deg"], w1["peak_pitch_deg"]) < HIL_PEAK_DEG[law], w1
     assert w1["settling_time_s"] is not None and w1["settling_time_s"] < 4.5, w1
+
+
+# --------------------------------------------------------------------------- the service
+
+
+@pytest.mark.parametrize("law", BASELINES)
+def test_mavctl_run_flies_a_takeoff_with_the_baseline(law):
+    """ControllerApp (what `mavctl run --law` runs) on the simulated vehicle in lockstep,
+    through MAVLink encoding (tests/app_bench.py): arm, take off to 3 m, hold."""
+    from app_bench import HOME, AppBench
+
+    A = mavlink
+    b = AppBench(law=law)
+
+    def command(cmd, *params):
+        p = list(params) + [0.0] * (7 - len(params))
+        acks = [
+            m
+            for m in b.send(b.gcs.command_long_encode(1, 1, cmd, 0, *p))
+            if m.get_type() == "COMMAND_ACK"
+        ]
+        return acks[0].result
+
+    assert command(A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    nan = math.nan
+    takeoff = (0, 0, 0, nan, nan, nan, HOME.alt_m + 3.0)
+    assert command(A.MAV_CMD_NAV_TAKEOFF, *takeoff) == A.MAV_RESULT_ACCEPTED
+    b.run(6.0)
+    assert b.errors() == {}, b.errors()
+    assert b.state.r_G[2] == pytest.approx(3.0, abs=0.15)
+    assert math.hypot(b.state.r_G[0], b.state.r_G[1]) < 0.1
