@@ -339,9 +339,9 @@ class Se3Gains:
     gains of an airframe are kx = m kp_pos [N/m], kv = m kd_pos [N s/m], kR = J kp_att
     [N m/rad], kW = J kd_att [N m s/rad]. Each axis is a second-order loop, kp = wn^2,
     kd = 2 zeta wn. Defaults (ours, the flight gains' [se3]): critically damped, position
-    wn 2 rad/s (xy), 2.5 (z); attitude 15 (roll, pitch), 5 (yaw). RotorPy's own defaults
-    (kp_pos (6.5, 6.5, 15), kd_pos (4, 4, 9), kp_att 544, kd_att 46.64, for the Crazyflie)
-    flip the paper's 0.7 kg quad: its yaw authority saturates CA2.
+    wn 2 rad/s (xy), 2.5 (z); attitude 15 (roll, pitch), 5 (yaw). RotorPy 3.0's own
+    Crazyflie defaults (kp_pos (6.5, 6.5, 15), kd_pos (4, 4, 9), kp_att 310, kd_att 57) tilt
+    the paper's 0.7 kg quad to 74 deg on the flight's step, with 1536 CA2 fallbacks.
     """
 
     kp_pos: Vec3 = (4.0, 4.0, 6.25)  # wn^2: wn = 2, 2, 2.5 rad/s [1/s^2]

@@ -229,6 +229,43 @@ def time_se3(result: dict, passes: int) -> list[int]:
     return timed(lambda: [t for _ in range(passes) for t in one_pass(True)])
 
 
+def se3_agreement(result: dict) -> tuple[float, float, float, int]:
+    """Our se3 law (mavctl.core.se3_control) against RotorPy's SE3Control on the states and
+    flat outputs of RotorPy's circle flight: max |F_des| [N], |M| [N m] and |u1| [N]
+    differences and the sample count. Ours gets RotorPy's gains, mass, inertia and g and
+    RotorPy's R_des (Dbar = R_des^T): in the hierarchy R_des is CA1's, whose heading differs
+    at second order in the tilt (README "Baseline laws")."""
+    from scipy.spatial.transform import Rotation
+
+    from mavctl.core.config import Se3Gains
+    from mavctl.core.se3_control import collective_thrust, se3_force, se3_moment
+
+    quad_params, _, SE3Control, _, _ = rotorpy_parts()
+    ctl = SE3Control(quad_params)
+    k = Se3Gains(tuple(ctl.kp_pos), tuple(ctl.kd_pos), (float(ctl.kp_att),) * 3,
+                 (float(ctl.kd_att),) * 3)  # fmt: skip
+    J = (float(ctl.inertia[0, 0]), float(ctl.inertia[1, 1]), float(ctl.inertia[2, 2]))
+    st, fl = result["state"], result["flat"]
+    dF = dM = du = 0.0
+    n = len(result["time"])
+    for i in range(n):
+        state = {key: np.array(st[key][i]) for key in ("x", "v", "q", "w")}
+        flat = {key: np.array(fl[key][i]) for key in fl}
+        flat["yaw_dot"] = 0.0  # ours has Omega_des = 0
+        out = ctl.update(0.0, state, flat)
+        R = Rotation.from_quat(state["q"]).as_matrix()  # RotorPy's q is [i, j, k, w]
+        Rd = Rotation.from_quat(out["cmd_q"]).as_matrix()
+        D, Dbar = (tuple(map(tuple, R.T)), tuple(map(tuple, Rd.T)))
+        pos = se3_force(k, ctl.mass, ctl.g, *(tuple(map(float, a)) for a in (
+            state["x"], state["v"], flat["x"], flat["x_dot"], flat["x_ddot"])))  # fmt: skip
+        att = se3_moment(k, J, D, Dbar, tuple(map(float, state["w"])))  # type: ignore[arg-type]
+        dF = max(dF, float(np.abs(np.subtract(pos.Fbar_G, out["cmd_acc"] * ctl.mass)).max()))
+        dM = max(dM, float(np.abs(np.subtract(att.Tbar_B, out["cmd_moment"])).max()))
+        u1 = collective_thrust(pos.Fbar_G, D)  # type: ignore[arg-type]
+        du = max(du, abs(u1 - max(float(out["cmd_thrust"]), 0.0)))
+    return dF, dM, du, n
+
+
 def peer_rows(settings: Settings) -> tuple[list[Row], str]:
     """Ours (quad_x, flight gains) and RotorPy side by side on the circle: the controller
     step and the closed loop. Returns the rows and a line describing RotorPy's setup."""
@@ -281,6 +318,15 @@ def peer_rows(settings: Settings) -> tuple[list[Row], str]:
         "crazyflie quad_params; the states of its Environment circle flight",
     )
     rows.append(se3)
+    dF, dM, du, n_cmp = se3_agreement(result)
+    rows.append(
+        info_row(
+            "peer",
+            "ours se3 law vs RotorPy SE3Control",
+            f"max |dF_des| {dF:.1e} N, |dM| {dM:.1e} N m, |du1| {du:.1e} N over {n_cmp} "
+            "states (RotorPy's gains and R_des)",
+        )
+    )
     se3_med, se3_p99 = us_stats(se3_ns)
     speedup = se3_med / ours_med
     rows.append(
