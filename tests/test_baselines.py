@@ -8,6 +8,7 @@ steps and the HIL mission within the bounds the README states ("Baseline laws").
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -65,6 +66,15 @@ def test_every_law_has_blocks_and_the_cli_lists_them():
     assert set(LAW_BLOCKS) == set(Law)
     assert cli.LAWS == tuple(law.value for law in Law)
     assert set(cli.LAW_SETS["all"]) == {law.value for law in Law}
+
+
+@pytest.mark.parametrize("scenario", ["attitude-step", "position-step", "flight"])
+def test_simulate_law_all_runs_the_four_laws(scenario, capsys):
+    assert cli.main(["simulate", "--scenario", scenario, "--law", "all", "--duration", "0.3",
+                     "--json", "-"]) == 0  # fmt: skip
+    payload = json.loads(capsys.readouterr().out)
+    assert [s["law"] for s in payload] == ["fntsmc", "ntsmc", "px4", "se3"]
+    assert all(math.isfinite(s["final_error"]) for s in payload)
 
 
 # --------------------------------------------------------------------------- se3 oracles

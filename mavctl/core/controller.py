@@ -89,6 +89,8 @@ class FlightController:
     Call `step(state, setpoint)` once per attitude period (1 / gains.attitude_rate_hz).
     governor: the reference governor of Remark 4 (mavctl.core.reference_governor) between the
     setpoint and PC; None or GovernorSettings(enabled=False) (default): not in the loop.
+    law: whose PC and AC blocks run (LAW_BLOCKS); CA1 and CA2 are the same for every law.
+    The governor predicts with the paper's PC (54) whatever the law.
     """
 
     def __init__(
