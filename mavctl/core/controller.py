@@ -185,7 +185,10 @@ class FlightController:
             cmd = allocate_attitude(self._pos.Fbar_G, heading_of(state.q_GB))  # 1-2-3 psi (58)
         D = attitude_matrix(state.q_GB)
         att = self.blocks.attitude(D, cmd.Dbar, state.Omega_B, self.attitude_period_s)  # AC
-        alloc = self.allocator.allocate(self.blocks.thrust(cmd, D), att.Tbar_B)
+        thrust = self.blocks.thrust(cmd, D)  # |Fbar_G|, or se3's u1 = Fbar_G . R e3
+        if thrust != cmd.Fbar:  # the record says what CA2 was given
+            cmd = cmd._replace(Fbar=thrust)
+        alloc = self.allocator.allocate(thrust, att.Tbar_B)
         if self.governor is not None:
             self.governor.observe(alloc.status in _EXACT)
         return ControlOutput(

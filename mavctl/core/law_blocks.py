@@ -6,7 +6,7 @@ is a comparison of these blocks only. One class per law, with the same three cal
 
     position(r_G, v_G, rbar_G, vbar_G, abar_G, dt_s) -> PositionOutput   (every position period)
     attitude(D, Dbar, Omega_B, dt_s) -> AttitudeOutput                   (every attitude period)
-    thrust(cmd, D) -> Fbar [N]                                            (to CA2)
+    thrust(cmd, D) -> Fbar [N]         (to CA2; ControlOutput.attitude_command.Fbar is it)
     reset()                                                               (forget the state)
 
 Diagnostics keep one meaning across laws: rt, vt are the position and velocity errors (47)-
