@@ -3,8 +3,9 @@ our relay (tests/relay.py) between the controller and the simulator.
 
 - Latency: 0, 2, 5, 10 and 20 ms one-way with 5 ms jitter, each way (two flights side by
   side): the 2 m hover and a 5 m step north stay within the README's bounds
-  (mavctl.core.predictor compensates the delay), and no rotor is declared failed (the detector compares each report with the command acting at
-  its time). Beyond LATENCY_MAX_S: a warning, and Hold.
+  (mavctl.core.predictor compensates the delay), and no rotor is declared failed (the
+  detector compares each report with the command acting at its time). Beyond
+  LATENCY_MAX_S: a warning, and Hold.
 - Stalls: the controller stopped (SIGSTOP) 0.6 s or 1 s, or the link cut 0.7 s, at 10 m:
   the vehicle's watchdog cuts the rotors, the controller tells the cut from rotor failures,
   brakes the fall at full thrust once the rotors turn and flies back to 10 m.
