@@ -1,0 +1,228 @@
+"""CA2 over N vehicles: the thrust-allocation QP (62)-(65), as mavctl.core.allocator2.
+
+Each step follows ThrustAllocator.allocate vehicle by vehicle, with the cheap parts as
+arrays over the batch:
+1. the box lb, ub of (64)-(65) from f^- (N, nr), the non-finite demands (INVALID_DEMAND,
+   f^- held in the box) and the minimum-norm f* = Gamma^+ taubar (INTERIOR_MIN_NORM);
+2. nr = 4: the closed-form prioritised fallback (_fallback_quad) for every vehicle whose
+   f* leaves the box; nr > 4: the attainable-set tests (QP feasible? roll/pitch
+   attainable?) and the nearest attainable wrench (yaw, then thrust, clipped to their
+   intervals) for those vehicles;
+3. per vehicle, only where a QP must be solved: PIQP on the vehicle's own
+   ThrustAllocator (set up once, as the scalar's), for a feasible QP (OPTIMAL_QP) or the
+   nearest attainable wrench (FALLBACK), and the PIQP fallback stages where the closed
+   forms do not apply; a failed solve gives SOLVER_FAILED exactly as in the scalar chain
+   (that handling runs on the scalar allocator's own methods).
+Declared rotor failures (set_rotor_failed) are scalar-only: this batch has no failure
+state (a campaign flying a failure uses the scalar engine).
+
+Shapes: Fbar (N,) [N], Tbar_B (N, 3) [N m] in; f (N, nr) [N], achieved (N, 4) and a status
+code per vehicle (N,) int8 out, STATUSES[code] being the AllocationStatus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from mavctl.core.allocator2 import _ATTAIN_TOL, AllocationStatus, ThrustAllocator
+from mavctl.core.batched.stack import same_geometry_class
+from mavctl.core.config import Airframe
+
+STATUSES: tuple[AllocationStatus, ...] = tuple(AllocationStatus)
+CODE = {s: np.int8(i) for i, s in enumerate(STATUSES)}
+_INTERIOR = CODE[AllocationStatus.INTERIOR_MIN_NORM]
+_OPTIMAL = CODE[AllocationStatus.OPTIMAL_QP]
+_FALLBACK = CODE[AllocationStatus.FALLBACK]
+_FAILED = CODE[AllocationStatus.SOLVER_FAILED]
+_INVALID = CODE[AllocationStatus.INVALID_DEMAND]
+
+
+class AllocationResultN(NamedTuple):
+    """f (N, nr) [N]; achieved Gamma f (N, 4) [N, N m]; status (N,) codes into STATUSES."""
+
+    f: np.ndarray
+    achieved: np.ndarray
+    status: np.ndarray
+
+
+class BatchedThrustAllocator:
+    """CA2 for N airframes of one geometry class; keeps f^- (N, nr) for the rate bound (65).
+
+    period_s: allocation period [s] (the attitude loop's, shared by the batch).
+    qp_calls: PIQP solves so far (QP and stages), for the bench's share of time in PIQP.
+    """
+
+    def __init__(self, airframes: Sequence[Airframe], period_s: float) -> None:
+        self.nr = same_geometry_class(airframes)
+        self.scalar = [ThrustAllocator(a, period_s) for a in airframes]
+        s = self.scalar
+        self.N = len(s)
+        self.f_min = np.array([a.f_min for a in s])
+        self.f_max = np.array([a.f_max for a in s])
+        self.df_max = np.array([a.df_max for a in s])
+        self.Gamma = np.array([a.Gamma for a in s])  # (N, 4, nr)
+        pinv = np.array([a._Gamma_pinv for a in s])  # (N, nr, 4), the scalar's floats
+        self._P = tuple(np.ascontiguousarray(pinv[:, :, j]) for j in range(4))
+        self._quad = None
+        if self.nr == 4 and all(a._quad is not None for a in s):
+            b, c = pinv[:, :, 0], pinv[:, :, 3]
+            self._quad = (b, c / b)
+        self._sets = None
+        if self.nr > 4:  # attainable sets of the priority prefixes, stacked
+            full = [a._attainable[-1][1] for a in s]
+            rp = [a._attainable[0][1] for a in s]
+            later = [[aset for _, aset in a._attainable[1:]] for a in s]
+            if len({x.H.shape for x in full}) == 1 and len({x.H.shape for x in rp}) == 1:
+                self._sets = (
+                    np.array([x.H for x in full]),
+                    np.array([x.H for x in rp]),
+                    [
+                        (rows[-1], np.array([v[k]._LU for v in later]), later[0][k]._nL)
+                        for k, (rows, _) in enumerate(s[0]._attainable[1:])
+                    ],
+                )
+        self.qp_calls = 0
+        self.reset()
+
+    def reset(self, f_prev: np.ndarray | None = None) -> None:
+        """f^- [N] (N, nr), clipped to [fmin, fmax]; default fmin (motors idle)."""
+        if f_prev is None:
+            self.f_prev = np.repeat(self.f_min[:, None], self.nr, axis=1)
+        else:
+            f = np.asarray(f_prev, dtype=float).reshape(self.N, self.nr)
+            self.f_prev = np.minimum(np.maximum(f, self.f_min[:, None]), self.f_max[:, None])
+
+    def allocate(self, Fbar: np.ndarray, Tbar_B: np.ndarray) -> AllocationResultN:
+        """Thrusts (N, nr) [N] for taubar = [Fbar; Tbar_B] (63) with the bounds (64)-(65)."""
+        t0, t1, t2, t3 = Fbar, Tbar_B[:, 0], Tbar_B[:, 1], Tbar_B[:, 2]
+        fp, df = self.f_prev, self.df_max[:, None]
+        fmin, fmax = self.f_min[:, None], self.f_max[:, None]
+        lo, hi = fp - df, fp + df
+        lb = np.where(lo < fmin, fmin, lo)  # (64)-(65) merged
+        ub = np.where(hi > fmax, fmax, hi)
+        P0, P1, P2, P3 = self._P
+        f = P0 * t0[:, None] + P1 * t1[:, None] + P2 * t2[:, None] + P3 * t3[:, None]
+        status = np.full(self.N, _INTERIOR, dtype=np.int8)
+        finite = np.isfinite(t0 + t1 + t2 + t3)
+        inside = ((f >= lb) & (f <= ub)).all(axis=1)
+        todo = finite & ~inside
+        if not finite.all():
+            bad = ~finite
+            f[bad] = np.minimum(np.maximum(fp[bad], lb[bad]), ub[bad])
+            status[bad] = _INVALID
+        if todo.any():
+            idx = np.flatnonzero(todo)
+            tau = np.stack([t0[idx], t1[idx], t2[idx], t3[idx]], axis=1)
+            if self.nr > 4:
+                self._bounded_qp(idx, tau, f, lb, ub, status)
+            else:
+                self._bounded_quad(idx, tau, f, lb, ub, status)
+        self.f_prev = f
+        achieved = np.einsum("kij,kj->ki", self.Gamma, f)
+        return AllocationResultN(f, achieved, status)
+
+    # ------------------------------------------------------------------ nr = 4
+
+    def _bounded_quad(self, idx, tau, f, lb, ub, status) -> None:
+        """nr = 4, f* outside the box: the closed-form fallback (_fallback_quad) as arrays,
+        the PIQP stages per vehicle where it does not apply (roll/pitch out of reach)."""
+        ok = np.zeros(len(idx), dtype=bool)
+        if self._quad is not None:
+            fq, ok = self._fallback_quad(idx, tau, lb[idx], ub[idx])
+            f[idx[ok]] = fq[ok]
+            status[idx[ok]] = _FALLBACK
+        for k in np.flatnonzero(~ok):
+            self._stages(idx[k], tau[k], f, lb, ub, status)
+
+    def _fallback_quad(self, idx, tau, lb, ub) -> tuple[np.ndarray, np.ndarray]:
+        """ThrustAllocator._fallback_quad for K vehicles: thrusts (K, 4) and where it applies."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self._fallback_quad_arrays(idx, tau, lb, ub)
+
+    def _fallback_quad_arrays(self, idx, tau, lb, ub) -> tuple[np.ndarray, np.ndarray]:
+        b, cb = self._quad[0][idx], self._quad[1][idx]
+        P0, P1, P2, P3 = (P[idx] for P in self._P)
+        t0, t1, t2, t3 = (tau[:, j : j + 1] for j in range(4))
+        a = P1 * t1 + P2 * t2
+        L, U = lb - a, ub - a
+        eps = 1e-12
+        # pair (i, j): Tz k_ij <= r_ij, k_ij = c_j/b_j - c_i/b_i, r_ij = U_j/b_j - L_i/b_i
+        k = cb[:, None, :] - cb[:, :, None]
+        r = (U / b)[:, None, :] - (L / b)[:, :, None]
+        flat = np.abs(k) < 1e-12
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = r / k
+        tz_hi = np.where(~flat & (k > 0.0), ratio, np.inf).min(axis=(1, 2))
+        tz_lo = np.where(~flat & (k < 0.0), ratio, -np.inf).max(axis=(1, 2))
+        ok = ~(flat & (r < -eps)).any(axis=(1, 2)) & ~(tz_lo > tz_hi + eps)
+        tz = np.minimum(np.maximum(t3[:, 0], tz_lo), tz_hi)[:, None]
+        F_lo = ((L - P3 * tz) / b).max(axis=1)
+        F_hi = ((U - P3 * tz) / b).min(axis=1)
+        F = np.minimum(np.maximum(t0[:, 0], F_lo), np.maximum(F_lo, F_hi))[:, None]
+        fq = P0 * F + P1 * t1 + P2 * t2 + P3 * tz
+        return np.minimum(np.maximum(fq, lb), ub), ok
+
+    # ------------------------------------------------------------------ nr > 4
+
+    def _bounded_qp(self, idx, tau, f, lb, ub, status) -> None:
+        """nr > 4, f* outside the box: ThrustAllocator._allocate_qp, its tests as arrays."""
+        z = np.concatenate([tau, lb[idx], ub[idx]], axis=1)
+        if self._sets is not None:
+            H_full, H_rp, later = self._sets
+            feasible = np.matmul(H_full[idx], z[:, :, None])[:, :, 0].max(axis=1) <= _ATTAIN_TOL
+            rp_ok = np.matmul(H_rp[idx], z[:, :, None])[:, :, 0].max(axis=1) <= _ATTAIN_TOL
+            near = ~feasible & rp_ok
+            if near.any():
+                zn = z[near]
+                kn = idx[near]
+                for j, LU, nL in later:  # yaw, then thrust, clipped to its interval
+                    v = np.matmul(LU[kn], zn[:, :, None])[:, :, 0]
+                    lo, hi = v[:, :nL].max(axis=1), v[:, nL:].min(axis=1)
+                    mid = 0.5 * (lo + hi)
+                    empty = lo > hi
+                    lo, hi = np.where(empty, mid, lo), np.where(empty, mid, hi)
+                    zn[:, j] = np.minimum(np.maximum(zn[:, j], lo), hi)
+                z[near] = zn
+        else:  # sets of different sizes across the batch: the scalar tests per vehicle
+            feasible = np.zeros(len(idx), dtype=bool)
+            near = np.zeros(len(idx), dtype=bool)
+            for k, i in enumerate(idx):
+                (_, rp_set), *later_sets = self.scalar[i]._attainable
+                feasible[k] = later_sets[-1][1].contains(z[k], _ATTAIN_TOL)
+                if not feasible[k] and rp_set.contains(z[k], _ATTAIN_TOL):
+                    near[k] = True
+                    for rows, aset in later_sets:
+                        lo, hi = aset.interval(z[k])
+                        if lo > hi:
+                            lo = hi = 0.5 * (lo + hi)
+                        z[k, rows[-1]] = min(max(z[k, rows[-1]], lo), hi)
+        for k, i in enumerate(idx):
+            alloc = self.scalar[i]
+            alloc._lb[:] = lb[i]
+            alloc._ub[:] = ub[i]
+            if feasible[k] or near[k]:
+                self.qp_calls += 1
+                x = alloc._solve_qp(z[k, :4] if near[k] else tau[k])
+                if x is not None:
+                    f[i] = x
+                    status[i] = _OPTIMAL if feasible[k] else _FALLBACK
+                    continue
+                self._stages(i, tau[k], f, lb, ub, status, failed=True)
+            else:
+                self._stages(i, tau[k], f, lb, ub, status)
+
+    # ------------------------------------------------------------------ PIQP stages
+
+    def _stages(self, i, tau, f, lb, ub, status, failed: bool = False) -> None:
+        """Vehicle i's prioritised fallback in PIQP (ThrustAllocator._fallback_stages), from
+        its f* (in f[i]); failed: a QP of this step failed (status SOLVER_FAILED)."""
+        alloc = self.scalar[i]
+        alloc._lb[:] = lb[i]
+        alloc._ub[:] = ub[i]
+        self.qp_calls += len(alloc._stages)
+        fi, st = alloc._fallback_stages(np.array(tau), f[i].tolist())
+        f[i] = fi
+        status[i] = _FAILED if failed else CODE[st]
