@@ -190,15 +190,19 @@ class BatchedMultirotor:
             w0, w1, w2 = uss * uss, 2.0 * uss * d, d * d
         else:
             w0, w1, w2 = uss, d, np.zeros_like(d)
-        cx, cy, cz, kf, Jr = self._cx, self._cy, self._cz, self._kf, self._Jr
-        # sums over the rotor axis, accumulated rotor by rotor as the scalar's loop
-        Z1 = (cz * w1).sum(axis=0) + Jr / self._Tw * (self._spin * d).sum(axis=0)  # (5)
+        spin, kf, Jr = self._spin, self._kf, self._Jr
+        # the rotor sums, each accumulated rotor by rotor as the scalar's loop: a cumulative
+        # sum is sequential by definition (a sum along the rotor axis may be pairwise)
+        terms = np.stack(
+            [w0, w1, w2, self._cx * w0, self._cx * w1, self._cx * w2,
+             self._cy * w0, self._cy * w1, self._cy * w2, self._cz * w0, self._cz * w1,
+             self._cz * w2, spin * uss, spin * d]
+        )  # fmt: skip
+        S = np.cumsum(terms, axis=1)[:, -1]
+        Z1 = S[10] + Jr / self._Tw * S[13]  # -Jr sum spin_i du_i/dt (5)
         return (
-            kf * w0.sum(axis=0), kf * w1.sum(axis=0), kf * w2.sum(axis=0),
-            (cx * w0).sum(axis=0), (cx * w1).sum(axis=0), (cx * w2).sum(axis=0),
-            (cy * w0).sum(axis=0), (cy * w1).sum(axis=0), (cy * w2).sum(axis=0),
-            (cz * w0).sum(axis=0), Z1, (cz * w2).sum(axis=0),
-            Jr * (self._spin * uss).sum(axis=0), Jr * (self._spin * d).sum(axis=0),
+            kf * S[0], kf * S[1], kf * S[2], S[3], S[4], S[5], S[6], S[7], S[8],
+            S[9], Z1, S[11], Jr * S[12], Jr * S[13],
         )  # fmt: skip
 
     @staticmethod
