@@ -284,17 +284,44 @@ def _compare_flights(results, afs, gains, laws, seeds, **kw):
         assert summary["energy_N2s"] == pytest.approx(float((f * f).sum()) * 1e-3, rel=1e-12)
 
 
-def test_full_flight_quad_x_matches_scalar_and_running_metrics_match_histories():
+def test_full_flight_quad_x_matches_scalar_step_by_step(monkeypatch):
+    """The whole flight scenario (36 s), FNTSMC and NTSMC, CA2 statuses step by step (the
+    scalar allocator's allocate is recorded; the batch never calls it)."""
     af = AIRFRAMES["quad_x"]
     seeds, laws = [0, 1], ["fntsmc", "ntsmc"]
     results = flight_batch(af, FLIGHT, laws, seeds)
     _compare_flights(results, [af] * 2, [FLIGHT] * 2, laws, seeds)
-    running = flight_batch(af, FLIGHT, laws, seeds, record=False)
+    for res, law, seed in zip(results, laws, seeds, strict=True):
+        statuses = []
+        allocate = ThrustAllocator.allocate
+
+        def recorded(self, Fbar, Tbar_B, _log=statuses, _allocate=allocate):
+            out = _allocate(self, Fbar, Tbar_B)
+            _log.append(out.status)
+            return out
+
+        monkeypatch.setattr(ThrustAllocator, "allocate", recorded)
+        scenarios.flight(af, FLIGHT, law, seed, duration_s=16.0)  # to the end of the step
+        monkeypatch.setattr(ThrustAllocator, "allocate", allocate)
+        batched = [STATUSES[c] for c in res.extra["ca2_status"][: len(statuses)]]
+        assert batched == statuses
+        assert AllocationStatus.FALLBACK in statuses
+
+
+def test_running_metrics_equal_the_histories():
+    af = AIRFRAMES["quad_x"]
+    seeds, laws = [0, 1, 2], ["fntsmc", "ntsmc", "fntsmc"]
+    results = flight_batch(af, FLIGHT, laws, seeds, duration_s=4.0, rho_F_N=[0.7, 0.7, 0.3])
+    running = flight_batch(af, FLIGHT, laws, seeds, duration_s=4.0, rho_F_N=[0.7, 0.7, 0.3],
+                           record=False)  # fmt: skip
     for res, run in zip(results, running, strict=True):
         assert_same_summary(run.summary(), res.summary(), 1e-12)
         assert run.extra["peak_tilt_deg"] == pytest.approx(
             math.degrees(res.extra["tilt_rad"].max()), rel=1e-12
         )
+        assert run.error.shape == (0, 3)
+    ref = scenarios.flight(af, FLIGHT, "fntsmc", 2, duration_s=4.0, rho_F_N=0.3)
+    assert np.abs(results[2].error - ref.error).max() <= 1e-6
 
 
 @pytest.mark.parametrize("name", ["quad_plus", "hexa_x", "octo_x", "x8"])

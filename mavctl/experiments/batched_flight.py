@@ -5,7 +5,9 @@ mavctl.experiments.scenarios.flight returns for (airframe, gains, law, seed): th
 closed loop (take-off, hover, position step, waypoint path, under the paper's disturbance
 bounds, each run's disturbances drawn from its own seed), the same summary metrics and CA2
 status counts and, with record=True, the same histories and extra["attitude_error"],
-extra["thrust"] (plus extra["tilt_rad"], the angle of z_B from the vertical [rad]).
+extra["thrust"] (plus extra["tilt_rad"], the angle of z_B from the vertical [rad], and
+extra["ca2_status"], CA2's status per step as codes into
+mavctl.core.batched.allocator2.STATUSES).
 tests/test_batched.py holds the two to 1e-6 m (they agree bit for bit on this machine).
 
 record=False keeps only running metrics (memory O(N), not O(N x steps)): the last sample
@@ -153,6 +155,7 @@ def flight_batch(
         hist = {k: np.empty((steps, N, 3)) for k in ("rt", "vt", "F", "Sp", "p")}
         thrust = np.empty((steps, N, nr))
         tilt = np.empty((steps, N))
+        status = np.empty((steps, N), dtype=np.int8)
     for k in range(steps):
         t[k] = vehicle.t_s
         r, v, q, w = vehicle.state()
@@ -173,6 +176,7 @@ def flight_batch(
             hist["rt"][k], hist["vt"][k], hist["F"][k], hist["Sp"][k] = rt, pos.vt, pos.Fbar_G, pos.Sp
             hist["p"][k] = out.attitude.p
             thrust[k] = f
+            status[k] = out.allocation.status
             tilt[k] = np.arccos(cos_tilt)
         vehicle.advance(to_command(f), dt)
 
@@ -189,6 +193,7 @@ def flight_batch(
                 "attitude_error": hist["p"][:, i].copy(),
                 "thrust": thrust[:, i].copy(),
                 "tilt_rad": tilt[:, i].copy(),
+                "ca2_status": status[:, i].copy(),
                 **extra,
             }
             results.append(

@@ -182,8 +182,8 @@ class BatchedMultirotor:
 
     # ------------------------------------------------------------------ dynamics
 
-    def _rotor_polynomials(self, ub: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Multirotor._rotor_polynomials for N vehicles: 14 coefficient rows (N,)."""
+    def _rotor_polynomials(self, ub: np.ndarray) -> np.ndarray:
+        """Multirotor._rotor_polynomials for N vehicles: the 14 coefficient rows (14, N)."""
         uss = self._kw * ub  # (nr, N)
         d = self._u - uss
         if self._speed:
@@ -191,59 +191,59 @@ class BatchedMultirotor:
         else:
             w0, w1, w2 = uss, d, np.zeros_like(d)
         spin, kf, Jr = self._spin, self._kf, self._Jr
-        # the rotor sums, each accumulated rotor by rotor as the scalar's loop: a cumulative
-        # sum is sequential by definition (a sum along the rotor axis may be pairwise)
+        # the rotor sums, accumulated rotor by rotor as the scalar's loop (numpy's sum along
+        # the rotor axis may be pairwise, which differs in the last bit for nr = 8)
         terms = np.stack(
             [w0, w1, w2, self._cx * w0, self._cx * w1, self._cx * w2,
              self._cy * w0, self._cy * w1, self._cy * w2, self._cz * w0, self._cz * w1,
              self._cz * w2, spin * uss, spin * d]
         )  # fmt: skip
-        S = np.cumsum(terms, axis=1)[:, -1]
+        S = terms[:, 0].copy()
+        for i in range(1, self.nr):
+            S += terms[:, i]
         Z1 = S[10] + Jr / self._Tw * S[13]  # -Jr sum spin_i du_i/dt (5)
-        return (
-            kf * S[0], kf * S[1], kf * S[2], S[3], S[4], S[5], S[6], S[7], S[8],
-            S[9], Z1, S[11], Jr * S[12], Jr * S[13],
-        )  # fmt: skip
+        S[0:3] *= kf
+        S[10] = Z1
+        S[12:14] *= Jr
+        return S
 
     @staticmethod
-    def _rotor_terms(c, e) -> np.ndarray:
-        """(F, Tx, Ty, Tz, h_r) rows (5, N) at e (N,) from _rotor_polynomials."""
-        return np.stack(
-            [
-                c[0] + e * (c[1] + e * c[2]),
-                c[3] + e * (c[4] + e * c[5]),
-                c[6] + e * (c[7] + e * c[8]),
-                c[9] + e * (c[10] + e * c[11]),
-                c[12] + e * c[13],
-            ]
-        )
+    def _rotor_terms(c: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """(F, Tx, Ty, Tz, h_r) rows (5, N) at e (N,) from the coefficient rows c (14, N)."""
+        out = np.empty((5, c.shape[1]))
+        out[0:4] = c[0:12:3] + e * (c[1:12:3] + e * c[2:12:3])  # c0 + e (c1 + e c2)
+        out[4] = c[12] + e * c[13]
+        return out
+
+    # (1) qdot = 1/2 q (x) (0, Omega): the three products of each row, in the scalar's term
+    # order, as rows of x multiplied at once; the third term's sign on the product
+    # ((a + b) - c is (a + b) + (-c) exactly)
+    _QI = np.array([7, 6, 6, 6, 8, 8, 9, 7, 9, 9, 7, 8])
+    _WI = np.array([10, 10, 11, 12, 11, 12, 10, 11, 12, 11, 12, 10])
+    _SIGN3 = np.array([[1.0], [-1.0], [-1.0], [-1.0]])
+    _HALF = np.array([[-0.5], [0.5], [0.5], [0.5]])
+    _CYC1, _CYC2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
     def _rates(self, s: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Derivative (13, N) at the RK4 stage state s (13, N); r: rotor terms (5, N) with
-        the held disturbance torque added to Tx, Ty, Tz; self._acc_d = Fd/m - g e3."""
-        vx, vy, vz, q0, q1, q2, q3, wx, wy, wz = s[3:13]
-        Jx, Jy, Jz = self._J
-        iJx, iJy, iJz = self._inv_J
+        """Derivative (13, N) at the RK4 stage state s (13, N) (Multirotor._rates term by
+        term); r: rotor terms (5, N) with the held disturbance torque in rows 1-3;
+        self._acc_d = Fd/m - g e3."""
+        q0, q1, q2, q3 = s[6], s[7], s[8], s[9]
+        w = s[10:13]
         adx, ady, adz = self._acc_d
-        F, Tx, Ty, Tz, h = r
-        a = F * self._inv_m
-        Lx = Jx * wx
-        Ly = Jy * wy
-        Lz = Jz * wz + h
+        a = r[0] * self._inv_m
+        a2 = a * 2.0
         k = np.empty_like(s)
-        k[0] = vx  # (6)
-        k[1] = vy
-        k[2] = vz
-        k[3] = a * 2.0 * (q1 * q3 + q0 * q2) + adx  # (7), (15)
-        k[4] = a * 2.0 * (q2 * q3 - q0 * q1) + ady
+        k[0:3] = s[3:6]  # (6)
+        k[3] = a2 * (q1 * q3 + q0 * q2) + adx  # (7), (15)
+        k[4] = a2 * (q2 * q3 - q0 * q1) + ady
         k[5] = a * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) + adz
-        k[6] = -0.5 * (q1 * wx + q2 * wy + q3 * wz)  # (1)
-        k[7] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
-        k[8] = 0.5 * (q0 * wy + q3 * wx - q1 * wz)
-        k[9] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
-        k[10] = (Ly * wz - Lz * wy + Tx) * iJx  # (5)
-        k[11] = (Lz * wx - Lx * wz + Ty) * iJy
-        k[12] = (Lx * wy - Ly * wx + Tz) * iJz
+        P = s[self._QI] * s[self._WI]
+        k[6:10] = self._HALF * ((P[0:4] + P[4:8]) + P[8:12] * self._SIGN3)  # (1)
+        L = self._J * w  # J Omega + h_r e3
+        L[2] += r[4]
+        c1, c2 = self._CYC1, self._CYC2
+        k[10:13] = (L[c1] * w[c2] - L[c2] * w[c1] + r[1:4]) * self._inv_J  # (5)
         return k
 
     def _hold_disturbance(self) -> None:
@@ -273,7 +273,7 @@ class BatchedMultirotor:
         kw = self._kw
         self._u = kw * ub + (self._u - kw * ub) * e  # (13)
 
-    def _substep(self, coeffs: tuple[np.ndarray, ...], e: np.ndarray) -> None:
+    def _substep(self, coeffs: np.ndarray, e: np.ndarray) -> None:
         """One RK4 sub-step of every vehicle; e (N,) = exp(-(t - t_c)/Tw) at its start."""
         self._hold_disturbance()
         dt = self.dt_s

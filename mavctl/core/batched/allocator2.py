@@ -27,9 +27,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mavctl.core.allocator2 import _ATTAIN_TOL, AllocationStatus, ThrustAllocator
+from mavctl.core.allocator2 import (
+    _ATTAIN_TOL,
+    _PRIORITY_ROWS,
+    AllocationStatus,
+    AttainableSet,
+    ThrustAllocator,
+)
 from mavctl.core.batched.stack import same_geometry_class
 from mavctl.core.config import Airframe
+from mavctl.core.effectiveness import gamma_matrix
 
 STATUSES: tuple[AllocationStatus, ...] = tuple(AllocationStatus)
 CODE = {s: np.int8(i) for i, s in enumerate(STATUSES)}
@@ -56,36 +63,58 @@ class BatchedThrustAllocator:
     """
 
     def __init__(self, airframes: Sequence[Airframe], period_s: float) -> None:
-        self.nr = same_geometry_class(airframes)
-        self.scalar = [ThrustAllocator(a, period_s) for a in airframes]
-        s = self.scalar
-        self.N = len(s)
-        self.f_min = np.array([a.f_min for a in s])
-        self.f_max = np.array([a.f_max for a in s])
-        self.df_max = np.array([a.df_max for a in s])
-        self.Gamma = np.array([a.Gamma for a in s])  # (N, 4, nr)
-        pinv = np.array([a._Gamma_pinv for a in s])  # (N, nr, 4), the scalar's floats
+        self.nr = n = same_geometry_class(airframes)
+        self.N = len(airframes)
+        self.airframes = list(airframes)
+        self.period_s = period_s
+        # each vehicle's scalar ThrustAllocator (its PIQP problems), built on its first QP
+        self._scalar: list[ThrustAllocator | None] = [None] * self.N
+        acts = [a.actuator for a in airframes]
+        self.f_min = np.array([a.f_min_N for a in acts], dtype=float)
+        self.f_max = np.array([a.f_max_N for a in acts], dtype=float)
+        self.df_max = np.array([a.df_max_N_per_s * period_s for a in acts])  # (65) [N]
+        # Gamma (18), its pseudo-inverse and attainable sets as ThrustAllocator computes
+        # them, once per distinct Gamma of the batch
+        cache: dict[bytes, tuple] = {}
+        per_vehicle = []
+        for a in airframes:
+            G = gamma_matrix(a)
+            key = G.tobytes()
+            if key not in cache:
+                sets, prefix = [], []
+                for rows in _PRIORITY_ROWS if n > 4 else ():
+                    prefix = prefix + list(rows)
+                    sets.append((prefix, AttainableSet(G, prefix)))
+                cache[key] = (G, np.linalg.pinv(G), sets)
+            per_vehicle.append(cache[key])
+        self.Gamma = np.array([c[0] for c in per_vehicle])  # (N, 4, nr)
+        pinv = np.array([c[1] for c in per_vehicle])  # (N, nr, 4)
         self._P = tuple(np.ascontiguousarray(pinv[:, :, j]) for j in range(4))
         self._quad = None
-        if self.nr == 4 and all(a._quad is not None for a in s):
+        if n == 4 and (pinv[:, :, 0] > 1e-9).all():
             b, c = pinv[:, :, 0], pinv[:, :, 3]
             self._quad = (b, c / b)
+        self._attainable = [c[2] for c in per_vehicle]
         self._sets = None
-        if self.nr > 4:  # attainable sets of the priority prefixes, stacked
-            full = [a._attainable[-1][1] for a in s]
-            rp = [a._attainable[0][1] for a in s]
-            later = [[aset for _, aset in a._attainable[1:]] for a in s]
+        if n > 4:  # the attainable sets of the priority prefixes, stacked over the batch
+            full = [v[-1][1] for v in self._attainable]
+            rp = [v[0][1] for v in self._attainable]
             if len({x.H.shape for x in full}) == 1 and len({x.H.shape for x in rp}) == 1:
-                self._sets = (
-                    np.array([x.H for x in full]),
-                    np.array([x.H for x in rp]),
-                    [
-                        (rows[-1], np.array([v[k]._LU for v in later]), later[0][k]._nL)
-                        for k, (rows, _) in enumerate(s[0]._attainable[1:])
-                    ],
-                )
+                later = [
+                    (rows[-1], np.array([v[k + 1][1]._LU for v in self._attainable]), aset._nL)
+                    for k, (rows, aset) in enumerate(self._attainable[0][1:])
+                ]
+                if all(len({v[k + 1][1]._nL for v in self._attainable}) == 1 for k in range(2)):
+                    self._sets = (np.array([x.H for x in full]), np.array([x.H for x in rp]), later)
         self.qp_calls = 0
         self.reset()
+
+    def scalar(self, i: int) -> ThrustAllocator:
+        """Vehicle i's scalar ThrustAllocator (its PIQP problems, set up once)."""
+        alloc = self._scalar[i]
+        if alloc is None:
+            alloc = self._scalar[i] = ThrustAllocator(self.airframes[i], self.period_s)
+        return alloc
 
     def reset(self, f_prev: np.ndarray | None = None) -> None:
         """f^- [N] (N, nr), clipped to [fmin, fmax]; default fmin (motors idle)."""
@@ -190,7 +219,7 @@ class BatchedThrustAllocator:
             feasible = np.zeros(len(idx), dtype=bool)
             near = np.zeros(len(idx), dtype=bool)
             for k, i in enumerate(idx):
-                (_, rp_set), *later_sets = self.scalar[i]._attainable
+                (_, rp_set), *later_sets = self._attainable[i]
                 feasible[k] = later_sets[-1][1].contains(z[k], _ATTAIN_TOL)
                 if not feasible[k] and rp_set.contains(z[k], _ATTAIN_TOL):
                     near[k] = True
@@ -200,7 +229,7 @@ class BatchedThrustAllocator:
                             lo = hi = 0.5 * (lo + hi)
                         z[k, rows[-1]] = min(max(z[k, rows[-1]], lo), hi)
         for k, i in enumerate(idx):
-            alloc = self.scalar[i]
+            alloc = self.scalar(i)
             alloc._lb[:] = lb[i]
             alloc._ub[:] = ub[i]
             if feasible[k] or near[k]:
@@ -219,7 +248,7 @@ class BatchedThrustAllocator:
     def _stages(self, i, tau, f, lb, ub, status, failed: bool = False) -> None:
         """Vehicle i's prioritised fallback in PIQP (ThrustAllocator._fallback_stages), from
         its f* (in f[i]); failed: a QP of this step failed (status SOLVER_FAILED)."""
-        alloc = self.scalar[i]
+        alloc = self.scalar(i)
         alloc._lb[:] = lb[i]
         alloc._ub[:] = ub[i]
         self.qp_calls += len(alloc._stages)
