@@ -92,11 +92,12 @@ def _per_run(x, N: int, name: str) -> list:
 
 
 def commands_for_thrusts(airframes: Sequence[Airframe]):
-    """ActuatorModel.command_for_thrust as arrays: f (N, nr) [N] -> ubar (N, nr) (rad/s or V)."""
-    kf = np.array([a.actuator.kf for a in airframes])[:, None]
-    kw = np.array([a.actuator.kw for a in airframes])[:, None]
+    """ActuatorModel.command_for_thrust as arrays: f (nr, N) [N] -> ubar (nr, N) (rad/s or V)
+    (component-major, as BatchedMultirotor.advance_T takes them)."""
+    kf = np.array([a.actuator.kf for a in airframes])
+    kw = np.array([a.actuator.kw for a in airframes])
     speed = airframes[0].actuator.model is ActuatorModel.SPEED
-    half = np.full((len(airframes), airframes[0].nr), 0.5)
+    half = np.full((airframes[0].nr, len(airframes)), 0.5)
 
     def convert(f: np.ndarray) -> np.ndarray:
         f = np.maximum(f, 0.0)
@@ -158,9 +159,10 @@ def flight_batch(
         status = np.empty((steps, N), dtype=np.int8)
     for k in range(steps):
         t[k] = vehicle.t_s
-        r, v, q, w = vehicle.state()
+        r, v, q, w = vehicle.state_T()
         sp = traj.setpoint(t[k])
-        out = ctl.step(r, v, q, w, sp.r_G, sp.v_G, sp.a_G, sp.psi_rad)
+        out = ctl.step_T(r, v, q, w, np.array(sp.r_G), np.array(sp.v_G), np.array(sp.a_G),
+                         sp.psi_rad)  # fmt: skip
         f, pos = out.f, out.position
         counts[rows, out.allocation.status] += 1
         rt = pos.rt
@@ -169,7 +171,7 @@ def flight_batch(
         np.maximum(peak, e, out=peak)
         sum_e2 += e * e
         energy += (f * f).sum(axis=1) * dt
-        q1, q2 = q[:, 1], q[:, 2]
+        q1, q2 = q[1], q[2]
         cos_tilt = np.clip(1.0 - 2.0 * (q1 * q1 + q2 * q2), -1.0, 1.0)  # R33 = cos(tilt)
         np.minimum(cos_tilt_min, cos_tilt, out=cos_tilt_min)
         if record:
@@ -178,7 +180,7 @@ def flight_batch(
             thrust[k] = f
             status[k] = out.allocation.status
             tilt[k] = np.arccos(cos_tilt)
-        vehicle.advance(to_command(f), dt)
+        vehicle.advance_T(to_command(f.T), dt)
 
     results: list[ScenarioResult] = []
     for i in range(N):

@@ -127,13 +127,13 @@ class BatchedMultirotor:
         self._g = col([a.gravity_m_s2 for a in airframes])
         self._mg = self._m * self._g
         self._inv_m = 1.0 / self._m
-        self._J = col([[float(j) for j in a.inertia_kg_m2] for a in airframes]).T  # (3, N)
+        self._J = col([[float(j) for j in a.inertia_kg_m2] for a in airframes]).T.copy()  # (3, N)
         self._inv_J = 1.0 / self._J
         # per rotor (nr, N): roll, pitch, yaw torque per w (9), (10), (16); spin
-        self._cx = col([[a.actuator.kf * r.position_B_m[1] for r in a.rotors] for a in airframes]).T
-        self._cy = col([[-a.actuator.kf * r.position_B_m[0] for r in a.rotors] for a in airframes]).T
-        self._cz = col([[-r.spin * a.actuator.ktau for r in a.rotors] for a in airframes]).T
-        self._spin = col([[float(r.spin) for r in a.rotors] for a in airframes]).T
+        self._cx = col([[a.actuator.kf * r.position_B_m[1] for r in a.rotors] for a in airframes]).T.copy()
+        self._cy = col([[-a.actuator.kf * r.position_B_m[0] for r in a.rotors] for a in airframes]).T.copy()
+        self._cz = col([[-r.spin * a.actuator.ktau for r in a.rotors] for a in airframes]).T.copy()
+        self._spin = col([[float(r.spin) for r in a.rotors] for a in airframes]).T.copy()
         self._e_half = col([math.exp(-0.5 * self.dt_s / a.Tw_s) for a in acts])
         self._e_full = col([math.exp(-self.dt_s / a.Tw_s) for a in acts])
         self._Fd = np.zeros((N, 3))
@@ -175,6 +175,12 @@ class BatchedMultirotor:
         x = self._x.T
         return x[:, 0:3], x[:, 3:6], x[:, 6:10], x[:, 10:13]
 
+    def state_T(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The same state component-major: (r_G (3, N), v_G (3, N), q_GB (4, N), Omega_B
+        (3, N)), views of the state rows."""
+        x = self._x
+        return x[0:3], x[3:6], x[6:10], x[10:13]
+
     @property
     def rotor_states(self) -> np.ndarray:
         """u_i (N, nr): rotor speeds [rad/s] (SPEED) or motor voltages [V] (VOLTAGE)."""
@@ -215,35 +221,33 @@ class BatchedMultirotor:
         out[4] = c[12] + e * c[13]
         return out
 
-    # (1) qdot = 1/2 q (x) (0, Omega): the three products of each row, in the scalar's term
-    # order, as rows of x multiplied at once; the third term's sign on the product
-    # ((a + b) - c is (a + b) + (-c) exactly)
-    _QI = np.array([7, 6, 6, 6, 8, 8, 9, 7, 9, 9, 7, 8])
-    _WI = np.array([10, 10, 11, 12, 11, 12, 10, 11, 12, 11, 12, 10])
-    _SIGN3 = np.array([[1.0], [-1.0], [-1.0], [-1.0]])
-    _HALF = np.array([[-0.5], [0.5], [0.5], [0.5]])
-    _CYC1, _CYC2 = np.array([1, 2, 0]), np.array([2, 0, 1])
-
     def _rates(self, s: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Derivative (13, N) at the RK4 stage state s (13, N) (Multirotor._rates term by
         term); r: rotor terms (5, N) with the held disturbance torque in rows 1-3;
-        self._acc_d = Fd/m - g e3."""
+        self._acc_d = Fd/m - g e3. Row by row: numpy copies gathered rows slower than it
+        multiplies them."""
         q0, q1, q2, q3 = s[6], s[7], s[8], s[9]
-        w = s[10:13]
+        wx, wy, wz = s[10], s[11], s[12]
+        Jx, Jy, Jz = self._J
+        iJx, iJy, iJz = self._inv_J
         adx, ady, adz = self._acc_d
         a = r[0] * self._inv_m
         a2 = a * 2.0
+        Lx = Jx * wx
+        Ly = Jy * wy
+        Lz = Jz * wz + r[4]
         k = np.empty_like(s)
-        k[0:3] = s[3:6]  # (6)
-        k[3] = a2 * (q1 * q3 + q0 * q2) + adx  # (7), (15)
+        k[0:3] = s[3:6]  # (6) rdot = v
+        k[3] = a2 * (q1 * q3 + q0 * q2) + adx  # (7), (15): F n_G/m + Fd/m - g e3
         k[4] = a2 * (q2 * q3 - q0 * q1) + ady
         k[5] = a * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) + adz
-        P = s[self._QI] * s[self._WI]
-        k[6:10] = self._HALF * ((P[0:4] + P[4:8]) + P[8:12] * self._SIGN3)  # (1)
-        L = self._J * w  # J Omega + h_r e3
-        L[2] += r[4]
-        c1, c2 = self._CYC1, self._CYC2
-        k[10:13] = (L[c1] * w[c2] - L[c2] * w[c1] + r[1:4]) * self._inv_J  # (5)
+        k[6] = -0.5 * (q1 * wx + q2 * wy + q3 * wz)  # (1): qdot = 1/2 q (x) (0, Omega)
+        k[7] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
+        k[8] = 0.5 * (q0 * wy + q3 * wx - q1 * wz)
+        k[9] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
+        k[10] = (Ly * wz - Lz * wy + r[1]) * iJx  # (5)
+        k[11] = (Lz * wx - Lx * wz + r[2]) * iJy
+        k[12] = (Lx * wy - Ly * wx + r[3]) * iJz
         return k
 
     def _hold_disturbance(self) -> None:
@@ -260,9 +264,12 @@ class BatchedMultirotor:
 
     def advance(self, ubar: np.ndarray, duration_s: float) -> None:
         """Hold the commands ubar (N, nr) for duration_s [s], whole sub-steps dt_s."""
+        self.advance_T(np.asarray(ubar, dtype=float).T, duration_s)
+
+    def advance_T(self, c: np.ndarray, duration_s: float) -> None:
+        """advance with the commands component-major, (nr, N)."""
         n = substeps(duration_s, self.dt_s)
         u_max = self._u_max
-        c = np.asarray(ubar, dtype=float).T
         ub = np.where(c < 0.0, 0.0, np.where(c > u_max, u_max, c))
         self._ubar = ub
         coeffs = self._rotor_polynomials(ub)

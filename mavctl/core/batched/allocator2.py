@@ -89,7 +89,7 @@ class BatchedThrustAllocator:
             per_vehicle.append(cache[key])
         self.Gamma = np.array([c[0] for c in per_vehicle])  # (N, 4, nr)
         pinv = np.array([c[1] for c in per_vehicle])  # (N, nr, 4)
-        self._P = tuple(np.ascontiguousarray(pinv[:, :, j]) for j in range(4))
+        self._P = tuple(np.ascontiguousarray(pinv[:, :, j].T) for j in range(4))  # (nr, N)
         self._quad = None
         if n == 4 and (pinv[:, :, 0] > 1e-9).all():
             b, c = pinv[:, :, 0], pinv[:, :, 3]
@@ -119,52 +119,70 @@ class BatchedThrustAllocator:
     def reset(self, f_prev: np.ndarray | None = None) -> None:
         """f^- [N] (N, nr), clipped to [fmin, fmax]; default fmin (motors idle)."""
         if f_prev is None:
-            self.f_prev = np.repeat(self.f_min[:, None], self.nr, axis=1)
+            self._fp = np.repeat(self.f_min[None, :], self.nr, axis=0)
         else:
-            f = np.asarray(f_prev, dtype=float).reshape(self.N, self.nr)
-            self.f_prev = np.minimum(np.maximum(f, self.f_min[:, None]), self.f_max[:, None])
+            f = np.asarray(f_prev, dtype=float).reshape(self.N, self.nr).T
+            self._fp = np.minimum(np.maximum(f, self.f_min), self.f_max)
+
+    @property
+    def f_prev(self) -> np.ndarray:
+        """f^- (N, nr) [N]: the previous thrust commands (a view)."""
+        return self._fp.T
 
     def allocate(self, Fbar: np.ndarray, Tbar_B: np.ndarray) -> AllocationResultN:
-        """Thrusts (N, nr) [N] for taubar = [Fbar; Tbar_B] (63) with the bounds (64)-(65)."""
-        t0, t1, t2, t3 = Fbar, Tbar_B[:, 0], Tbar_B[:, 1], Tbar_B[:, 2]
-        fp, df = self.f_prev, self.df_max[:, None]
-        fmin, fmax = self.f_min[:, None], self.f_max[:, None]
+        """Thrusts (N, nr) [N] for taubar = [Fbar; Tbar_B (N, 3)] (63), bounds (64)-(65)."""
+        f, status = self.allocate_T(Fbar, np.asarray(Tbar_B, dtype=float).T)
+        return AllocationResultN(f.T, self.achieved_T(f).T, status)
+
+    def achieved_T(self, f: np.ndarray) -> np.ndarray:
+        """Gamma f (4, N) [N, N m] of thrusts (nr, N)."""
+        return np.einsum("kij,jk->ik", self.Gamma, f)
+
+    def allocate_T(self, Fbar: np.ndarray, Tbar_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """allocate on component-major arrays: Tbar_B (3, N) in; f (nr, N) and the status
+        codes (N,) out; f becomes f^-."""
+        t0, t1, t2, t3 = Fbar, Tbar_B[0], Tbar_B[1], Tbar_B[2]
+        fp, df = self._fp, self.df_max
+        fmin, fmax = self.f_min, self.f_max
         lo, hi = fp - df, fp + df
-        lb = np.where(lo < fmin, fmin, lo)  # (64)-(65) merged
+        lb = np.where(lo < fmin, fmin, lo)  # (64)-(65) merged, (nr, N)
         ub = np.where(hi > fmax, fmax, hi)
         P0, P1, P2, P3 = self._P
-        f = P0 * t0[:, None] + P1 * t1[:, None] + P2 * t2[:, None] + P3 * t3[:, None]
+        f = P0 * t0 + P1 * t1 + P2 * t2 + P3 * t3  # f* = Gamma^+ taubar
         status = np.full(self.N, _INTERIOR, dtype=np.int8)
         finite = np.isfinite(t0 + t1 + t2 + t3)
-        inside = ((f >= lb) & (f <= ub)).all(axis=1)
+        inside = ((f >= lb) & (f <= ub)).all(axis=0)
         todo = finite & ~inside
         if not finite.all():
             bad = ~finite
-            f[bad] = np.minimum(np.maximum(fp[bad], lb[bad]), ub[bad])
+            f[:, bad] = np.minimum(np.maximum(fp[:, bad], lb[:, bad]), ub[:, bad])
             status[bad] = _INVALID
         if todo.any():
             idx = np.flatnonzero(todo)
-            tau = np.stack([t0[idx], t1[idx], t2[idx], t3[idx]], axis=1)
+            tau = np.stack([t0[idx], t1[idx], t2[idx], t3[idx]], axis=1)  # (K, 4)
+            fK, lbK, ubK = f[:, idx].T.copy(), lb[:, idx].T.copy(), ub[:, idx].T.copy()
             if self.nr > 4:
-                self._bounded_qp(idx, tau, f, lb, ub, status)
+                self._bounded_qp(idx, tau, fK, lbK, ubK, status)
             else:
-                self._bounded_quad(idx, tau, f, lb, ub, status)
-        self.f_prev = f
-        achieved = np.einsum("kij,kj->ki", self.Gamma, f)
-        return AllocationResultN(f, achieved, status)
+                self._bounded_quad(idx, tau, fK, lbK, ubK, status)
+            f[:, idx] = fK.T
+        self._fp = f
+        return f, status
 
     # ------------------------------------------------------------------ nr = 4
+    # (the bounded vehicles' arrays below are row-major: (K, nr), K = their number, and
+    # f, lb, ub, status are indexed by k in 0..K-1 except status, indexed by vehicle)
 
     def _bounded_quad(self, idx, tau, f, lb, ub, status) -> None:
         """nr = 4, f* outside the box: the closed-form fallback (_fallback_quad) as arrays,
         the PIQP stages per vehicle where it does not apply (roll/pitch out of reach)."""
         ok = np.zeros(len(idx), dtype=bool)
         if self._quad is not None:
-            fq, ok = self._fallback_quad(idx, tau, lb[idx], ub[idx])
-            f[idx[ok]] = fq[ok]
+            fq, ok = self._fallback_quad(idx, tau, lb, ub)
+            f[ok] = fq[ok]
             status[idx[ok]] = _FALLBACK
         for k in np.flatnonzero(~ok):
-            self._stages(idx[k], tau[k], f, lb, ub, status)
+            self._stages(idx[k], k, tau[k], f, lb, ub, status)
 
     def _fallback_quad(self, idx, tau, lb, ub) -> tuple[np.ndarray, np.ndarray]:
         """ThrustAllocator._fallback_quad for K vehicles: thrusts (K, 4) and where it applies."""
@@ -173,7 +191,7 @@ class BatchedThrustAllocator:
 
     def _fallback_quad_arrays(self, idx, tau, lb, ub) -> tuple[np.ndarray, np.ndarray]:
         b, cb = self._quad[0][idx], self._quad[1][idx]
-        P0, P1, P2, P3 = (P[idx] for P in self._P)
+        P0, P1, P2, P3 = (P[:, idx].T for P in self._P)
         t0, t1, t2, t3 = (tau[:, j : j + 1] for j in range(4))
         a = P1 * t1 + P2 * t2
         L, U = lb - a, ub - a
@@ -198,7 +216,7 @@ class BatchedThrustAllocator:
 
     def _bounded_qp(self, idx, tau, f, lb, ub, status) -> None:
         """nr > 4, f* outside the box: ThrustAllocator._allocate_qp, its tests as arrays."""
-        z = np.concatenate([tau, lb[idx], ub[idx]], axis=1)
+        z = np.concatenate([tau, lb, ub], axis=1)
         if self._sets is not None:
             H_full, H_rp, later = self._sets
             feasible = np.matmul(H_full[idx], z[:, :, None])[:, :, 0].max(axis=1) <= _ATTAIN_TOL
@@ -230,28 +248,29 @@ class BatchedThrustAllocator:
                         z[k, rows[-1]] = min(max(z[k, rows[-1]], lo), hi)
         for k, i in enumerate(idx):
             alloc = self.scalar(i)
-            alloc._lb[:] = lb[i]
-            alloc._ub[:] = ub[i]
+            alloc._lb[:] = lb[k]
+            alloc._ub[:] = ub[k]
             if feasible[k] or near[k]:
                 self.qp_calls += 1
                 x = alloc._solve_qp(z[k, :4] if near[k] else tau[k])
                 if x is not None:
-                    f[i] = x
+                    f[k] = x
                     status[i] = _OPTIMAL if feasible[k] else _FALLBACK
                     continue
-                self._stages(i, tau[k], f, lb, ub, status, failed=True)
+                self._stages(i, k, tau[k], f, lb, ub, status, failed=True)
             else:
-                self._stages(i, tau[k], f, lb, ub, status)
+                self._stages(i, k, tau[k], f, lb, ub, status)
 
     # ------------------------------------------------------------------ PIQP stages
 
-    def _stages(self, i, tau, f, lb, ub, status, failed: bool = False) -> None:
-        """Vehicle i's prioritised fallback in PIQP (ThrustAllocator._fallback_stages), from
-        its f* (in f[i]); failed: a QP of this step failed (status SOLVER_FAILED)."""
+    def _stages(self, i, k, tau, f, lb, ub, status, failed: bool = False) -> None:
+        """Vehicle i's (bounded row k's) prioritised fallback in PIQP
+        (ThrustAllocator._fallback_stages), from its f* (in f[k]); failed: a QP of this
+        step failed (status SOLVER_FAILED)."""
         alloc = self.scalar(i)
-        alloc._lb[:] = lb[i]
-        alloc._ub[:] = ub[i]
+        alloc._lb[:] = lb[k]
+        alloc._ub[:] = ub[k]
         self.qp_calls += len(alloc._stages)
-        fi, st = alloc._fallback_stages(np.array(tau), f[i].tolist())
-        f[i] = fi
+        fi, st = alloc._fallback_stages(np.array(tau), f[k].tolist())
+        f[k] = fi
         status[i] = _FAILED if failed else CODE[st]

@@ -21,18 +21,23 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mavctl.core.batched.allocator1 import AttitudeCommandN, allocate_attitude
+from mavctl.core.batched.allocator1 import AttitudeCommandN, allocate_attitude_T
 from mavctl.core.batched.allocator2 import AllocationResultN, BatchedThrustAllocator
-from mavctl.core.batched.attitude_controller import AttitudeOutputN, attitude_law
-from mavctl.core.batched.attitude_controller import attitude_matrix as attitude_matrix_N
-from mavctl.core.batched.position_controller import PositionOutputN, position_law
+from mavctl.core.batched.attitude_controller import (
+    AttitudeOutputN,
+    attitude_law_T,
+    attitude_matrix_T,
+)
+from mavctl.core.batched.position_controller import PositionOutputN, position_law_T
 from mavctl.core.batched.stack import stack_attitude_gains, stack_position_gains
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.controller import Law
 
 
 class ControlOutputN(NamedTuple):
-    """One batched step: rotor thrusts f (N, nr) [N] plus each block's diagnostics."""
+    """One batched step: rotor thrusts f (N, nr) [N] plus each block's diagnostics, as
+    (N, ...) arrays (views of the blocks' component-major arrays; attitude_command.Dbar
+    is (3, 3, N))."""
 
     f: np.ndarray
     position: PositionOutputN
@@ -66,7 +71,7 @@ class BatchedFlightController:
         self.attitude_gains = stack_attitude_gains([g.attitude for g in self.gains])
         self.m = np.array([a.mass_kg for a in airframes], dtype=float)
         self.g = np.array([a.gravity_m_s2 for a in airframes], dtype=float)
-        self.J = np.array([a.inertia_kg_m2 for a in airframes], dtype=float)
+        self.J = np.array([a.inertia_kg_m2 for a in airframes], dtype=float).T.copy()  # (3, N)
         self.attitude_period_s = 1.0 / att_hz
         self.ratio = max(1, round(att_hz / pos_hz))
         self.allocator = BatchedThrustAllocator(airframes, self.attitude_period_s)
@@ -81,21 +86,22 @@ class BatchedFlightController:
         self.allocator.reset()
 
     def _setpoint(self, r_G, rbar_G, vbar_G, abar_G, psibar) -> tuple[np.ndarray, np.ndarray]:
-        """The setpoint each vehicle flies (N, 10) and where a new one was rejected."""
+        """The setpoint each vehicle flies (10, N) and where a new one was rejected;
+        r_G (3, N), the others (3, N) or (3,) and psibar (N,) or a float."""
         N = self.N
-        sp = np.empty((N, 10))
-        sp[:, 0:3] = rbar_G
-        sp[:, 3:6] = vbar_G
-        sp[:, 6:9] = abar_G
-        sp[:, 9] = psibar
-        ok = np.isfinite(sp.sum(axis=1))
+        sp = np.empty((10, N))
+        sp[0:3] = np.reshape(rbar_G, (3, -1))
+        sp[3:6] = np.reshape(vbar_G, (3, -1))
+        sp[6:9] = np.reshape(abar_G, (3, -1))
+        sp[9] = psibar
+        ok = np.isfinite(sp.sum(axis=0))
         if ok.all():
             self._sp = sp
             return sp, ~ok
         if self._sp is None:  # nothing valid yet: hold where we are
-            self._sp = np.zeros((N, 10))
-            self._sp[:, 0:3] = r_G
-        self._sp = np.where(ok[:, None], sp, self._sp)
+            self._sp = np.zeros((10, N))
+            self._sp[0:3] = r_G
+        self._sp = np.where(ok, sp, self._sp)
         return self._sp, ~ok
 
     def step(
@@ -109,16 +115,30 @@ class BatchedFlightController:
         abar_G: np.ndarray = np.zeros(3),
         psibar: np.ndarray | float = 0.0,
     ) -> ControlOutputN:
+        """One step with the state as (N, 3) / (N, 4) arrays and the setpoint (N, 3) or
+        (3,) shared, psibar (N,) or a float."""
+        sp = [np.asarray(x, dtype=float) for x in (rbar_G, vbar_G, abar_G)]
+        sp = [x.T if x.ndim == 2 else x for x in sp]
+        return self.step_T(r_G.T, v_G.T, q_GB.T, Omega_B.T, *sp, psibar)
+
+    def step_T(self, r_G, v_G, q_GB, Omega_B, rbar_G, vbar_G, abar_G, psibar) -> ControlOutputN:
+        """step on component-major arrays: r_G, v_G, Omega_B (3, N), q_GB (4, N); the
+        setpoint vectors (3, N) or (3,)."""
         run_position = self._count % self.ratio == 0 or self._pos is None
         self._count += 1
         rejected = np.zeros(self.N, dtype=bool)
         if run_position:  # only the position loop reads the setpoint
             sp, rejected = self._setpoint(r_G, rbar_G, vbar_G, abar_G, psibar)
-            self._pos = position_law(
-                self.position_gains, self.m, self.g, r_G, v_G, sp[:, 0:3], sp[:, 3:6], sp[:, 6:9]
+            self._pos = position_law_T(
+                self.position_gains, self.m, self.g, r_G, v_G, sp[0:3], sp[3:6], sp[6:9]
             )
-            self._cmd = allocate_attitude(self._pos.Fbar_G, sp[:, 9])
+            self._cmd = allocate_attitude_T(self._pos.Fbar_G, sp[9])
         cmd = self._cmd
-        att = attitude_law(self.attitude_gains, self.J, attitude_matrix_N(q_GB), cmd.Dbar, Omega_B)
-        alloc = self.allocator.allocate(cmd.Fbar, att.Tbar_B)
-        return ControlOutputN(alloc.f, self._pos, cmd, att, alloc, run_position, rejected)
+        att = attitude_law_T(
+            self.attitude_gains, self.J, attitude_matrix_T(q_GB), cmd.Dbar, Omega_B
+        )
+        f, status = self.allocator.allocate_T(cmd.Fbar, att.Tbar_B)
+        alloc = AllocationResultN(f.T, self.allocator.achieved_T(f).T, status)
+        cmd_N = AttitudeCommandN(cmd.Fbar, cmd.nbar_G.T, cmd.Dbar, cmd.psi)
+        return ControlOutputN(f.T, self._pos.T, cmd_N, att.T, alloc, run_position, rejected)
+
