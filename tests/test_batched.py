@@ -270,9 +270,23 @@ def assert_same_summary(got: dict, expected: dict, rel: float) -> None:
             assert got[key] == value, key
 
 
-def _compare_flights(results, afs, gains, laws, seeds, **kw):
+def _compare_flights(results, afs, gains, laws, seeds, monkeypatch, **kw):
+    """Each batched run against scenarios.flight of the same inputs, CA2 statuses step by
+    step (the scalar allocator's allocate is recorded; the batch never calls it)."""
+    allocate = ThrustAllocator.allocate
     for res, af, g, law, seed in zip(results, afs, gains, laws, seeds, strict=True):
+        statuses = []
+
+        def recorded(self, Fbar, Tbar_B, _log=statuses):
+            out = allocate(self, Fbar, Tbar_B)
+            _log.append(out.status)
+            return out
+
+        monkeypatch.setattr(ThrustAllocator, "allocate", recorded)
         ref = scenarios.flight(af, g, law, seed, **kw)
+        monkeypatch.setattr(ThrustAllocator, "allocate", allocate)
+        assert [STATUSES[c] for c in res.extra["ca2_status"]] == statuses
+        assert AllocationStatus.FALLBACK in statuses
         assert np.abs(res.error - ref.error).max() <= 1e-6
         assert np.abs(res.extra["thrust"] - ref.extra["thrust"]).max() <= 1e-6
         assert np.abs(res.extra["attitude_error"] - ref.extra["attitude_error"]).max() <= 1e-6
@@ -285,51 +299,38 @@ def _compare_flights(results, afs, gains, laws, seeds, **kw):
 
 
 def test_full_flight_quad_x_matches_scalar_step_by_step(monkeypatch):
-    """The whole flight scenario (36 s), FNTSMC and NTSMC, CA2 statuses step by step (the
-    scalar allocator's allocate is recorded; the batch never calls it)."""
+    """The whole flight scenario (36 s), FNTSMC and NTSMC."""
     af = AIRFRAMES["quad_x"]
     seeds, laws = [0, 1], ["fntsmc", "ntsmc"]
     results = flight_batch(af, FLIGHT, laws, seeds)
-    _compare_flights(results, [af] * 2, [FLIGHT] * 2, laws, seeds)
-    for res, law, seed in zip(results, laws, seeds, strict=True):
-        statuses = []
-        allocate = ThrustAllocator.allocate
-
-        def recorded(self, Fbar, Tbar_B, _log=statuses, _allocate=allocate):
-            out = _allocate(self, Fbar, Tbar_B)
-            _log.append(out.status)
-            return out
-
-        monkeypatch.setattr(ThrustAllocator, "allocate", recorded)
-        scenarios.flight(af, FLIGHT, law, seed, duration_s=16.0)  # to the end of the step
-        monkeypatch.setattr(ThrustAllocator, "allocate", allocate)
-        batched = [STATUSES[c] for c in res.extra["ca2_status"][: len(statuses)]]
-        assert batched == statuses
-        assert AllocationStatus.FALLBACK in statuses
+    assert results[0].t[-1] == pytest.approx(scenarios.flight_trajectory().end_time_s, abs=1e-3)
+    _compare_flights(results, [af] * 2, [FLIGHT] * 2, laws, seeds, monkeypatch)
 
 
 def test_running_metrics_equal_the_histories():
     af = AIRFRAMES["quad_x"]
-    seeds, laws = [0, 1, 2], ["fntsmc", "ntsmc", "fntsmc"]
-    results = flight_batch(af, FLIGHT, laws, seeds, duration_s=4.0, rho_F_N=[0.7, 0.7, 0.3])
-    running = flight_batch(af, FLIGHT, laws, seeds, duration_s=4.0, rho_F_N=[0.7, 0.7, 0.3],
-                           record=False)  # fmt: skip
+    seeds, laws, rho_F = [0, 1, 2], ["fntsmc", "ntsmc", "fntsmc"], [0.7, 0.7, 0.3]
+    results = flight_batch(af, FLIGHT, laws, seeds, duration_s=3.0, rho_F_N=rho_F)
+    running = flight_batch(af, FLIGHT, laws, seeds, duration_s=3.0, rho_F_N=rho_F, record=False)
     for res, run in zip(results, running, strict=True):
         assert_same_summary(run.summary(), res.summary(), 1e-12)
         assert run.extra["peak_tilt_deg"] == pytest.approx(
             math.degrees(res.extra["tilt_rad"].max()), rel=1e-12
         )
         assert run.error.shape == (0, 3)
-    ref = scenarios.flight(af, FLIGHT, "fntsmc", 2, duration_s=4.0, rho_F_N=0.3)
+    ref = scenarios.flight(af, FLIGHT, "fntsmc", 2, duration_s=3.0, rho_F_N=0.3)
     assert np.abs(results[2].error - ref.error).max() <= 1e-6
 
 
 @pytest.mark.parametrize("name", ["quad_plus", "hexa_x", "octo_x", "x8"])
-def test_short_flight_matches_scalar_with_per_run_airframes_and_gains(name):
-    """4 s (take-off into the hover), each run with its own airframe, gains and law."""
+def test_short_flight_matches_scalar_with_per_run_airframes_and_gains(name, monkeypatch):
+    """3 s (the take-off), each run with its own airframe, gains and law."""
     rng = np.random.default_rng(5)
     afs = [AIRFRAMES[name]] + [perturbed_airframe(AIRFRAMES[name], rng) for _ in range(2)]
-    gains = [FLIGHT] * 3
+    stiffer = dataclasses.replace(
+        FLIGHT, attitude=dataclasses.replace(FLIGHT.attitude, C1=(2.5, 2.5, 2.0), delta=0.02)
+    )
+    gains = [FLIGHT, FLIGHT, stiffer]
     laws, seeds = ["fntsmc", "ntsmc", "fntsmc"], [0, 7, 8]
-    results = flight_batch(afs, gains, laws, seeds, duration_s=4.0)
-    _compare_flights(results, afs, gains, laws, seeds, duration_s=4.0)
+    results = flight_batch(afs, gains, laws, seeds, duration_s=3.0)
+    _compare_flights(results, afs, gains, laws, seeds, monkeypatch, duration_s=3.0)

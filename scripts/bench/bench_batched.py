@@ -11,14 +11,17 @@ Rows, per airframe (quad_x, hexa_x, octo_x by default; flight gains, the paper's
 disturbance bounds, FNTSMC, seeds 0..N-1, the flight scenario's first 10 s (2 s with
 --quick): take-off, hover and the position step at t = 8 s):
 * scalar: mavctl.experiments.scenarios.flight, one run at a time (FlightController +
-  sim.Multirotor, RK4 1 ms): vehicle-seconds per wall-second (= its real-time factor);
+  sim.Multirotor, RK4 1 ms): vehicle-seconds per CPU-second of the process (on an idle
+  machine its real-time factor), and per wall-second in the note;
 * batched, N = 1, 16, 64, 256, 1024: mavctl.experiments.batched_flight.flight_batch with
   record=False (running metrics), set-up included: vehicle-seconds per wall-second of the
   process and per CPU-second of it ("per core": numpy and BLAS are held to one thread
   here, so the two agree on an idle machine), the ratio to the scalar figure, and for
   nr > 4 the share of the wall time spent in PIQP (CA2's QP and fallback stages);
 * RotorPy (pip install -e '.[bench]'): its Environment.run on its circle at sim_rate 1000,
-  as in bench_peer.py (its real-time factor is its vehicle-seconds per wall-second);
+  as in bench_peer.py, vehicle-seconds per CPU-second (per wall-second in the note);
+Every figure is per CPU-second of the process, so that other load on a shared machine
+(which stretches wall time) does not change the ratios; the notes give the wall figures.
 * RSS: the peak resident set of a fresh process running the N = 1024 quad_x batch.
 Targets (issue 17): quad_x >= 300 vehicle-s per wall-s per core at the best N, >= 20x the
 scalar loop; RSS at N = 1024 <= 500 MB. Exit status 0 whatever the figures.
@@ -81,12 +84,12 @@ class PiqpClock:
             setattr(ThrustAllocator, name, original)
 
 
-def scalar_rate(name: str, duration_s: float) -> float:
-    """Vehicle-seconds per wall-second of scenarios.flight (one run)."""
+def scalar_rate(name: str, duration_s: float) -> tuple[float, float]:
+    """(vehicle-s per wall-s, per CPU-s) of scenarios.flight (one run)."""
     airframe, gains, _ = load_case(name)
-    t0 = time.perf_counter()
+    w0, c0 = time.perf_counter(), time.process_time()
     flight(airframe, gains, duration_s=duration_s)
-    return duration_s / (time.perf_counter() - t0)
+    return duration_s / (time.perf_counter() - w0), duration_s / (time.process_time() - c0)
 
 
 def batched_rate(name: str, n: int, duration_s: float) -> tuple[float, float, float]:
@@ -101,14 +104,17 @@ def batched_rate(name: str, n: int, duration_s: float) -> tuple[float, float, fl
 
 
 def rotorpy_rate(duration_s: float) -> tuple[float | None, str]:
-    """RotorPy Environment.run's vehicle-s per wall-s on its circle, or None if absent."""
+    """RotorPy Environment.run's vehicle-s per CPU-s on its circle, or None if absent."""
     from bench_peer import rotorpy_environment, rotorpy_version
 
     version = rotorpy_version()
     if version is None:
         return None, "rotorpy not installed (pip install -e '.[bench]')"
+    c0 = time.process_time()
     wall, _ = rotorpy_environment(duration_s)
-    return duration_s / wall, f"rotorpy {version}, Environment.run, circle, sim_rate 1000"
+    cpu = time.process_time() - c0
+    note = f"rotorpy {version}, Environment.run, circle, sim_rate 1000, {duration_s:g} s"
+    return duration_s / cpu, f"{note}; wall {duration_s / wall:.2f} vehicle-s/s"
 
 
 def rss_child(name: str, n: int, duration_s: float) -> None:
@@ -130,10 +136,10 @@ def rss_mb(name: str, n: int, duration_s: float) -> float:
 
 def airframe_rows(name: str, sweep: Sequence[int], duration_s: float) -> list[Row]:
     formal = name == TARGET_AIRFRAME
-    scalar = scalar_rate(name, duration_s)
+    scalar_wall, scalar = scalar_rate(name, duration_s)
     rows = [
-        Row(name, "scalar loop, vehicle-s per wall-s", f"{scalar:.1f}", n="1",
-            note=f"scenarios.flight, {duration_s:g} s, seed 0")
+        Row(name, "scalar loop, vehicle-s per CPU-s", f"{scalar:.1f}", n="1",
+            note=f"scenarios.flight, {duration_s:g} s, seed 0; wall {scalar_wall:.1f} vehicle-s/s")
     ]  # fmt: skip
     best = 0.0
     for n in sweep:
@@ -188,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("benchmarking RotorPy ...", file=sys.stderr, flush=True)
     peer, note = rotorpy_rate(min(duration_s, 5.0))
     rows.append(
-        Row("rotorpy", "RotorPy Environment, vehicle-s per wall-s",
+        Row("rotorpy", "RotorPy Environment, vehicle-s per CPU-s",
             "" if peer is None else f"{peer:.1f}", n="1", note=note)
     )  # fmt: skip
     if not args.no_rss and not args.quick:
