@@ -196,7 +196,7 @@ def test_controller_matches_scalar_over_two_rates(name):
     laws = ["fntsmc"] * N  # NTSMC is in the gains (as_ntsmc for some)
     batch = BatchedFlightController(afs, gains, laws)
     refs = [FlightController(a, g) for a, g in zip(afs, gains, strict=True)]
-    for step in range(25):  # position loop on steps 0, 10 and 20
+    for _step in range(25):  # position loop on steps 0, 10 and 20
         r, v, w = (rng.normal(size=(N, 3)) for _ in range(3))
         q = random_quats(rng, N, 0.6)
         sp = Setpoint(tuple(rng.normal(size=3)), tuple(rng.normal(size=3)), 0.3)

@@ -175,7 +175,8 @@ def flight_batch(
         cos_tilt = np.clip(1.0 - 2.0 * (q1 * q1 + q2 * q2), -1.0, 1.0)  # R33 = cos(tilt)
         np.minimum(cos_tilt_min, cos_tilt, out=cos_tilt_min)
         if record:
-            hist["rt"][k], hist["vt"][k], hist["F"][k], hist["Sp"][k] = rt, pos.vt, pos.Fbar_G, pos.Sp
+            hist["rt"][k], hist["vt"][k] = rt, pos.vt
+            hist["F"][k], hist["Sp"][k] = pos.Fbar_G, pos.Sp
             hist["p"][k] = out.attitude.p
             thrust[k] = f
             status[k] = out.allocation.status
@@ -226,8 +227,18 @@ def flight_batch(
         empty3 = np.empty((0, 3))
         results.append(
             RunningFlightResult(
-                "flight", law, int(seeds[i]), band, np.empty(0), empty3, empty3, empty3,
-                empty3, extra, cnt, metrics,
+                "flight",
+                law,
+                int(seeds[i]),
+                band,
+                np.empty(0),
+                empty3,
+                empty3,
+                empty3,
+                empty3,
+                extra,
+                cnt,
+                metrics,
             )  # fmt: skip
         )
     return results

@@ -130,10 +130,11 @@ class BatchedMultirotor:
         self._J = col([[float(j) for j in a.inertia_kg_m2] for a in airframes]).T.copy()  # (3, N)
         self._inv_J = 1.0 / self._J
         # per rotor (nr, N): roll, pitch, yaw torque per w (9), (10), (16); spin
-        self._cx = col([[a.actuator.kf * r.position_B_m[1] for r in a.rotors] for a in airframes]).T.copy()
-        self._cy = col([[-a.actuator.kf * r.position_B_m[0] for r in a.rotors] for a in airframes]).T.copy()
-        self._cz = col([[-r.spin * a.actuator.ktau for r in a.rotors] for a in airframes]).T.copy()
-        self._spin = col([[float(r.spin) for r in a.rotors] for a in airframes]).T.copy()
+        per_rotor = lambda fn: col([[fn(a, r) for r in a.rotors] for a in airframes]).T.copy()  # noqa: E731
+        self._cx = per_rotor(lambda a, r: a.actuator.kf * r.position_B_m[1])
+        self._cy = per_rotor(lambda a, r: -a.actuator.kf * r.position_B_m[0])
+        self._cz = per_rotor(lambda a, r: -r.spin * a.actuator.ktau)
+        self._spin = per_rotor(lambda a, r: float(r.spin))
         self._e_half = col([math.exp(-0.5 * self.dt_s / a.Tw_s) for a in acts])
         self._e_full = col([math.exp(-self.dt_s / a.Tw_s) for a in acts])
         self._Fd = np.zeros((N, 3))

@@ -15,6 +15,7 @@ import numpy as np
 from mavctl.core.batched.position_controller import sig
 from mavctl.core.batched.stack import AttitudeGainsN
 
+
 class AttitudeOutputN(NamedTuple):
     """Tbar_B [N m] in B; p (21), pdot (22) [1/s], Sa (28); (N, 3) or (3, N) (_T)."""
 
@@ -153,7 +154,9 @@ def attitude_law_T(
         gains.C1 * Psi
         + gains.C2 * Sa
         + dF1dp_times(p, Omega_B, pdot)  # (dF1/dp) F1
-        + (1.0 + gains.L1G1 * np.power(np.abs(p), gains.G1m1)) * sig(pdot, gains.two_G2) / gains.L2G2
+        + (1.0 + gains.L1G1 * np.power(np.abs(p), gains.G1m1))
+        * sig(pdot, gains.two_G2)
+        / gains.L2G2
     )
     w = Delta_inv_times(p, v)
     h = J * Omega_B  # J Omega; J F2 = (J Omega) x Omega (27)

@@ -33,6 +33,9 @@ from mavctl.core.batched.stack import stack_attitude_gains, stack_position_gains
 from mavctl.core.config import Airframe, Gains
 from mavctl.core.controller import Law
 
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
 
 class ControlOutputN(NamedTuple):
     """One batched step: rotor thrusts f (N, nr) [N] plus each block's diagnostics, as
@@ -60,7 +63,9 @@ class BatchedFlightController:
         if not len(airframes) == len(gains) == len(laws):
             raise ValueError("airframes, gains and laws must have one entry per vehicle")
         self.laws = [Law(x) for x in laws]
-        self.gains = [g.as_ntsmc() if x is Law.NTSMC else g for g, x in zip(gains, self.laws)]
+        self.gains = [
+            g.as_ntsmc() if x is Law.NTSMC else g for g, x in zip(gains, self.laws, strict=True)
+        ]
         rates = {(g.attitude_rate_hz, g.position_rate_hz) for g in gains}
         if len(rates) != 1:
             raise ValueError(f"a batch shares its loop rates (got {sorted(rates)})")
@@ -111,8 +116,8 @@ class BatchedFlightController:
         q_GB: np.ndarray,
         Omega_B: np.ndarray,
         rbar_G: np.ndarray,
-        vbar_G: np.ndarray = np.zeros(3),
-        abar_G: np.ndarray = np.zeros(3),
+        vbar_G: np.ndarray = _ZERO3,
+        abar_G: np.ndarray = _ZERO3,
         psibar: np.ndarray | float = 0.0,
     ) -> ControlOutputN:
         """One step with the state as (N, 3) / (N, 4) arrays and the setpoint (N, 3) or
@@ -141,4 +146,3 @@ class BatchedFlightController:
         alloc = AllocationResultN(f.T, self.allocator.achieved_T(f).T, status)
         cmd_N = AttitudeCommandN(cmd.Fbar, cmd.nbar_G.T, cmd.Dbar, cmd.psi)
         return ControlOutputN(f.T, self._pos.T, cmd_N, att.T, alloc, run_position, rejected)
-

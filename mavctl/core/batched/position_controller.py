@@ -34,7 +34,9 @@ def sig(x: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     return np.copysign(np.power(np.abs(x), gamma), x)
 
 
-def position_law_T(gains: PositionGainsN, m, g, r_G, v_G, rbar_G, vbar_G, abar_G) -> PositionOutputN:
+def position_law_T(
+    gains: PositionGainsN, m, g, r_G, v_G, rbar_G, vbar_G, abar_G
+) -> PositionOutputN:
     """(54) on component-major arrays: vectors (3, N), m and g (N,)."""
     rt = r_G - rbar_G  # (47)
     vt = v_G - vbar_G  # (48)
