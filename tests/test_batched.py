@@ -334,3 +334,27 @@ def test_short_flight_matches_scalar_with_per_run_airframes_and_gains(name, monk
     laws, seeds = ["fntsmc", "ntsmc", "fntsmc"], [0, 7, 8]
     results = flight_batch(afs, gains, laws, seeds, duration_s=3.0)
     _compare_flights(results, afs, gains, laws, seeds, monkeypatch, duration_s=3.0)
+
+
+def test_plant_airframes_fly_the_perturbed_vehicle_with_the_nominal_controller():
+    """Parametric uncertainty: the controller keeps the nominal airframe (and its thrust
+    to command map), the plant flies the perturbed one; against the same scalar loop."""
+    rng = np.random.default_rng(9)
+    nominal = AIRFRAMES["hexa_x"]
+    plants = [perturbed_airframe(nominal, rng) for _ in range(2)]
+    seeds, duration = [3, 4], 2.0
+    results = flight_batch(nominal, FLIGHT, "fntsmc", seeds, duration_s=duration,
+                           plant_airframes=plants)  # fmt: skip
+    traj = scenarios.flight_trajectory()
+    for res, plant, seed in zip(results, plants, seeds, strict=True):
+        ctl = FlightController(nominal, FLIGHT)
+        dist = UniformDisturbance(0.7, 0.05, np.random.default_rng(seed), hold_s=1e-3)
+        vehicle = Multirotor(plant, dt_s=1e-3, disturbance=dist)
+        errors = []
+        for _ in range(int(round(duration / 1e-3)) + 1):
+            state = vehicle.state()
+            out = ctl.step(state, traj.setpoint(state.t_s))
+            errors.append(out.position.rt)
+            vehicle.advance([nominal.actuator.command_for_thrust(f) for f in out.f], 1e-3)
+        assert np.abs(res.error - np.array(errors)).max() <= 1e-6
+        assert np.abs(res.error[-1]).max() > 0.0
