@@ -211,6 +211,12 @@ def test_controller_matches_scalar_over_two_rates(name):
             assert out.position_updated == ref.position_updated
 
 
+def test_baseline_laws_are_refused():
+    af = AIRFRAMES["quad_x"]
+    with pytest.raises(ValueError, match="fntsmc and ntsmc only.*px4"):
+        BatchedFlightController([af] * 2, [FLIGHT] * 2, ["fntsmc", "px4"])
+
+
 def test_disturbance_draws_match_scalar_across_blocks():
     seeds = [0, 1, 123]
     rho_F, rho_T = np.array([[0.7] * 3, [0.0] * 3, [0.1, 0.2, 0.3]]), np.full((3, 3), 0.05)

@@ -7,7 +7,7 @@ attitude and position rates). The position loop runs every `ratio` steps for the
 batch, the attitude loop on every step; between position updates Fbar and Dbar are held.
 A non-finite setpoint is rejected per vehicle (its last valid one is kept; before any, its
 own position), as the scalar controller does. Not batched (scalar-only): the reference
-governor and declared rotor failures.
+governor, declared rotor failures and the baseline laws (px4, se3: ValueError).
 
 Arrays have a leading N axis: r_G, v_G (N, 3) [m], [m/s] in G; q_GB (N, 4); Omega_B
 (N, 3) [rad/s] in B; the setpoint rbar_G, vbar_G, abar_G (N, 3) or (3,) (shared) and
@@ -63,6 +63,9 @@ class BatchedFlightController:
         if not len(airframes) == len(gains) == len(laws):
             raise ValueError("airframes, gains and laws must have one entry per vehicle")
         self.laws = [Law(x) for x in laws]
+        other = sorted({x.value for x in self.laws} - {Law.FNTSMC.value, Law.NTSMC.value})
+        if other:  # the baselines' blocks (px4, se3) are scalar-only
+            raise ValueError(f"the batched engine flies fntsmc and ntsmc only (got {other})")
         self.gains = [
             g.as_ntsmc() if x is Law.NTSMC else g for g, x in zip(gains, self.laws, strict=True)
         ]
