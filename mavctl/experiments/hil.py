@@ -340,6 +340,7 @@ def fly_hil_in_process(
     duration_s: float | None = None,
     rig_params: RigParams | None = None,
     hold_s: float = HIL_HOLD_S,
+    plant_airframe: Airframe | None = None,
 ) -> HilRecord:
     """Fly the HIL mission on the emulated rig in one process; one sample per attitude period.
 
@@ -348,7 +349,8 @@ def fly_hil_in_process(
     true rig attitude and the controller's commands at each step. seed: the rig's rng
     (encoder glitches). duration_s: default the whole mission (hil_trajectory(hold_s)).
     rig_params: the emulated rig's properties (default: the airframe's [rig] table, else
-    the RigParams defaults).
+    the RigParams defaults). plant_airframe: the emulated rig's airframe when it differs
+    from the controller's nominal `airframe` (a campaign's parametric uncertainty).
     """
     from sim.plant.quanser_rig import QuanserRig  # sim depends on mavctl, not the reverse
 
@@ -357,9 +359,10 @@ def fly_hil_in_process(
     duration = traj.end_time_s if duration_s is None else float(duration_s)
     ctl = FlightController(airframe, gains, law)
     dt = ctl.attitude_period_s
-    rig = QuanserRig(airframe, params=rig_params, rng=np.random.default_rng(seed))
+    plant = airframe if plant_airframe is None else plant_airframe
+    rig = QuanserRig(plant, params=rig_params, rng=np.random.default_rng(seed))
     est = _rate_estimator(airframe, dt)
-    act = airframe.actuator
+    act = airframe.actuator  # the controller's nominal command map
     n = int(round(duration / dt)) + 1
     t = np.empty(n)
     r, rbar, euler, torque = (np.empty((n, 3)) for _ in range(4))

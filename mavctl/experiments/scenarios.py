@@ -114,12 +114,17 @@ def attitude_step(
     duration_s: float = 10.0,
     target_rad: tuple[float, float, float] = (math.pi / 6,) * 3,
     rho_T_Nm: float = PAPER_RHO_T_NM,
+    J_plant: tuple[float, float, float] | None = None,
 ) -> ScenarioResult:
-    """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target."""
+    """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target.
+
+    J_plant: the design model's inertia [kg m^2] when it differs from the law's J (a
+    campaign's parametric uncertainty); None: J.
+    """
     g = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).attitude
     dt = 1.0 / gains.attitude_rate_hz
     Dbar = euler123_attitude_matrix(*target_rad)
-    model = AttitudeDesignModel(J)
+    model = AttitudeDesignModel(J if J_plant is None else J_plant)
     dist = UniformDisturbance(0.0, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
     rows = []
     for k in range(int(round(duration_s / dt)) + 1):
@@ -139,11 +144,16 @@ def position_step(
     duration_s: float = 10.0,
     target_m: tuple[float, float, float] = (1.0, 1.0, 1.0),
     rho_F_N: float = PAPER_RHO_F_N,
+    m_plant: float | None = None,
 ) -> ScenarioResult:
-    """Fig. 4: the position law on its design model, step to target_m."""
+    """Fig. 4: the position law on its design model, step to target_m.
+
+    m_plant: the design model's mass [kg] when it differs from the law's m (a campaign's
+    parametric uncertainty); None: m.
+    """
     pg = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).position
     dt = 1.0 / gains.attitude_rate_hz
-    model = PositionDesignModel(m, g)
+    model = PositionDesignModel(m if m_plant is None else m_plant, g)
     dist = UniformDisturbance(rho_F_N, 0.0, np.random.default_rng(seed), hold_s=dt)
     zero = (0.0, 0.0, 0.0)
     rows = []
@@ -178,17 +188,25 @@ def flight(
     rho_F_N: float = PAPER_RHO_F_N,
     rho_T_Nm: float = PAPER_RHO_T_NM,
     sim_dt_s: float = SIM_DT_S,
+    plant_airframe: Airframe | None = None,
 ) -> ScenarioResult:
-    """The whole hierarchy flying the 6-DOF simulator from rest on the ground."""
+    """The whole hierarchy flying the 6-DOF simulator from rest on the ground.
+
+    plant_airframe: the simulated vehicle when it differs from the controller's nominal
+    `airframe` (a campaign's parametric uncertainty); None: the same airframe. The
+    result's extra holds "tilt_rad" (angle of z_B from the vertical) and "thrust" (the
+    commanded f [N]) per control period.
+    """
     traj = trajectory or flight_trajectory()
     duration_s = traj.end_time_s if duration_s is None else duration_s
     ctl = FlightController(airframe, gains, law)
     dt = ctl.attitude_period_s
     dist = UniformDisturbance(rho_F_N, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
-    vehicle = Multirotor(airframe, dt_s=sim_dt_s, disturbance=dist)
-    act = airframe.actuator
+    plant = airframe if plant_airframe is None else plant_airframe
+    vehicle = Multirotor(plant, dt_s=sim_dt_s, disturbance=dist)
+    act = airframe.actuator  # the controller converts f to commands with its nominal map
     counts: Counter[str] = Counter()
-    rows, att_err, thrusts = [], [], []
+    rows, att_err, thrusts, tilt = [], [], [], []
     for _ in range(int(round(duration_s / dt)) + 1):
         state = vehicle.state()
         sp: Setpoint = traj.setpoint(state.t_s)
@@ -199,6 +217,12 @@ def flight(
         )
         att_err.append(out.attitude.p)
         thrusts.append(out.f)
+        q = state.q_GB  # (q0, q1, q2, q3): cos(tilt) = R33 = 1 - 2 (q1^2 + q2^2)
+        tilt.append(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)))))
         vehicle.advance([act.command_for_thrust(f) for f in out.f], dt)
-    extra = {"attitude_error": np.array(att_err), "thrust": np.array(thrusts)}
+    extra = {
+        "attitude_error": np.array(att_err),
+        "thrust": np.array(thrusts),
+        "tilt_rad": np.array(tilt),
+    }
     return _result("flight", law, seed, POSITION_BAND, rows, extra, dict(counts))
