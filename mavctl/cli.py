@@ -11,6 +11,11 @@
     mavctl mission   upload|download|clear a plan file (.plan, QGC WPL 110) as a GCS
                      (mavctl.service.mission_tool)
     mavctl simulate  in-process scenarios, below
+    mavctl campaign  SPEC.toml [--scheduler ADDRESS] [--workers N] [--out DIR]: the runs of
+                     a campaign spec on Dask, rows to DIR/runs/*.parquet, resumable
+                     (mavctl.experiments.campaign; exit 0 done, 2 bad spec, 130 SIGINT);
+                     `mavctl campaign report DIR` summarises them (needs the extra
+                     `campaign`: pip install 'mavctl-fntsmc[campaign]')
 
     mavctl simulate --scenario attitude-step|position-step|flight|hil-waypoints [options]
     mavctl simulate --scenario aggressive-steps|rotor-failure [options]
@@ -262,6 +267,7 @@ def _build_parser() -> argparse.ArgumentParser:
         ("sim", "the simulated vehicle process (MAVLink)"),
         ("demo", "the demo flight: mavctl sim + mavctl run + a GCS script, on loopback"),
         ("hil", "the paper's HIL flight (Sec. IV-B) on the emulated Quanser rig, over MAVLink"),
+        ("campaign", "a Monte-Carlo campaign of a TOML spec on Dask (Parquet rows, resumable)"),
     ):
         sub.add_parser(name, help=f"{text}; see mavctl {name} -h", add_help=False)
     return parser
@@ -532,8 +538,89 @@ def _run_check(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def _campaign_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mavctl campaign",
+        description="Fly the runs of a campaign spec on a Dask cluster; rows to "
+        "OUT/runs/part-*.parquet as tasks complete; the same command again resumes. "
+        "`mavctl campaign report DIR [--out DIR]` writes the report.",
+    )
+    parser.add_argument("spec", metavar="SPEC.toml", help="spec file or name in params/campaigns")
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler (tcp://HOST:8786); default: an in-process "
+        "LocalCluster on 127.0.0.1",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="LocalCluster worker processes (one thread each; default: one per core)",
+    )
+    parser.add_argument(
+        "--out", metavar="DIR", help="results folder (default out/campaigns/<spec name>)"
+    )
+    return parser
+
+
+def _campaign_report(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="mavctl campaign report")
+    parser.add_argument("dir", metavar="DIR", help="a campaign's --out folder")
+    parser.add_argument("--out", metavar="DIR", help="where to write (default DIR/report)")
+    args = parser.parse_args(argv)
+    try:
+        from mavctl.experiments.campaign.report import main as report_main
+    except ImportError as exc:
+        print(
+            f"mavctl campaign report: not available ({exc}); it needs "
+            "mavctl.experiments.campaign.report and the extra: pip install "
+            "'mavctl-fntsmc[campaign]'",
+            file=sys.stderr,
+        )
+        return 2
+    rc = report_main(Path(args.dir), Path(args.out) if args.out else Path(args.dir) / "report")
+    return rc if isinstance(rc, int) else 0
+
+
+def _campaign(argv: list[str]) -> int:
+    """`mavctl campaign`: 0 done (or nothing left), 2 bad spec or arguments, 130 SIGINT."""
+    if argv[:1] == ["report"]:
+        return _campaign_report(argv[1:])
+    args = _campaign_parser().parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        print(f"mavctl: error: --workers: must be >= 1 (got {args.workers})", file=sys.stderr)
+        return 2
+    try:
+        from mavctl.experiments.campaign.engine import run_campaign
+    except ImportError as exc:
+        print(
+            f"mavctl campaign: {exc}; install the extra: pip install 'mavctl-fntsmc[campaign]'",
+            file=sys.stderr,
+        )
+        return 2
+    from mavctl.experiments.campaign.spec import load_campaign
+
+    try:
+        spec = load_campaign(args.spec)
+    except ParamsError as exc:
+        print(f"mavctl: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("out/campaigns") / spec.name
+    summary = run_campaign(spec, out, args.scheduler, args.workers)
+    outcomes = ", ".join(f"{n} {k}" for k, n in sorted(summary.outcomes.items())) or "none"
+    print(
+        f"campaign {spec.name}: {summary.flown} runs flown ({outcomes}), {summary.skipped} "
+        f"skipped, of {summary.total}, in {summary.wall_time_s:.1f} s; rows in {out}/runs",
+        flush=True,
+    )
+    return 130 if summary.interrupted else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["campaign"]:
+        return _campaign(argv[1:])
     if argv[:1] == ["sim"]:
         from sim.service.cli import main as sim_main
 

@@ -181,9 +181,15 @@ class Demo:
         autopilot: str = "none",
         lockstep: bool = True,
         via: Callable[[int], int] | None = None,
+        sim_args: tuple[str, ...] = (),
+        run_args: tuple[str, ...] = (),
     ) -> None:
         """via: given the simulator's UDP port, the port the controller sends to instead
-        (a relay in between, for tests); None: straight to the simulator."""
+        (a relay in between, for tests); None: straight to the simulator. sim_args,
+        run_args: more options of `mavctl sim` and `mavctl run` (a campaign's --law,
+        --gains, --rho-F, --rho-T)."""
+        self.sim_args = sim_args
+        self.run_args = run_args
         self.out = out
         self.via = via
         self.autopilot = autopilot
@@ -215,6 +221,7 @@ class Demo:
                     self.airframe,
                     "--seed",
                     str(self.seed),
+                    *self.sim_args,
                 ],
                 self.out / "sim.log",
             )
@@ -237,6 +244,7 @@ class Demo:
                     str(self.out / "demo.tlog"),
                     "--stats-json",
                     str(self.out / "controller.json"),
+                    *self.run_args,
                 ],
                 self.out / "controller.log",
             )

@@ -1,0 +1,164 @@
+"""`mavctl campaign`: the runs of a spec on a Dask cluster, rows to Parquet as they finish.
+
+Cluster: an in-process ``distributed.LocalCluster`` on 127.0.0.1 (one worker process per
+core, one thread each: a run is pure Python, the GIL makes threads useless) unless an
+address of a running scheduler is given (``dask scheduler`` + ``dask worker``,
+dask-jobqueue, dask-kubernetes: workers need only mavctl installed).
+
+Results: ``OUT/runs/part-<first run_index>-<n>.parquet``, one file per completed task,
+written to a temporary name in the same folder and renamed (atomic on POSIX), so a file
+that exists is whole. At start the finished run_index values are read back from the part
+files and those runs skipped: running the same command again resumes. A SIGINT (Ctrl-C)
+cancels what is queued and returns with everything finished on disk. A worker that dies
+loses only the task it was running: the scheduler reruns it elsewhere (its nanny restarts
+the process).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+# Dask distributed: the scheduler, workers and futures (LocalCluster or a remote cluster);
+# pyarrow: the Parquet dataset of rows (typed columns, appendable part files, read back
+# for resume and by the report); tqdm: the progress bar with its ETA
+import pyarrow as pa
+import pyarrow.parquet as pq
+from distributed import Client, LocalCluster, as_completed
+from tqdm import tqdm
+
+from mavctl.experiments.campaign.runs import ROW_COLUMNS, fly_task, make_tasks, run_one_failed
+from mavctl.experiments.campaign.spec import CampaignSpec, RunSpec, expand
+
+RUNS_DIR = "runs"
+_ARROW = {str: pa.string(), int: pa.int64(), float: pa.float64()}
+ROW_SCHEMA = pa.schema([(name, _ARROW[kind]) for name, kind in ROW_COLUMNS])
+
+
+@dataclass(frozen=True)
+class CampaignSummary:
+    """What a campaign call did: runs in the spec, skipped (already on disk), flown now,
+    by outcome, and whether it was interrupted; wall time [s]."""
+
+    total: int
+    skipped: int
+    flown: int
+    outcomes: dict[str, int]
+    interrupted: bool
+    wall_time_s: float
+
+
+def completed_indices(out: Path) -> set[int]:
+    """run_index values of the rows already written under out/runs (whole files only)."""
+    folder = out / RUNS_DIR
+    done: set[int] = set()
+    for part in sorted(folder.glob("part-*.parquet")):
+        table = pq.read_table(part, columns=["run_index"])
+        done.update(table.column("run_index").to_pylist())
+    return done
+
+
+def write_part(out: Path, rows: list[dict[str, Any]]) -> Path:
+    """rows -> out/runs/part-<first index>-<n>.parquet, atomically (tmp + rename)."""
+    folder = out / RUNS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = sorted(rows, key=lambda r: r["run_index"])
+    final = folder / f"part-{rows[0]['run_index']:08d}-{len(rows)}.parquet"
+    tmp = folder / f".tmp-{uuid.uuid4().hex}.parquet"  # not matched by part-*.parquet
+    table = pa.Table.from_pylist(rows, schema=ROW_SCHEMA)
+    pq.write_table(table, tmp)
+    os.replace(tmp, final)
+    return final
+
+
+def failed_row(run: RunSpec, exc: BaseException) -> dict[str, Any]:
+    """The row of a run whose task never returned (its workers died every time)."""
+    return run_one_failed(run, f"{type(exc).__name__}: {exc}")
+
+
+def _clean_tmp(out: Path) -> None:
+    for tmp in (out / RUNS_DIR).glob(".tmp-*.parquet"):
+        tmp.unlink(missing_ok=True)
+
+
+def _client(scheduler: str | None, workers: int | None) -> tuple[Client, LocalCluster | None]:
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",  # a free port: two campaigns may run side by side
+    )
+    return Client(cluster), cluster
+
+
+def pending_tasks(spec: CampaignSpec, out: Path) -> tuple[list[list[RunSpec]], int]:
+    """The tasks still to fly and the number of runs skipped (already written)."""
+    done = completed_indices(out)
+    runs = [r for r in expand(spec) if r.run_index not in done]
+    return make_tasks(runs, spec.task_size), len(done)
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out: Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    log: TextIO = sys.stderr,
+) -> CampaignSummary:
+    """Fly every run of spec not yet under out, writing each task's rows when it completes."""
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / RUNS_DIR).is_dir():
+        _clean_tmp(out)
+    tasks, skipped = pending_tasks(spec, out)
+    n_pending = sum(len(t) for t in tasks)
+    print(
+        f"campaign {spec.name}: {spec.n_runs} runs, {skipped} already in {out / RUNS_DIR}, "
+        f"{n_pending} to fly in {len(tasks)} tasks",
+        file=log,
+        flush=True,
+    )
+    outcomes: dict[str, int] = {}
+    flown, interrupted = 0, False
+    if not tasks:
+        return CampaignSummary(spec.n_runs, skipped, 0, {}, False, time.perf_counter() - t0)
+    client, cluster = _client(scheduler, workers)
+    futures = []
+    try:
+        print(f"dask dashboard: {client.dashboard_link}", file=log, flush=True)
+        by_key = {}
+        for task in tasks:
+            key = f"{spec.name}-{task[0].run_index}-{uuid.uuid4().hex[:8]}"
+            by_key[key] = task
+            futures.append(client.submit(fly_task, task, key=key, pure=False))
+        with tqdm(total=n_pending, unit="run", file=log, smoothing=0.1) as bar:
+            for future in as_completed(futures):
+                try:
+                    rows = future.result()
+                except Exception as exc:  # the task itself failed (KilledWorker): rows say so
+                    rows = [failed_row(run, exc) for run in by_key[future.key]]
+                write_part(out, rows)
+                for row in rows:
+                    outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
+                flown += len(rows)
+                bar.update(len(rows))
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ncampaign {spec.name}: interrupted; {flown} runs written", file=log, flush=True)
+    finally:
+        if interrupted:
+            client.cancel(futures, force=True)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return CampaignSummary(
+        spec.n_runs, skipped, flown, outcomes, interrupted, time.perf_counter() - t0
+    )
