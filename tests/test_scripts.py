@@ -281,7 +281,7 @@ def test_bench_rejects_unknown_airframe():
 
 ENTRIES = ["bench/__main__.py", "bench/bench_service.py", "paper_figures.py"]
 LIBRARIES = ["bench/bench_common.py", "bench/bench_step.py", "bench/bench_loop.py"]
-LIBRARIES += ["bench/bench_peer.py"]
+LIBRARIES += ["bench/bench_peer.py", "bench/bench_campaign.py"]
 
 
 @pytest.mark.parametrize("script", ENTRIES + LIBRARIES)

@@ -13,6 +13,8 @@ This folder is split by what is measured, each module with its rows:
     bench_peer.py     ours against RotorPy on the same circle
     bench_service.py  the two processes over UDP: lockstep SITL and real time (also
                       runnable alone: python scripts/bench/bench_service.py)
+    bench_campaign.py `mavctl campaign` on a LocalCluster: overhead, 1 vs 2 workers,
+                      runs/s (not under --quick; alone: python scripts/bench/bench_campaign.py)
     bench_memory.py   the controller's RSS over a long real-time hover, at 1 min and at
                       --minutes (alone only: python scripts/bench/bench_memory.py)
     bench_common.py   targets, settings, the table's rows and timing helpers
@@ -61,6 +63,10 @@ flight gains (params/gains/flight.toml):
   flying the paper's HIL mission (quad_x at 1 kHz, quanser_hover at 500 Hz) and the
   real-time 1 kHz hover (rate, jitter, overruns, compute, RSS). --no-peer and --no-service
   skip those parts.
+* `mavctl campaign` (rows "campaign", bench_campaign.py; the extra `campaign`): 10 s
+  flights on a warmed-up LocalCluster: overhead (scheduling, serialisation, writing) as a
+  share of the runs' own time (<= 5 %), throughput of 2 workers over 1 (>= 1.8x), runs/s
+  and vehicle-seconds per wall-second per worker. Not under --quick; --no-campaign skips it.
 
 Targets (issue 6): full step median <= 40 us and p99 <= 100 us for the Table I quad
 (quad_x, quad_plus); hexa_x, octo_x, x8 "within 1.5x of that", shown both ways: against
@@ -143,6 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--no-peer", action="store_true", help="skip the RotorPy comparison (peer rows)"
     )
     parser.add_argument(
+        "--no-campaign",
+        action="store_true",
+        help="skip the campaign rows (Dask LocalCluster; never run under --quick)",
+    )
+    parser.add_argument(
         "--no-service",
         action="store_true",
         help="skip the two-process runs over UDP (lockstep SITL, real time; sitl rows)",
@@ -190,6 +201,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         from bench_service import service_rows  # spawns processes: imported when used
 
         rows.extend(Row(**r) for r in service_rows(args.quick))
+    if not (args.no_campaign or args.quick):
+        print("benchmarking mavctl campaign (Dask) ...", file=sys.stderr, flush=True)
+        from bench_campaign import campaign_rows  # starts worker processes: when used
+
+        rows.extend(campaign_rows())
     print(format_table(rows))
     print()
     if rotorpy_line:

@@ -112,8 +112,12 @@ def run_campaign(
     scheduler: str | None = None,
     workers: int | None = None,
     log: TextIO = sys.stderr,
+    client: Client | None = None,
 ) -> CampaignSummary:
-    """Fly every run of spec not yet under out, writing each task's rows when it completes."""
+    """Fly every run of spec not yet under out, writing each task's rows when it completes.
+
+    client: a connected Dask client to use (and leave open); None: one of our own, to
+    `scheduler` or to a LocalCluster of `workers` processes, closed at the end."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if (out / RUNS_DIR).is_dir():
@@ -130,10 +134,14 @@ def run_campaign(
     flown, interrupted = 0, False
     if not tasks:
         return CampaignSummary(spec.n_runs, skipped, 0, {}, False, time.perf_counter() - t0)
-    client, cluster = _client(scheduler, workers)
+    own = client is None
+    cluster = None
+    if client is None:
+        client, cluster = _client(scheduler, workers)
     futures = []
     try:
-        print(f"dask dashboard: {client.dashboard_link}", file=log, flush=True)
+        if own:
+            print(f"dask dashboard: {client.dashboard_link}", file=log, flush=True)
         by_key = {}
         for task in tasks:
             key = f"{spec.name}-{task[0].run_index}-{uuid.uuid4().hex[:8]}"
@@ -156,7 +164,8 @@ def run_campaign(
     finally:
         if interrupted:
             client.cancel(futures, force=True)
-        client.close()
+        if own:
+            client.close()
         if cluster is not None:
             cluster.close()
     return CampaignSummary(

@@ -1,11 +1,15 @@
 """The sitl-mission scenario: the demo's square flown through the two real MAVLink
-processes (`mavctl sim --lockstep`, `mavctl run --lockstep`) on free loopback ports, with
-the run's law, gains and disturbance bounds, and a one-way latency on the vehicle link.
+processes (`mavctl sim`, `mavctl run`) on free loopback ports, with the run's law, gains
+and disturbance bounds, and a one-way latency on the vehicle link.
 
-The latency (latency_ms [ms], each direction) is a relay on 127.0.0.1 between the
-controller and the simulator (DelayRelay): every datagram is forwarded latency_ms after it
-arrived, in order. The plant's m, J and Tw are the airframe file's here (the simulator
-loads the airframe by name): only the link is uncertain in a SITL run.
+Without latency the two run in lockstep (as `mavctl demo`: vehicle time as fast as the
+processes go). A latency (latency_ms [ms], each direction) is a relay on 127.0.0.1
+between the controller and the simulator (DelayRelay), every datagram forwarded
+latency_ms of wall time after it arrived, in order; such a run flies in real time, since
+in lockstep a wall-time delay only slows the clock (each step waits for the round trip)
+instead of delaying the command in vehicle time. The plant's m, J and Tw are the airframe
+file's here (the simulator loads the airframe by name): a SITL run's uncertainty is its
+disturbance and its link.
 """
 
 from __future__ import annotations
@@ -94,6 +98,7 @@ def fly_sitl_mission(run: RunSpec, band_m: float):
     with tempfile.TemporaryDirectory(prefix="mavctl-sitl-") as tmp:
         demo = Demo(
             Path(tmp), run.airframe, run.seed, _SIDE_M, _ALT_M, _SPEED_M_S, run.timeout_s,
+            lockstep=run.latency_ms == 0,
             via=via if run.latency_ms > 0 else None,
             sim_args=disturbance,
             run_args=("--law", run.law, "--gains", run.gains, "--param-store", tmp),

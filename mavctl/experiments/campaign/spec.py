@@ -111,7 +111,14 @@ CAMPAIGN_SPECS: tuple[ParamSpec, ...] = (
     _spec("airframes", list, "-", _ANY, "airframe names or files (default: the scenario's)"),
     _spec("laws", list, "-", _ANY, "control laws (mavctl.core.controller.Law)", ["fntsmc"]),
     _spec("gains", list, "-", _ANY, "gains names or files (default: the scenario's)"),
-    _spec("durations_s", list, "s", _POS, "vehicle time per run (default: the scenario's)"),
+    _spec(
+        "durations_s",
+        list,
+        "s",
+        _POS,
+        "vehicle time per run (default: 10 s for the steps, the whole path for "
+        "flight and HIL; sitl-mission always flies its whole square)",
+    ),
     _spec("seeds.start", int, "-", _GE0, "first seed"),
     _spec("seeds.count", int, "-", Rule(lo=1), "number of seeds"),
     _spec("timeout_s", float, "s", _POS, "per-run wall-time limit", 600.0),
@@ -119,9 +126,31 @@ CAMPAIGN_SPECS: tuple[ParamSpec, ...] = (
     _spec("uncertainty.mass_scale", list, "-", _POS, "plant m / nominal m, [lo, hi]", [1, 1]),
     _spec("uncertainty.inertia_scale", list, "-", _POS, "plant J / nominal J, [lo, hi]", [1, 1]),
     _spec("uncertainty.motor_tau_scale", list, "-", _POS, "plant Tw / nominal, [lo, hi]", [1, 1]),
-    _spec("uncertainty.rho_F_N", list, "N", _GE0, "force disturbance bound, [lo, hi]"),
-    _spec("uncertainty.rho_T_Nm", list, "N m", _GE0, "torque disturbance bound, [lo, hi]"),
-    _spec("uncertainty.latency_ms", list, "ms", _GE0, "SITL vehicle-link latency", [0, 0]),
+    _spec(
+        "uncertainty.rho_F_N",
+        list,
+        "N",
+        _GE0,
+        "|Fd|_inf bound (8), [lo, hi] (default: 0.7 N for position-step and "
+        "flight, 0 for HIL and SITL)",
+    ),
+    _spec(
+        "uncertainty.rho_T_Nm",
+        list,
+        "N m",
+        _GE0,
+        "|Td|_inf bound (3), [lo, hi] (default: 0.05 N m for attitude-step "
+        "and flight, 0 for HIL and SITL)",
+    ),
+    _spec(
+        "uncertainty.latency_ms",
+        list,
+        "ms",
+        _GE0,
+        "one-way vehicle-link latency, sitl-mission only (> 0: flown in "
+        "real time through a delaying relay), [lo, hi]",
+        [0, 0],
+    ),
 )
 SPEC_BY_KEY: dict[str, ParamSpec] = {s.where: s for s in CAMPAIGN_SPECS}
 _TOP_KEYS = ("name", "scenarios", "seeds")

@@ -1,0 +1,263 @@
+"""`mavctl campaign` (mavctl.experiments.campaign): a spec is refused with its file, key and
+reason before anything runs; a run is deterministic from the spec and its index; a run
+that raises or passes its timeout is a row; a campaign stopped with SIGINT resumes without
+flying a finished run again; a worker killed with SIGKILL loses only its running task.
+
+The campaigns here are short (design-model steps of a few seconds, 2 workers on 127.0.0.1).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+pq = pytest.importorskip("pyarrow.parquet")
+
+from test_service import ENV, PY, ROOT  # noqa: E402
+
+from mavctl.cli import main  # noqa: E402
+from mavctl.core.controller import Law  # noqa: E402
+from mavctl.experiments.campaign import runs as campaign_runs  # noqa: E402
+from mavctl.experiments.campaign.runs import ROW_COLUMNS, make_tasks, run_one  # noqa: E402
+from mavctl.experiments.campaign.spec import (  # noqa: E402
+    CampaignSpecError,
+    expand,
+    load_campaign,
+)
+
+BASE = """name = "t"
+scenarios = ["attitude-step"]
+laws = ["fntsmc", "ntsmc"]
+durations_s = [0.5]
+seeds = {start = 0, count = 2}
+"""
+
+
+def _spec_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "reason"),
+    [
+        (BASE + "seed = 3\n", "seed", "unknown key"),
+        (BASE + "[uncertainty]\nmass = [0.8, 1.2]\n", "uncertainty.mass", "unknown key"),
+        (BASE + "[uncertainty]\nmass_scale = [1.2, 0.8]\n", "uncertainty.mass_scale",
+         "bad range: lo must be <= hi"),
+        (BASE + "[uncertainty]\nlatency_ms = [-1.0, 5.0]\n", "uncertainty.latency_ms[0]",
+         "must be >= 0"),
+        (BASE + "[uncertainty]\ninertia_scale = [0.7]\n", "uncertainty.inertia_scale",
+         "must be a range"),
+        (BASE + "timeout_s = 0\n", "timeout_s", "must be > 0"),
+        (BASE.replace('"attitude-step"', '"attitude-stp"'), "scenarios[0]", "unknown scenario"),
+        (BASE.replace('"ntsmc"', '"lqr"'), "laws[1]", "unknown law 'lqr'"),
+        (BASE + 'airframes = ["quad_y"]\n', "airframes[0]", "no such airframes file"),
+        (BASE + 'gains = ["fast"]\n', "gains[0]", "no such gains file"),
+        (BASE.replace('"attitude-step"', '"hil-waypoints"') + 'airframes = ["quad_x"]\n',
+         "airframes[0]", "needs a voltage-model airframe"),
+        (BASE.replace("count = 2", "count = 0"), "seeds.count", "must be >= 1"),
+        (BASE.replace("count = 2", "count = 2.0"), "seeds.count", "must be an integer"),
+        (BASE.replace("[0.5]", "[]"), "durations_s", "non-empty list"),
+    ],
+)  # fmt: skip
+def test_spec_refused_with_file_key_and_reason(tmp_path, text, key, reason):
+    path = _spec_file(tmp_path, text)
+    with pytest.raises(CampaignSpecError) as info:
+        load_campaign(path)
+    assert str(info.value).startswith(f"{path}: {key}: "), str(info.value)
+    assert reason in str(info.value)
+
+
+def test_cli_refuses_a_bad_spec_with_exit_2_before_running(tmp_path, capsys):
+    path = _spec_file(tmp_path, BASE + "seed = 3\n")
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert f"{path}: seed: unknown key" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_shipped_specs_load_and_expand():
+    """paper, robustness and sitl load; baselines loads once Law has px4 and se3, and
+    until then is refused for its laws only."""
+    assert load_campaign("paper").n_runs == 4 * 2 * 100
+    robust = expand(load_campaign("robustness"))
+    assert len(robust) == 200
+    for run in robust:
+        assert 0.8 <= run.mass_scale <= 1.2 and 0.7 <= run.inertia_scale <= 1.3
+        assert 0.5 <= run.motor_tau_scale <= 2.0
+    assert load_campaign("sitl").scenarios == ("sitl-mission",)
+    if {"px4", "se3"} <= {law.value for law in Law}:
+        assert load_campaign("baselines").laws == ("px4", "se3")
+    else:
+        with pytest.raises(CampaignSpecError, match=r"baselines.toml: laws\[0\]: unknown law"):
+            load_campaign("baselines")
+
+
+def test_expansion_is_deterministic_and_laws_share_a_seeds_plant(tmp_path):
+    path = _spec_file(tmp_path, BASE + "[uncertainty]\ninertia_scale = [0.7, 1.3]\n")
+    a, b = expand(load_campaign(path)), expand(load_campaign(path))
+    assert a == b and [r.run_index for r in a] == list(range(4))
+    by = {(r.law, r.seed): r for r in a}
+    for seed in (0, 1):  # a paired comparison: the same plant for both laws
+        assert by["fntsmc", seed].inertia_scale == by["ntsmc", seed].inertia_scale
+    assert by["fntsmc", 0].inertia_scale != by["fntsmc", 1].inertia_scale
+    assert all(r.mass_scale == 1.0 for r in a)  # the attitude step has no use for m
+
+
+def test_same_index_gives_the_same_row(tmp_path):
+    path = _spec_file(
+        tmp_path,
+        BASE.replace('"attitude-step"', '"flight"').replace("[0.5]", "[1.0]")
+        + "[uncertainty]\nmass_scale = [0.8, 1.2]\nmotor_tau_scale = [0.5, 2.0]\n",
+    )
+    run = expand(load_campaign(path))[3]
+    first, again = run_one(run), run_one(expand(load_campaign(path))[3])
+    assert first["outcome"] == "ok", first["error"]
+    assert [c for c, _ in ROW_COLUMNS] == list(first)
+    for column in ("settling_time_s", "peak_error", "rms_error", "final_error", "energy_N2s"):
+        x, y = first[column], again[column]
+        assert x == y or (math.isnan(x) and math.isnan(y)), column
+    assert first["ca2_counts"] == again["ca2_counts"] and first["energy_N2s"] > 0
+    assert 0 < first["peak_tilt_deg"] < 10
+
+
+def test_a_raising_run_and_a_timed_out_run_are_rows(tmp_path, monkeypatch):
+    run = expand(load_campaign(_spec_file(tmp_path, BASE)))[0]
+
+    def raises(*_):
+        raise ZeroDivisionError("the plant broke")
+
+    def spins(*_):
+        while True:  # pure Python: the timeout's exception lands between two bytecodes
+            time.sleep(0.01)
+
+    monkeypatch.setitem(campaign_runs.SCENARIO_RUNNERS, "attitude-step", raises)
+    row = run_one(run)
+    assert row["outcome"] == "error" and row["error"] == "ZeroDivisionError: the plant broke"
+    assert math.isnan(row["peak_error"]) and row["run_index"] == 0
+    monkeypatch.setitem(campaign_runs.SCENARIO_RUNNERS, "attitude-step", spins)
+    row = run_one(replace(run, timeout_s=0.2))
+    assert row["outcome"] == "timeout" and "timeout_s = 0.2 s" in row["error"]
+    assert 0.2 <= row["wall_time_s"] < 2.0
+
+
+def test_tasks_share_scenario_and_airframe(tmp_path):
+    text = BASE.replace('["attitude-step"]', '["attitude-step", "position-step"]')
+    runs = expand(load_campaign(_spec_file(tmp_path, text)))
+    tasks = make_tasks(runs, 3)
+    assert [len(t) for t in tasks] == [3, 1, 3, 1]
+    assert all(len({(r.scenario, r.airframe) for r in t}) == 1 for t in tasks)
+    assert sorted(r.run_index for t in tasks for r in t) == list(range(8))
+
+
+# --------------------------------------------------------------------------- on Dask
+
+# each run about 0.3 s of wall time (the attitude step's 1 kHz law for 10 s)
+SLOW = """name = "slow"
+scenarios = ["attitude-step"]
+laws = ["fntsmc"]
+durations_s = [10.0]
+seeds = {{start = 0, count = {n}}}
+timeout_s = 120.0
+"""
+
+
+def _start(spec: Path, out: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        PY + ["campaign", str(spec), "--workers", "2", "--out", str(out)],
+        env=ENV,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_parts(out: Path, n: int, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    end = time.monotonic() + timeout_s
+    while len(list((out / "runs").glob("part-*.parquet"))) < n:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "no part files"
+        time.sleep(0.02)
+
+
+def _rows(out: Path) -> list[dict]:
+    return pq.read_table(out / "runs").to_pylist()
+
+
+def test_sigint_halfway_then_resume_flies_each_run_once(tmp_path):
+    spec, out, n = _spec_file(tmp_path, SLOW.format(n=10)), tmp_path / "out", 10
+    proc = _start(spec, out)
+    _wait_parts(out, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    first = {r["run_index"]: (r["wall_time_s"], r["worker"]) for r in _rows(out)}
+    assert 2 <= len(first) < n, "SIGINT came too late to test a resume"
+    again = _start(spec, out)
+    stdout, err = again.communicate(timeout=120)
+    assert again.returncode == 0, err
+    assert f"{len(first)} skipped" in stdout and f"{n - len(first)} runs flown" in stdout
+    rows = _rows(out)
+    assert not list((out / "runs").glob(".tmp-*"))  # a part cut short by SIGINT: removed
+    assert sorted(r["run_index"] for r in rows) == list(range(n))  # each exactly once
+    assert all(r["outcome"] == "ok" for r in rows)
+    for r in rows:  # the finished runs were not flown again
+        if r["run_index"] in first:
+            assert (r["wall_time_s"], r["worker"]) == first[r["run_index"]]
+
+
+def _descendants(pid: int) -> list[int]:
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parents.items() if pp == p]
+        out += kids
+        todo += kids
+    return out
+
+
+def _worker_pids(pid: int) -> list[int]:
+    """The Dask worker processes under the CLI (multiprocessing's spawned children)."""
+    found = []
+    for child in _descendants(pid):
+        try:
+            cmd = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"multiprocessing" in cmd and b"resource_tracker" not in cmd:
+            found.append(child)
+    return found
+
+
+def test_a_worker_killed_mid_run_loses_only_that_run(tmp_path):
+    spec, out, n = _spec_file(tmp_path, SLOW.format(n=6)), tmp_path / "out", 6
+    proc = _start(spec, out)
+    _wait_parts(out, 1, proc)
+    workers = _worker_pids(proc.pid)
+    assert len(workers) == 2, workers
+    os.kill(workers[0], signal.SIGKILL)  # both workers are busy: it dies in a run
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    rows = _rows(out)
+    assert sorted(r["run_index"] for r in rows) == list(range(n)), stdout
+    assert all(r["outcome"] == "ok" for r in rows), [r["error"] for r in rows]
+    assert json.loads(rows[0]["ca2_counts"]) == {}
