@@ -261,3 +261,20 @@ def test_a_worker_killed_mid_run_loses_only_that_run(tmp_path):
     assert sorted(r["run_index"] for r in rows) == list(range(n)), stdout
     assert all(r["outcome"] == "ok" for r in rows), [r["error"] for r in rows]
     assert json.loads(rows[0]["ca2_counts"]) == {}
+
+
+def test_report_subcommand_calls_the_report_module(tmp_path, monkeypatch, capsys):
+    """`mavctl campaign report DIR [--out OUT]` is report.main(DIR, OUT), imported when
+    used; without the module it says what is missing and exits 2."""
+    import sys
+    import types
+
+    calls = []
+    fake = types.ModuleType("mavctl.experiments.campaign.report")
+    fake.main = lambda d, out: calls.append((d, out)) or 0
+    monkeypatch.setitem(sys.modules, "mavctl.experiments.campaign.report", fake)
+    assert main(["campaign", "report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
+    assert calls == [(tmp_path, tmp_path / "r")]
+    monkeypatch.setitem(sys.modules, "mavctl.experiments.campaign.report", None)  # missing
+    assert main(["campaign", "report", str(tmp_path)]) == 2
+    assert "mavctl.experiments.campaign.report" in capsys.readouterr().err

@@ -13,7 +13,7 @@ from test_service import ENV, PY, ROOT
 
 from mavctl.experiments.demo import free_udp_port
 
-SUBCOMMANDS = ("simulate", "run", "check", "mission", "sim", "demo", "hil")
+SUBCOMMANDS = ("simulate", "run", "check", "mission", "sim", "demo", "hil", "campaign")
 
 
 def _mavctl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
