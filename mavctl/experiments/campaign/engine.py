@@ -16,6 +16,7 @@ the process).
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import time
@@ -95,6 +96,7 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Client, LocalCl
         processes=True,
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",  # a free port: two campaigns may run side by side
+        silence_logs=logging.ERROR,  # the workers' own warnings (a cancelled task) are noise
     )
     return Client(cluster), cluster
 
