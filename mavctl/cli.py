@@ -607,7 +607,11 @@ def _campaign(argv: list[str]) -> int:
         print(f"mavctl: error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("out/campaigns") / spec.name
-    summary = run_campaign(spec, out, args.scheduler, args.workers)
+    try:
+        summary = run_campaign(spec, out, args.scheduler, args.workers)
+    except ParamsError as exc:  # OUT holds another campaign's rows
+        print(f"mavctl: error: {exc}", file=sys.stderr)
+        return 2
     outcomes = ", ".join(f"{n} {k}" for k, n in sorted(summary.outcomes.items())) or "none"
     print(
         f"campaign {spec.name}: {summary.flown} runs flown ({outcomes}), {summary.skipped} "

@@ -278,3 +278,16 @@ def test_report_subcommand_calls_the_report_module(tmp_path, monkeypatch, capsys
     monkeypatch.setitem(sys.modules, "mavctl.experiments.campaign.report", None)  # missing
     assert main(["campaign", "report", str(tmp_path)]) == 2
     assert "mavctl.experiments.campaign.report" in capsys.readouterr().err
+
+
+def test_out_folder_of_another_campaign_is_refused(tmp_path):
+    from mavctl.experiments.campaign.engine import pending_tasks
+
+    out = tmp_path / "out"
+    spec = load_campaign(_spec_file(tmp_path, BASE))
+    tasks, skipped = pending_tasks(spec, out)
+    assert sum(len(t) for t in tasks) == 4 and skipped == 0
+    assert pending_tasks(replace(spec, timeout_s=5.0), out)[1] == 0  # a timeout is no change
+    other = load_campaign(_spec_file(tmp_path, BASE.replace("count = 2", "count = 3")))
+    with pytest.raises(CampaignSpecError, match="holds the rows of another campaign"):
+        pending_tasks(other, out)

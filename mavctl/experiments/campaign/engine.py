@@ -8,7 +8,9 @@ dask-jobqueue, dask-kubernetes: workers need only mavctl installed).
 Results: ``OUT/runs/part-<first run_index>-<n>.parquet``, one file per completed task,
 written to a temporary name in the same folder and renamed (atomic on POSIX), so a file
 that exists is whole. At start the finished run_index values are read back from the part
-files and those runs skipped: running the same command again resumes. A SIGINT (Ctrl-C)
+files and those runs skipped (whatever their outcome): running the same command again
+resumes. OUT/campaign.json holds the runs' fingerprint; a folder holding another
+campaign's rows is refused, as their run_index would mean other runs. A SIGINT (Ctrl-C)
 cancels what is queued and returns with everything finished on disk. A worker that dies
 loses only the task it was running: the scheduler reruns it elsewhere (its nanny restarts
 the process).
@@ -16,12 +18,14 @@ the process).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import os
 import sys
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -34,9 +38,10 @@ from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
 from mavctl.experiments.campaign.runs import ROW_COLUMNS, fly_task, make_tasks, run_one_failed
-from mavctl.experiments.campaign.spec import CampaignSpec, RunSpec, expand
+from mavctl.experiments.campaign.spec import CampaignSpec, CampaignSpecError, RunSpec, expand
 
 RUNS_DIR = "runs"
+CAMPAIGN_FILE = "campaign.json"  # the spec's name, run count and fingerprint
 _ARROW = {str: pa.string(), int: pa.int64(), float: pa.float64()}
 ROW_SCHEMA = pa.schema([(name, _ARROW[kind]) for name, kind in ROW_COLUMNS])
 
@@ -101,11 +106,37 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Client, LocalCl
     return Client(cluster), cluster
 
 
+def fingerprint(runs: list[RunSpec]) -> str:
+    """A digest of what the runs are (the timeout aside): a resume must be of the same."""
+    text = json.dumps([{**asdict(r), "timeout_s": None} for r in runs], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_same_campaign(out: Path, spec: CampaignSpec, runs: list[RunSpec]) -> None:
+    """Record the campaign's fingerprint in OUT/campaign.json, or refuse (CampaignSpecError)
+    rows of another spec there: resumed, their run_index would mean other runs."""
+    path = out / CAMPAIGN_FILE
+    ours = {"name": spec.name, "runs": len(runs), "fingerprint": fingerprint(runs)}
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        if theirs.get("fingerprint") != ours["fingerprint"]:
+            raise CampaignSpecError(
+                f"{spec.source}: {out} holds the rows of another campaign "
+                f"({theirs.get('name')!r}, {theirs.get('runs')} runs): give another --out"
+            )
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f".tmp-{uuid.uuid4().hex}.json"
+    tmp.write_text(json.dumps(ours, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def pending_tasks(spec: CampaignSpec, out: Path) -> tuple[list[list[RunSpec]], int]:
     """The tasks still to fly and the number of runs skipped (already written)."""
+    runs = expand(spec)
+    check_same_campaign(out, spec, runs)
     done = completed_indices(out)
-    runs = [r for r in expand(spec) if r.run_index not in done]
-    return make_tasks(runs, spec.task_size), len(done)
+    return make_tasks([r for r in runs if r.run_index not in done], spec.task_size), len(done)
 
 
 def run_campaign(
@@ -121,10 +152,9 @@ def run_campaign(
     client: a connected Dask client to use (and leave open); None: one of our own, to
     `scheduler` or to a LocalCluster of `workers` processes, closed at the end."""
     t0 = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
+    tasks, skipped = pending_tasks(spec, out)  # refuses another campaign's folder first
     if (out / RUNS_DIR).is_dir():
         _clean_tmp(out)
-    tasks, skipped = pending_tasks(spec, out)
     n_pending = sum(len(t) for t in tasks)
     print(
         f"campaign {spec.name}: {spec.n_runs} runs, {skipped} already in {out / RUNS_DIR}, "
