@@ -126,11 +126,15 @@ def attitude_step(
     target_rad: tuple[float, float, float] = (math.pi / 6,) * 3,
     rho_T_Nm: float = PAPER_RHO_T_NM,
     airframe: Airframe | None = None,
+    J_plant: tuple[float, float, float] | None = None,
 ) -> ScenarioResult:
     """Fig. 3: the attitude law on its design model, step to the Euler 1-2-3 target.
 
     A baseline law (px4, se3) flies its own AC block (mavctl.core.law_blocks) built for
-    ``airframe`` (required for them; its inertia should be J)."""
+    ``airframe`` (required for them; its inertia should be J).
+    J_plant: the design model's inertia [kg m^2] when it differs from the law's J (a
+    campaign's parametric uncertainty); None: J.
+    """
     dt = 1.0 / gains.attitude_rate_hz
     if Law(law) in SMC_LAWS:
         g = (gains.as_ntsmc() if Law(law) is Law.NTSMC else gains).attitude
@@ -144,7 +148,7 @@ def attitude_step(
             return blocks.attitude(D, Dbar, Omega, dt)
 
     Dbar = euler123_attitude_matrix(*target_rad)
-    model = AttitudeDesignModel(J)
+    model = AttitudeDesignModel(J if J_plant is None else J_plant)
     dist = UniformDisturbance(0.0, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
     rows = []
     for k in range(int(round(duration_s / dt)) + 1):
@@ -165,11 +169,15 @@ def position_step(
     target_m: tuple[float, float, float] = (1.0, 1.0, 1.0),
     rho_F_N: float = PAPER_RHO_F_N,
     airframe: Airframe | None = None,
+    m_plant: float | None = None,
 ) -> ScenarioResult:
     """Fig. 4: the position law on its design model, step to target_m.
 
     A baseline law (px4, se3) flies its own PC block, built for ``airframe`` (required for
-    them; its mass and gravity should be m, g), every control period as the paper's law."""
+    them; its mass and gravity should be m, g), every control period as the paper's law.
+    m_plant: the design model's mass [kg] when it differs from the law's m (a campaign's
+    parametric uncertainty); None: m.
+    """
     dt = 1.0 / gains.attitude_rate_hz
     zero = (0.0, 0.0, 0.0)
     if Law(law) in SMC_LAWS:
@@ -183,7 +191,7 @@ def position_step(
         def pc(r, v):
             return blocks.position(r, v, target_m, zero, zero, dt)
 
-    model = PositionDesignModel(m, g)
+    model = PositionDesignModel(m if m_plant is None else m_plant, g)
     dist = UniformDisturbance(rho_F_N, 0.0, np.random.default_rng(seed), hold_s=dt)
     rows = []
     for k in range(int(round(duration_s / dt)) + 1):
@@ -217,15 +225,23 @@ def flight(
     rho_F_N: float = PAPER_RHO_F_N,
     rho_T_Nm: float = PAPER_RHO_T_NM,
     sim_dt_s: float = SIM_DT_S,
+    plant_airframe: Airframe | None = None,
 ) -> ScenarioResult:
-    """The whole hierarchy flying the 6-DOF simulator from rest on the ground."""
+    """The whole hierarchy flying the 6-DOF simulator from rest on the ground.
+
+    plant_airframe: the simulated vehicle when it differs from the controller's nominal
+    `airframe` (a campaign's parametric uncertainty); None: the same airframe. The
+    result's extra holds "tilt_rad" (angle of z_B from the vertical) and "thrust" (the
+    commanded f [N]) per control period.
+    """
     traj = trajectory or flight_trajectory()
     duration_s = traj.end_time_s if duration_s is None else duration_s
     ctl = FlightController(airframe, gains, law)
     dt = ctl.attitude_period_s
     dist = UniformDisturbance(rho_F_N, rho_T_Nm, np.random.default_rng(seed), hold_s=dt)
-    vehicle = Multirotor(airframe, dt_s=sim_dt_s, disturbance=dist)
-    act = airframe.actuator
+    plant = airframe if plant_airframe is None else plant_airframe
+    vehicle = Multirotor(plant, dt_s=sim_dt_s, disturbance=dist)
+    act = airframe.actuator  # the controller converts f to commands with its nominal map
     counts: Counter[str] = Counter()
     rows, att_err, thrusts, tilt = [], [], [], []
     for _ in range(int(round(duration_s / dt)) + 1):
@@ -237,9 +253,9 @@ def flight(
             (state.t_s, out.position.rt, out.position.vt, out.position.Fbar_G, out.position.Sp)
         )
         att_err.append(out.attitude.p)
-        q = state.q_GB
-        tilt.append(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])))))
         thrusts.append(out.f)
+        q = state.q_GB  # (q0, q1, q2, q3): cos(tilt) = R33 = 1 - 2 (q1^2 + q2^2)
+        tilt.append(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)))))
         vehicle.advance([act.command_for_thrust(f) for f in out.f], dt)
     extra = {
         "attitude_error": np.array(att_err),
