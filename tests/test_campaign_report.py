@@ -97,7 +97,7 @@ def campaign_rows() -> list[dict]:
     peak errors 0.10 + 0.01 seed (FNTSMC) vs 0.3 (NTSMC) -> "peak error below" 9/10 (seed 9
     errored). NTSMC's run indices run in reverse seed order, so pairing by anything but the
     run inputs pairs the wrong seeds; one more NTSMC run on seed 0 with another mass draw
-    has no partner.
+    (and the lowest NTSMC run index, settling in 1 s as FNTSMC's seed 0) has no partner.
     flight, hexa_x, FNTSMC only: settling [1, NaN, 3, NaN] -> n=2/4, median 2, success 2/4.
     hil-waypoints, quanser_hover: FNTSMC extra.peaks_below_5_deg true except seed 2 -> 4/5;
     NTSMC without the flag, peak tilt 4.0, 4.9, 5.1 deg -> 2/3.
@@ -120,7 +120,7 @@ def campaign_rows() -> list[dict]:
         late = 0.5 if seed < 7 else -0.5
         rows.append(
             make_row(
-                19 - seed,
+                20 - seed,
                 "position-step",
                 "quad_x",
                 "ntsmc",
@@ -132,7 +132,7 @@ def campaign_rows() -> list[dict]:
     err = next(r for r in rows if r["law"] == "ntsmc" and r["seed"] == 9)
     metrics = ("settling_time_s", "peak_error", "rms_error", "final_error", "peak_tilt_deg")
     err.update(outcome="error", error="RuntimeError: boom", **dict.fromkeys(metrics, NAN))
-    rows.append(make_row(20, "position-step", "quad_x", "ntsmc", 0, mass_scale=1.2))
+    rows.append(make_row(10, "position-step", "quad_x", "ntsmc", 0, mass_scale=1.2))
     for i, t in enumerate([1.0, NAN, 3.0, NAN]):
         rows.append(make_row(30 + i, "flight", "hexa_x", "fntsmc", i, settling_time_s=t))
     for seed in range(5):
@@ -242,7 +242,7 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
         "| paper: attitude-step | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
         "| – / – (n=0/3) | 3/3 (100 %) |" in md
     )
-    assert "| 10 | paper: position-step | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
+    assert "| 11 | paper: position-step | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
     for metric in report.DISTRIBUTIONS:
         png = out / report.plot_file(metric)
         data = png.read_bytes()
