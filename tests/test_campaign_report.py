@@ -180,8 +180,7 @@ def by_claim(results, claim: str, scenario: str):
 
 
 def test_claims_are_pass_rates_over_paired_seeds(campaign_dir):
-    rows = report.load_rows(campaign_dir)
-    results = report.claims(rows)
+    results = report.claims(report.load(campaign_dir).rows)
     settle = by_claim(results, "FNTSMC settles faster than NTSMC", "position-step")
     assert (settle.passed, settle.total, settle.unpaired) == (7, 10, 1)
     assert math.isclose(settle.rate, 0.7)
@@ -197,12 +196,14 @@ def test_claims_are_pass_rates_over_paired_seeds(campaign_dir):
 
 
 def test_settling_never_is_slower_and_missing_peak_is_left_out():
-    rows = [
-        report._row(make_row(0, "flight", "x8", "fntsmc", 0, settling_time_s=2.0), "r0"),
-        report._row(make_row(1, "flight", "x8", "px4", 0, settling_time_s=NAN), "r1"),
-        report._row(make_row(2, "flight", "x8", "fntsmc", 1, settling_time_s=NAN), "r2"),
-        report._row(make_row(3, "flight", "x8", "px4", 1, peak_error=NAN), "r3"),
-    ]
+    rows = report.rows_from(
+        [
+            make_row(0, "flight", "x8", "fntsmc", 0, settling_time_s=2.0),
+            make_row(1, "flight", "x8", "px4", 0, settling_time_s=NAN),
+            make_row(2, "flight", "x8", "fntsmc", 1, settling_time_s=NAN),
+            make_row(3, "flight", "x8", "px4", 1, peak_error=NAN),
+        ]
+    ).rows
     results = report.pair_claims(rows)
     settle = by_claim(results, "FNTSMC settles faster than PX4", "flight")
     assert (settle.passed, settle.total) == (1, 2)
@@ -250,37 +251,43 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
         assert f"]({png.name})" in md
 
 
-def test_table_only_prints_the_comparison(campaign_dir, capsys):
-    assert report.main(campaign_dir, None, table_only=True) == 0
+def test_table_only_prints_the_comparison(campaign_dir, tmp_path, capsys):
+    robust = tmp_path / "robust"
+    write_dataset(robust, [make_row(0, "flight", "quad_x", "se3", 0, campaign="robustness")], 1)
+    assert report.main(campaign_dir, None, table_only=True, also=[robust]) == 0
     printed = capsys.readouterr().out
     assert printed.startswith("| scenario set | airframe | law | peak error median / p95 |")
     assert "| paper: flight | hexa_x | FNTSMC |" in printed
+    assert (
+        "| robustness: flight | quad_x | SE(3) | 0.1 / 0.1 [m] | 3 / 3 | 100 / 100 | 1/1 "
+        in printed
+    )
     assert not (campaign_dir / "report").exists()
 
 
 def test_duplicate_run_index_keeps_the_ok_row():
     ok = make_row(3, "flight", "x8", "fntsmc", 0)
     lost = make_row(3, "flight", "x8", "fntsmc", 0, outcome="timeout", error="Timeout: 60 s")
-    (row,) = report.rows_from([lost, ok])
-    assert row.ok
+    data = report.rows_from([lost, ok])
+    assert [r.ok for r in data.rows] == [True] and data.duplicates == 1
 
 
 def test_missing_or_empty_dataset_errors_clearly(tmp_path, capsys):
     missing = tmp_path / "nope"
     with pytest.raises(ReportError, match=f"{missing}: no such campaign directory"):
-        report.load_rows(missing)
+        report.load(missing)
     assert report.main(missing, None) == 2
     assert str(missing) in capsys.readouterr().err
     with pytest.raises(ReportError, match="no runs directory"):
-        report.load_rows(tmp_path)
+        report.load(tmp_path)
     (tmp_path / "runs").mkdir()
     with pytest.raises(ReportError, match="no Parquet files"):
-        report.load_rows(tmp_path)
+        report.load(tmp_path)
     pq.write_table(SCHEMA.empty_table(), tmp_path / "runs" / "part-0.parquet")
     with pytest.raises(ReportError, match="runs: no result rows"):
-        report.load_rows(tmp_path)
+        report.load(tmp_path)
     bad = tmp_path / "bad"
     (bad / "runs").mkdir(parents=True)
     pq.write_table(pa.table({"campaign": ["x"]}), bad / "runs" / "part-0.parquet")
     with pytest.raises(ReportError, match="missing columns run_index, scenario"):
-        report.load_rows(bad)
+        report.load(bad)

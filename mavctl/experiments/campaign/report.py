@@ -114,7 +114,8 @@ class RunRow:
         what = f"run {self.run_index} ({self.law}, {self.airframe}, seed {self.seed})"
         if self.ok:
             return what
-        return f"{what}: {self.outcome}: {self.error}".rstrip(": ")
+        error = " ".join(self.error.split())  # one line, for lists and table cells
+        return f"{what}: {self.outcome}: {error}" if error else f"{what}: {self.outcome}"
 
 
 GroupKey = tuple[str, str, str, str]  # (campaign, scenario, airframe, law)
@@ -160,11 +161,22 @@ def _row(record: Mapping[str, object], where: str) -> RunRow:
     )
 
 
-def rows_from(data: object, source: str = "rows") -> list[RunRow]:
-    """RunRows from a pyarrow Table or an iterable of row dicts, one row per run index.
+@dataclass(frozen=True)
+class Dataset:
+    """A campaign's rows, one per run index, where they came from, and how many rows of
+    an index already seen were set aside (duplicates)."""
+
+    rows: tuple[RunRow, ...]
+    source: str
+    duplicates: int = 0
+
+
+def rows_from(data: object, source: str = "rows") -> Dataset:
+    """The Dataset of a pyarrow Table or an iterable of row dicts.
 
     A run index recorded twice (a task rescheduled after its worker died, say) keeps its
-    "ok" row, else its last. Raises ReportError(source: reason) when there is no row.
+    "ok" row, else its last, and counts as a duplicate. Raises ReportError(source: reason)
+    when there is no row.
     """
     records = data.to_pylist() if hasattr(data, "to_pylist") else list(data)
     rows = [_row(r, f"{source}: row {i}") for i, r in enumerate(records)]
@@ -175,10 +187,11 @@ def rows_from(data: object, source: str = "rows") -> list[RunRow]:
         key = (row.campaign, row.run_index)
         if key not in kept or not kept[key].ok:
             kept[key] = row
-    return sorted(kept.values(), key=lambda r: (r.campaign, r.run_index))
+    ordered = sorted(kept.values(), key=lambda r: (r.campaign, r.run_index))
+    return Dataset(tuple(ordered), source, len(rows) - len(kept))
 
 
-def load_rows(dir: Path) -> list[RunRow]:
+def load(dir: Path) -> Dataset:
     """The rows of dir/runs/*.parquet; ReportError(path: reason) when there are none."""
     dir = Path(dir)
     runs = dir / "runs"
@@ -203,6 +216,14 @@ def load_rows(dir: Path) -> list[RunRow]:
     if missing:
         raise ReportError(f"{runs}: missing columns {', '.join(missing)}")
     return rows_from(table, str(runs))
+
+
+def load_all(dirs: Sequence[Path]) -> Dataset:
+    """Several campaign directories as one Dataset (e.g. the paper's and the robustness
+    campaign for the README's one table); their groups stay apart by campaign name."""
+    parts = [load(d) for d in dirs]
+    rows = tuple(r for p in parts for r in p.rows)
+    return Dataset(rows, ", ".join(p.source for p in parts), sum(p.duplicates for p in parts))
 
 
 # ---- statistics ------------------------------------------------------------------------
@@ -511,7 +532,7 @@ def comparison_markdown(rows: Sequence[ComparisonRow]) -> str:
         "peak error median / p95",
         "peak tilt [deg] median / p95",
         "energy [N² s] median / p95",
-        "success",
+        "success (ok, settled)",
     )
     body = [
         (
@@ -648,21 +669,25 @@ def _failed_claims_markdown(results: Sequence[ClaimResult]) -> str:
     return "\n".join(lines)
 
 
-def summary_markdown(rows: Sequence[RunRow], source: str) -> str:
+def summary_markdown(data: Dataset) -> str:
     """The whole summary.md; the PNGs it names are written beside it by write_report."""
+    rows = data.rows
     grouped = groups(rows)
-    outcomes = defaultdict(int)
+    outcomes: dict[str, int] = defaultdict(int)
     for r in rows:
         outcomes[r.outcome] += 1
     campaigns = sorted({r.campaign for r in rows})
     results = claims(rows)
     failed_claims = [c for c in results if c.failures]
+    duplicates = f"; {data.duplicates} repeated rows of a run index set aside" * bool(
+        data.duplicates
+    )
     parts = [
         f"# Campaign report: {', '.join(campaigns)}",
-        f"{len(rows)} runs from `{source}` ("
+        f"{len(rows)} runs from `{data.source}` ("
         + ", ".join(f"{n} {k}" for k, n in sorted(outcomes.items()))
-        + "). Statistics are over the runs whose outcome is ok; missing metrics (NaN) are "
-        "left out, n = values used / runs. Success = outcome ok and settled.",
+        + f"{duplicates}). Statistics are over the runs whose outcome is ok; missing metrics "
+        "(NaN) are left out, n = values used / runs. Success = outcome ok and settled.",
         "## Comparison",
         comparison_markdown(comparison(rows)),
         "## The paper's claims",
@@ -700,34 +725,40 @@ def _panels(metric: Metric, grouped: Mapping[GroupKey, list[RunRow]]) -> tuple[d
     return panels, ylabels
 
 
-def write_report(rows: Sequence[RunRow], out: Path, source: str) -> list[Path]:
+def write_report(data: Dataset, out: Path) -> list[Path]:
     """out/summary.md and one PNG per DISTRIBUTIONS metric; returns the files written."""
     from mavctl.experiments.campaign.plots import plot_distribution
 
     out.mkdir(parents=True, exist_ok=True)
-    grouped = groups(rows)
+    grouped = groups(data.rows)
     files = []
     for metric in DISTRIBUTIONS:
         panels, ylabels = _panels(metric, grouped)
         files.append(plot_distribution(panels, ylabels, metric.title, out / plot_file(metric)))
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(rows, source))
+    summary.write_text(summary_markdown(data))
     return [summary, *files]
 
 
-def main(dir: Path, out: Path | None = None, *, table_only: bool = False) -> int:
-    """`mavctl campaign report DIR [--out OUT] [--table]`: write OUT (default DIR/report)
-    /summary.md and the PNGs, or print only the comparison table; 2 on a ReportError."""
+def main(
+    dir: Path, out: Path | None = None, *, table_only: bool = False, also: Sequence[Path] = ()
+) -> int:
+    """`mavctl campaign report DIR [DIR ...] [--out OUT] [--table]`.
+
+    Writes OUT (default DIR/report)/summary.md and the PNGs over the rows of DIR and the
+    `also` directories, or with table_only prints just the comparison table (Markdown, for
+    the README) to stdout. 0 on success, 2 on a ReportError (printed to stderr).
+    """
     dir = Path(dir)
     try:
-        rows = load_rows(dir)
+        data = load_all([dir, *map(Path, also)])
     except ReportError as exc:
         print(f"mavctl: error: {exc}", file=sys.stderr)
         return 2
     if table_only:
-        print(comparison_markdown(comparison(rows)))
+        print(comparison_markdown(comparison(data.rows)))
         return 0
     out = Path(out) if out is not None else dir / "report"
-    files = write_report(rows, out, str(dir / "runs"))
+    files = write_report(data, out)
     print(f"report: {files[0]} and {len(files) - 1} plots in {out}")
     return 0
