@@ -198,15 +198,15 @@ def test_claims_are_pass_rates_over_paired_seeds(campaign_dir):
 def test_settling_never_is_slower_and_missing_peak_is_left_out():
     rows = report.rows_from(
         [
-            make_row(0, "flight", "x8", "fntsmc", 0, settling_time_s=2.0),
-            make_row(1, "flight", "x8", "px4", 0, settling_time_s=NAN),
-            make_row(2, "flight", "x8", "fntsmc", 1, settling_time_s=NAN),
-            make_row(3, "flight", "x8", "px4", 1, peak_error=NAN),
+            make_row(0, "flight", "x8", "fntsmc", 0, settling_time_s=2.0, rho_T_Nm=float("nan")),
+            make_row(1, "flight", "x8", "px4", 0, settling_time_s=NAN, rho_T_Nm=float("nan")),
+            make_row(2, "flight", "x8", "fntsmc", 1, settling_time_s=NAN, rho_T_Nm=float("nan")),
+            make_row(3, "flight", "x8", "px4", 1, peak_error=NAN, rho_T_Nm=float("nan")),
         ]
     ).rows
     results = report.pair_claims(rows)
     settle = by_claim(results, "FNTSMC settles faster than PX4", "flight")
-    assert (settle.passed, settle.total) == (1, 2)
+    assert (settle.passed, settle.total, settle.unpaired) == (1, 2, 0)  # NaN draws pair
     peak = by_claim(results, "FNTSMC's peak error below PX4's", "flight")
     assert (peak.passed, peak.total, peak.no_metric) == (0, 1, 1)
 

@@ -5,7 +5,8 @@ Input: the rows of DIR/runs/part-*.parquet, one per run (the campaign row contra
 campaign, run_index, scenario, airframe, law, gains, seed, the uncertainty draws, outcome,
 error, the metrics, extra JSON, ...). A missing metric is NaN.
 
-Groups: law x airframe x scenario (and campaign, when one dataset holds several).
+Groups: law x airframe x scenario x campaign (the campaign's name: several DIRs can be
+reported together, e.g. the paper's and the robustness campaign in one table).
 
 Statistics (distributions, comparison table) are over the runs whose outcome is "ok";
 NaN values are left out and every figure says how many it used: n = values / runs.
@@ -127,7 +128,9 @@ def group_key(row: RunRow) -> GroupKey:
 
 def run_inputs(row: RunRow) -> tuple:
     """The run's inputs except its law: two rows with equal run_inputs are a pair."""
-    return (row.campaign, row.scenario, row.airframe, row.gains, row.seed, row.draws)
+    # NaN != NaN: a draw left NaN would pair with nothing
+    draws = tuple(None if math.isnan(d) else d for d in row.draws)
+    return (row.campaign, row.scenario, row.airframe, row.gains, row.seed, draws)
 
 
 # ---- reading ----------------------------------------------------------------------------
