@@ -244,6 +244,7 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
         "| – / – (n=0/3) | 3/3 (100 %) |" in md
     )
     assert "| 11 | paper: position-step | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
+    assert "| paper: flight | hexa_x | FNTSMC | INTERIOR_MIN_NORM 4000 |" in md
     for metric in report.DISTRIBUTIONS:
         png = out / report.plot_file(metric)
         data = png.read_bytes()
@@ -291,3 +292,15 @@ def test_missing_or_empty_dataset_errors_clearly(tmp_path, capsys):
     pq.write_table(pa.table({"campaign": ["x"]}), bad / "runs" / "part-0.parquet")
     with pytest.raises(ReportError, match="missing columns run_index, scenario"):
         report.load(bad)
+
+
+def test_malformed_json_columns_are_refused_with_the_row():
+    with pytest.raises(ReportError, match="rows: row 1: ca2_counts is not JSON"):
+        report.rows_from(
+            [
+                make_row(0, "flight", "x8", "se3", 0),
+                make_row(1, "flight", "x8", "se3", 1, ca2_counts="{OPTIMAL_QP: 3"),
+            ]
+        )
+    with pytest.raises(ReportError, match="row 0: extra is not a JSON object: '\\[1\\]'"):
+        report.rows_from([make_row(0, "flight", "x8", "se3", 0, extra="[1]")])

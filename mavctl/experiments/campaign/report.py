@@ -68,6 +68,7 @@ REQUIRED_COLUMNS = (
     "outcome",
     "error",
     *METRIC_COLUMNS,
+    "ca2_counts",
     "extra",
 )
 
@@ -100,6 +101,7 @@ class RunRow:
     peak_tilt_deg: float
     energy_N2s: float
     ca2_fallback_share: float
+    ca2_counts: Mapping[str, int] = field(default_factory=dict)  # CA2 status -> steps
     extra: Mapping[str, object] = field(default_factory=dict)
 
     @property
@@ -144,10 +146,7 @@ def _row(record: Mapping[str, object], where: str) -> RunRow:
     missing = [c for c in REQUIRED_COLUMNS if c not in record]
     if missing:
         raise ReportError(f"{where}: missing columns {', '.join(missing)}")
-    try:
-        extra = json.loads(record["extra"]) if record["extra"] else {}
-    except json.JSONDecodeError as exc:
-        raise ReportError(f"{where}: extra is not JSON ({exc})") from None
+    extra, ca2_counts = (_json_object(record[c], f"{where}: {c}") for c in ("extra", "ca2_counts"))
     return RunRow(
         campaign=str(record["campaign"]),
         run_index=int(record["run_index"]),
@@ -160,8 +159,20 @@ def _row(record: Mapping[str, object], where: str) -> RunRow:
         outcome=str(record["outcome"]),
         error=str(record["error"] or ""),
         **{c: _float(record[c]) for c in METRIC_COLUMNS},
-        extra=extra if isinstance(extra, dict) else {},
+        ca2_counts={str(k): int(v) for k, v in ca2_counts.items()},
+        extra=extra,
     )
+
+
+def _json_object(text: object, where: str) -> dict:
+    """A JSON object column ("" or null = {}); ReportError when it is not one."""
+    try:
+        value = json.loads(text) if text else {}
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{where} is not JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise ReportError(f"{where} is not a JSON object: {text!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -636,6 +647,20 @@ def success_markdown(grouped: Mapping[GroupKey, list[RunRow]]) -> str:
     return table(header, body)
 
 
+def ca2_markdown(grouped: Mapping[GroupKey, list[RunRow]]) -> str:
+    """CA2's status counts summed over each group's runs (steps per status)."""
+    header = ("scenario", "airframe", "law", "CA2 steps by status")
+    body = []
+    for (campaign, scenario, airframe, law), members in grouped.items():
+        total: dict[str, int] = defaultdict(int)
+        for r in members:
+            for status, n in r.ca2_counts.items():
+                total[status] += n
+        counts = ", ".join(f"{k} {n}" for k, n in sorted(total.items())) or "–"
+        body.append((_scenario_label(campaign, scenario), airframe, law_name(law), counts))
+    return table(header, body)
+
+
 def failures_markdown(rows: Sequence[RunRow]) -> str:
     header = ("run", "scenario", "airframe", "law", "seed", "outcome", "error")
     body = [
@@ -708,6 +733,7 @@ def summary_markdown(data: Dataset) -> str:
             distribution_markdown(metric, grouped),
             f"![{metric.title}]({plot_file(metric)})",
         ]
+    parts += ["## CA2 status counts", ca2_markdown(grouped)]
     parts += ["## Runs that did not complete", failures_markdown(rows)]
     return "\n\n".join(parts) + "\n"
 
