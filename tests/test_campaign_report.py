@@ -199,14 +199,34 @@ def test_settling_never_is_slower_and_missing_peak_is_left_out():
     rows = report.rows_from(
         [
             make_row(0, "flight", "x8", "fntsmc", 0, settling_time_s=2.0, rho_T_Nm=float("nan")),
-            make_row(1, "flight", "x8", "px4", 0, settling_time_s=NAN, rho_T_Nm=float("nan")),
+            make_row(
+                1,
+                "flight",
+                "x8",
+                "px4",
+                0,
+                settling_time_s=NAN,
+                rho_T_Nm=float("nan"),
+                campaign="baselines",
+            ),
             make_row(2, "flight", "x8", "fntsmc", 1, settling_time_s=NAN, rho_T_Nm=float("nan")),
-            make_row(3, "flight", "x8", "px4", 1, peak_error=NAN, rho_T_Nm=float("nan")),
+            make_row(
+                3,
+                "flight",
+                "x8",
+                "px4",
+                1,
+                peak_error=NAN,
+                rho_T_Nm=float("nan"),
+                campaign="baselines",
+            ),
         ]
     ).rows
     results = report.pair_claims(rows)
     settle = by_claim(results, "FNTSMC settles faster than PX4", "flight")
-    assert (settle.passed, settle.total, settle.unpaired) == (1, 2, 0)  # NaN draws pair
+    # NaN draws pair, and so do the baselines campaign's runs with the paper's
+    assert (settle.passed, settle.total, settle.unpaired) == (1, 2, 0)
+    assert settle.campaign == "paper + baselines"
     peak = by_claim(results, "FNTSMC's peak error below PX4's", "flight")
     assert (peak.passed, peak.total, peak.no_metric) == (0, 1, 1)
 
@@ -216,35 +236,35 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
     out = campaign_dir / "report"
     md = (out / "summary.md").read_text()
     assert (
-        "| FNTSMC settles faster than NTSMC | paper: position-step | quad_x | 7 | 10 | 70 % "
+        "| FNTSMC settles faster than NTSMC | position-step (paper) | quad_x | 7 | 10 | 70 % "
         "| 1 unpaired |" in md
     )
     assert (
-        "| FNTSMC's peak error below NTSMC's | paper: position-step | quad_x | 9 | 10 | 90 %" in md
+        "| FNTSMC's peak error below NTSMC's | position-step (paper) | quad_x | 9 | 10 | 90 %" in md
     )
     assert (
-        "| HIL roll/pitch peaks < 5 deg (NTSMC) | paper: hil-waypoints | quanser_hover | 2 | 3"
+        "| HIL roll/pitch peaks < 5 deg (NTSMC) | hil-waypoints (paper) | quanser_hover | 2 | 3"
         in md
     )
     # NaN settling: median of the 2 settled of 4, success 2/4
-    assert "| paper: flight | hexa_x | FNTSMC | 2/4 | 2 | 2.9 | 1 | 3 | [s] |" in md
-    assert "| paper: flight | hexa_x | FNTSMC | 4 | 4 | 2 | 2/4 (50 %) |" in md
+    assert "| flight (paper) | hexa_x | FNTSMC | 2/4 | 2 | 2.9 | 1 | 3 | [s] |" in md
+    assert "| flight (paper) | hexa_x | FNTSMC | 4 | 4 | 2 | 2/4 (50 %) |" in md
     # comparison: FNTSMC's peak errors 0.10..0.19 m -> median 0.145, p95 0.1855
     assert (
-        "| paper: position-step | quad_x | FNTSMC | 0.145 / 0.1855 [m] | 3 / 3 | 100 / 100 "
+        "| position-step (paper) | quad_x | FNTSMC | 0.145 / 0.1855 [m] | 3 / 3 | 100 / 100 "
         "| 10/10 (100 %) |" in md
     )
     # NTSMC: 11 runs, one errored (its metrics left out: n=10/11... of the ok runs, 10/10)
     assert (
-        "| paper: position-step | quad_x | NTSMC | 0.3 / 0.3 [m] | 3 / 3 | 100 / 100 "
+        "| position-step (paper) | quad_x | NTSMC | 0.3 / 0.3 [m] | 3 / 3 | 100 / 100 "
         "| 10/11 (91 %) |" in md
     )
     assert (
-        "| paper: attitude-step | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
+        "| attitude-step (paper) | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
         "| – / – (n=0/3) | 3/3 (100 %) |" in md
     )
-    assert "| 11 | paper: position-step | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
-    assert "| paper: flight | hexa_x | FNTSMC | INTERIOR_MIN_NORM 4000 |" in md
+    assert "| 11 | position-step (paper) | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
+    assert "| flight (paper) | hexa_x | FNTSMC | INTERIOR_MIN_NORM 4000 |" in md
     for metric in report.DISTRIBUTIONS:
         png = out / report.plot_file(metric)
         data = png.read_bytes()
@@ -258,9 +278,9 @@ def test_table_only_prints_the_comparison(campaign_dir, tmp_path, capsys):
     assert report.main(campaign_dir, None, table_only=True, also=[robust]) == 0
     printed = capsys.readouterr().out
     assert printed.startswith("| scenario set | airframe | law | peak error median / p95 |")
-    assert "| paper: flight | hexa_x | FNTSMC |" in printed
+    assert "| flight (paper) | hexa_x | FNTSMC |" in printed
     assert (
-        "| robustness: flight | quad_x | SE(3) | 0.1 / 0.1 [m] | 3 / 3 | 100 / 100 | 1/1 "
+        "| flight (robustness) | quad_x | SE(3) | 0.1 / 0.1 [m] | 3 / 3 | 100 / 100 | 1/1 "
         in printed
     )
     assert not (campaign_dir / "report").exists()

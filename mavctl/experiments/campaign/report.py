@@ -16,10 +16,11 @@ Success: outcome "ok" and settled (a finite settling_time_s).
 Claims, each as pass / total over the seeds, per scenario and airframe:
 - pairwise, "FNTSMC settles faster than NTSMC" and "FNTSMC's peak error below NTSMC's",
   and the same of FNTSMC against px4 and se3 when their runs are present. A pair is two
-  runs with the same inputs except the law (`run_inputs`: campaign, scenario, airframe,
-  gains, seed and the uncertainty draws). Never settling (NaN) is slower than any time; a
-  NaN peak error leaves the pair out of the total (counted as "no metric"). A run without
-  its partner (the other law's run not in the dataset yet) is counted as unpaired.
+  runs with the same inputs except the law (`run_inputs`: scenario, airframe, gains, seed
+  and the uncertainty draws), from any of the campaigns reported together. Never settling
+  (NaN) is slower than any time; a NaN peak error leaves the pair out of the total
+  (counted as "no metric"). A run without its partner (the other law's run not in the
+  dataset yet) is counted as unpaired.
 - per run, "HIL roll/pitch peaks < 5 deg" on hil-waypoints: extra.peaks_below_5_deg when
   the row has it, else peak_tilt_deg < PEAK_LIMIT_DEG.
 A pair or run with an outcome other than "ok" fails its claims and is listed.
@@ -129,10 +130,14 @@ def group_key(row: RunRow) -> GroupKey:
 
 
 def run_inputs(row: RunRow) -> tuple:
-    """The run's inputs except its law: two rows with equal run_inputs are a pair."""
+    """The run's inputs except its law: two rows with equal run_inputs are a pair.
+
+    Not the campaign: the baselines campaign flies the paper's scenarios and seeds (the
+    draws come from the seed alone), so its px4 and se3 runs pair with the paper's FNTSMC.
+    """
     # NaN != NaN: a draw left NaN would pair with nothing
     draws = tuple(None if math.isnan(d) else d for d in row.draws)
-    return (row.campaign, row.scenario, row.airframe, row.gains, row.seed, draws)
+    return (row.scenario, row.airframe, row.gains, row.seed, draws)
 
 
 # ---- reading ----------------------------------------------------------------------------
@@ -279,19 +284,29 @@ class Success:
     settled: int
 
 
-def _sort_key(key: GroupKey) -> tuple:
-    campaign, scenario, airframe, law = key
-    s = SCENARIO_ORDER.index(scenario) if scenario in SCENARIO_ORDER else len(SCENARIO_ORDER)
-    w = LAW_ORDER.index(law) if law in LAW_ORDER else len(LAW_ORDER)
-    return (campaign, s, scenario, airframe, w, law)
+def _rank(order: Sequence[str], name: str) -> tuple[int, str]:
+    """Known names in their table's order, then the others alphabetically."""
+    return (order.index(name) if name in order else len(order), name)
 
 
-def groups(rows: Iterable[RunRow]) -> dict[GroupKey, list[RunRow]]:
-    """Rows by (campaign, scenario, airframe, law), in the report's order."""
+def groups(rows: Sequence[RunRow]) -> dict[GroupKey, list[RunRow]]:
+    """Rows by (campaign, scenario, airframe, law), in the report's order: scenario, then
+    campaign (in the order the rows name them: the DIRs' order), airframe, law."""
+    campaigns = tuple(dict.fromkeys(r.campaign for r in rows))
     out: dict[GroupKey, list[RunRow]] = defaultdict(list)
     for row in rows:
         out[group_key(row)].append(row)
-    return {k: out[k] for k in sorted(out, key=_sort_key)}
+
+    def order(key: GroupKey) -> tuple:
+        campaign, scenario, airframe, law = key
+        return (
+            _rank(SCENARIO_ORDER, scenario),
+            _rank(campaigns, campaign),
+            airframe,
+            _rank(LAW_ORDER, law),
+        )
+
+    return {k: out[k] for k in sorted(out, key=order)}
 
 
 def success(rows: Sequence[RunRow]) -> Success:
@@ -400,22 +415,26 @@ def _tally(
 
 
 def pair_claims(rows: Sequence[RunRow]) -> list[ClaimResult]:
-    """PAIR_CLAIMS x LAW_PAIRS, per (campaign, scenario, airframe) where both laws ran."""
-    by_place: dict[tuple[str, str, str], dict[str, dict[tuple, list[RunRow]]]] = defaultdict(
+    """PAIR_CLAIMS x LAW_PAIRS, per (scenario, airframe) where both laws ran, over the
+    campaigns of their runs (named "paper + baselines" when the two laws' differ)."""
+    by_place: dict[tuple[str, str], dict[str, dict[tuple, list[RunRow]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(list))
     )
     for row in rows:
-        by_place[(row.campaign, row.scenario, row.airframe)][row.law][run_inputs(row)].append(row)
+        by_place[(row.scenario, row.airframe)][row.law][run_inputs(row)].append(row)
     results = []
-    for where in sorted(by_place, key=lambda w: _sort_key((*w, ""))):
-        laws = by_place[where]
+    for scenario, airframe in sorted(by_place, key=lambda w: (_rank(SCENARIO_ORDER, w[0]), w)):
+        laws = by_place[(scenario, airframe)]
         for a, b in LAW_PAIRS:
             if a not in laws or b not in laws:
                 continue
             pairs, unpaired = _pairs(laws[a], laws[b])
+            members = [r for law in (a, b) for runs in laws[law].values() for r in runs]
+            campaign = " + ".join(dict.fromkeys(r.campaign for r in members))
             for claim in PAIR_CLAIMS:
                 text = claim.text.format(a=law_name(a), b=law_name(b))
-                res = _tally(text, where, (_pair_verdict(claim, ra, rb) for ra, rb in pairs))
+                verdicts = (_pair_verdict(claim, ra, rb) for ra, rb in pairs)
+                res = _tally(text, (campaign, scenario, airframe), verdicts)
                 results.append(dataclasses.replace(res, unpaired=unpaired))
     return results
 
@@ -430,7 +449,7 @@ def _pairs(
         ra, rb = a.get(key, []), b.get(key, [])
         pairs.extend(zip(ra, rb, strict=False))
         unpaired += abs(len(ra) - len(rb))
-    pairs.sort(key=lambda p: p[0].run_index)
+    pairs.sort(key=lambda p: (p[0].campaign, p[0].run_index))
     return pairs, unpaired
 
 
@@ -532,11 +551,12 @@ def table(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
 
 
 def _scenario_label(campaign: str, scenario: str) -> str:
-    return f"{campaign}: {scenario}"
+    """'flight (robustness)': the scenario first, so one scenario's campaigns sort together."""
+    return f"{scenario} ({campaign})"
 
 
 def comparison_markdown(rows: Sequence[ComparisonRow]) -> str:
-    """The README's comparison table: per scenario set (campaign: scenario), airframe and
+    """The README's comparison table: per scenario set (scenario (campaign)), airframe and
     law, median / p95 of the peak error, peak tilt and control energy, and the success rate
     (ok and settled)."""
     header = (
@@ -720,7 +740,8 @@ def summary_markdown(data: Dataset) -> str:
         comparison_markdown(comparison(rows)),
         "## The paper's claims",
         "Pass rates over the seeds. A pair is two runs with the same inputs (scenario, "
-        "airframe, gains, seed, uncertainty draws) except the law; never settling is slower "
+        "airframe, gains, seed, uncertainty draws) except the law, from any of the campaigns "
+        "reported; never settling is slower "
         "than any time; a run whose outcome is not ok fails its claims.",
         claims_markdown(results) if results else "No claim applies to these runs.",
     ]
