@@ -15,6 +15,7 @@ from mavctl.experiments.campaign import report  # noqa: E402
 from mavctl.experiments.campaign.report import ReportError  # noqa: E402
 
 NAN = math.nan
+LAWS = ("fntsmc", "ntsmc")
 CAMPAIGN = "paper"
 
 # the row contract's columns and types (ROWS.md)
@@ -92,7 +93,7 @@ def make_row(index: int, scenario: str, airframe: str, law: str, seed: int, **kw
 def campaign_rows() -> list[dict]:
     """Answers by construction:
 
-    position-step, quad_x: FNTSMC settles in 1 + 0.3 seed s; NTSMC 0.5 s later for seeds
+    flight, quad_x: FNTSMC settles in 1 + 0.3 seed s; NTSMC 0.5 s later for seeds
     0-6, 0.5 s sooner for 7-8, and seed 9's NTSMC run raised -> "settles faster" 7/10;
     peak errors 0.10 + 0.01 seed (FNTSMC) vs 0.3 (NTSMC) -> "peak error below" 9/10 (seed 9
     errored). NTSMC's run indices run in reverse seed order, so pairing by anything but the
@@ -109,7 +110,7 @@ def campaign_rows() -> list[dict]:
         rows.append(
             make_row(
                 seed,
-                "position-step",
+                "flight",
                 "quad_x",
                 "fntsmc",
                 seed,
@@ -121,7 +122,7 @@ def campaign_rows() -> list[dict]:
         rows.append(
             make_row(
                 20 - seed,
-                "position-step",
+                "flight",
                 "quad_x",
                 "ntsmc",
                 seed,
@@ -132,7 +133,7 @@ def campaign_rows() -> list[dict]:
     err = next(r for r in rows if r["law"] == "ntsmc" and r["seed"] == 9)
     metrics = ("settling_time_s", "peak_error", "rms_error", "final_error", "peak_tilt_deg")
     err.update(outcome="error", error="RuntimeError: boom", **dict.fromkeys(metrics, NAN))
-    rows.append(make_row(10, "position-step", "quad_x", "ntsmc", 0, mass_scale=1.2))
+    rows.append(make_row(10, "flight", "quad_x", "ntsmc", 0, mass_scale=1.2))
     for i, t in enumerate([1.0, NAN, 3.0, NAN]):
         rows.append(make_row(30 + i, "flight", "hexa_x", "fntsmc", i, settling_time_s=t))
     for seed in range(5):
@@ -181,18 +182,18 @@ def by_claim(results, claim: str, scenario: str):
 
 def test_claims_are_pass_rates_over_paired_seeds(campaign_dir):
     results = report.claims(report.load(campaign_dir).rows)
-    settle = by_claim(results, "FNTSMC settles faster than NTSMC", "position-step")
+    settle = by_claim(results, "FNTSMC settles faster than NTSMC", "flight")
     assert (settle.passed, settle.total, settle.unpaired) == (7, 10, 1)
     assert math.isclose(settle.rate, 0.7)
     assert any("RuntimeError: boom" in f for f in settle.failures)
-    peak = by_claim(results, "FNTSMC's peak error below NTSMC's", "position-step")
+    peak = by_claim(results, "FNTSMC's peak error below NTSMC's", "flight")
     assert (peak.passed, peak.total) == (9, 10)
     assert peak.failures == (settle.failures[-1],)  # only seed 9's errored pair
     hil_f = by_claim(results, "HIL roll/pitch peaks < 5 deg (FNTSMC)", "hil-waypoints")
     hil_n = by_claim(results, "HIL roll/pitch peaks < 5 deg (NTSMC)", "hil-waypoints")
     assert (hil_f.passed, hil_f.total, hil_n.passed, hil_n.total) == (4, 5, 2, 3)
-    # no NTSMC on flight, no px4 or se3 anywhere: no claim made of them
-    assert not [c for c in results if c.scenario == "flight" or "PX4" in c.claim]
+    # no NTSMC on hexa_x, no px4 or se3 anywhere: no claim made of them
+    assert not [c for c in results if c.airframe == "hexa_x" or "PX4" in c.claim]
 
 
 def test_settling_never_is_slower_and_missing_peak_is_left_out():
@@ -231,17 +232,23 @@ def test_settling_never_is_slower_and_missing_peak_is_left_out():
     assert (peak.passed, peak.total, peak.no_metric) == (0, 1, 1)
 
 
+def test_no_peak_error_claim_on_the_steps():
+    # a step's peak error is its initial step, equal for both laws: settling only
+    steps = [make_row(i, "position-step", "quad_x", law, 0) for i, law in enumerate(LAWS)]
+    assert [c.claim for c in report.pair_claims(report.rows_from(steps).rows)] == [
+        "FNTSMC settles faster than NTSMC"
+    ]
+
+
 def test_summary_numbers_and_plots(campaign_dir, capsys):
     assert report.main(campaign_dir, None) == 0
     out = campaign_dir / "report"
     md = (out / "summary.md").read_text()
     assert (
-        "| FNTSMC settles faster than NTSMC | position-step (paper) | quad_x | 7 | 10 | 70 % "
+        "| FNTSMC settles faster than NTSMC | flight (paper) | quad_x | 7 | 10 | 70 % "
         "| 1 unpaired |" in md
     )
-    assert (
-        "| FNTSMC's peak error below NTSMC's | position-step (paper) | quad_x | 9 | 10 | 90 %" in md
-    )
+    assert "| FNTSMC's peak error below NTSMC's | flight (paper) | quad_x | 9 | 10 | 90 %" in md
     assert (
         "| HIL roll/pitch peaks < 5 deg (NTSMC) | hil-waypoints (paper) | quanser_hover | 2 | 3"
         in md
@@ -251,19 +258,19 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
     assert "| flight (paper) | hexa_x | FNTSMC | 4 | 4 | 2 | 2/4 (50 %) |" in md
     # comparison: FNTSMC's peak errors 0.10..0.19 m -> median 0.145, p95 0.1855
     assert (
-        "| position-step (paper) | quad_x | FNTSMC | 0.145 / 0.1855 [m] | 3 / 3 | 100 / 100 "
+        "| flight (paper) | quad_x | FNTSMC | 0.145 / 0.1855 [m] | 3 / 3 | 100 / 100 "
         "| 10/10 (100 %) |" in md
     )
     # NTSMC: 11 runs, one errored (its metrics left out: n=10/11... of the ok runs, 10/10)
     assert (
-        "| position-step (paper) | quad_x | NTSMC | 0.3 / 0.3 [m] | 3 / 3 | 100 / 100 "
+        "| flight (paper) | quad_x | NTSMC | 0.3 / 0.3 [m] | 3 / 3 | 100 / 100 "
         "| 10/11 (91 %) |" in md
     )
     assert (
         "| attitude-step (paper) | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
         "| – / – (n=0/3) | 3/3 (100 %) |" in md
     )
-    assert "| 11 | position-step (paper) | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
+    assert "| 11 | flight (paper) | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
     assert "| flight (paper) | hexa_x | FNTSMC | INTERIOR_MIN_NORM 4000 |" in md
     for metric in report.DISTRIBUTIONS:
         png = out / report.plot_file(metric)

@@ -14,8 +14,9 @@ NaN values are left out and every figure says how many it used: n = values / run
 Success: outcome "ok" and settled (a finite settling_time_s).
 
 Claims, each as pass / total over the seeds, per scenario and airframe:
-- pairwise, "FNTSMC settles faster than NTSMC" and "FNTSMC's peak error below NTSMC's",
-  and the same of FNTSMC against px4 and se3 when their runs are present. A pair is two
+- pairwise, "FNTSMC settles faster than NTSMC" and "FNTSMC's peak error below NTSMC's"
+  (not on the design-model steps, whose peak is the initial step), and the same of FNTSMC
+  against px4 and se3 when their runs are present. A pair is two
   runs with the same inputs except the law (`run_inputs`: scenario, airframe, gains, seed
   and the uncertainty draws), from any of the campaigns reported together. Never settling
   (NaN) is slower than any time; a NaN peak error leaves the pair out of the total
@@ -337,16 +338,20 @@ def _below(a: float, b: float) -> bool | None:
 
 @dataclass(frozen=True)
 class PairClaim:
-    """'{a} <verb> {b}' on one metric of paired runs; better(a, b) -> pass, fail or None."""
+    """'{a} <verb> {b}' on one metric of paired runs; better(a, b) -> pass, fail or None;
+    not made on the scenarios in not_on."""
 
     text: str
     column: str
     better: Callable[[float, float], bool | None]
+    not_on: tuple[str, ...] = ()
 
 
+DESIGN_STEPS = ("attitude-step", "position-step")
 PAIR_CLAIMS = (
     PairClaim("{a} settles faster than {b}", "settling_time_s", _settles_before),
-    PairClaim("{a}'s peak error below {b}'s", "peak_error", _below),
+    # a step's peak error is its initial error, the same for every law: no claim there
+    PairClaim("{a}'s peak error below {b}'s", "peak_error", _below, not_on=DESIGN_STEPS),
 )
 # (a, b): the paper's comparison (Sec. IV), then FNTSMC against the baselines
 LAW_PAIRS = (("fntsmc", "ntsmc"), ("fntsmc", "px4"), ("fntsmc", "se3"))
@@ -431,7 +436,7 @@ def pair_claims(rows: Sequence[RunRow]) -> list[ClaimResult]:
             pairs, unpaired = _pairs(laws[a], laws[b])
             members = [r for law in (a, b) for runs in laws[law].values() for r in runs]
             campaign = " + ".join(dict.fromkeys(r.campaign for r in members))
-            for claim in PAIR_CLAIMS:
+            for claim in (c for c in PAIR_CLAIMS if scenario not in c.not_on):
                 text = claim.text.format(a=law_name(a), b=law_name(b))
                 verdicts = (_pair_verdict(claim, ra, rb) for ra, rb in pairs)
                 res = _tally(text, (campaign, scenario, airframe), verdicts)
