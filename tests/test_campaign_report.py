@@ -192,6 +192,7 @@ def test_claims_are_pass_rates_over_paired_seeds(campaign_dir):
     hil_f = by_claim(results, "HIL roll/pitch peaks < 5 deg (FNTSMC)", "hil-waypoints")
     hil_n = by_claim(results, "HIL roll/pitch peaks < 5 deg (NTSMC)", "hil-waypoints")
     assert (hil_f.passed, hil_f.total, hil_n.passed, hil_n.total) == (4, 5, 2, 3)
+    assert hil_n.failures == ("run 52 (ntsmc, quanser_hover, seed 2): peak_tilt_deg 5.1",)
     # no NTSMC on hexa_x, no px4 or se3 anywhere: no claim made of them
     assert not [c for c in results if c.airframe == "hexa_x" or "PX4" in c.claim]
 

@@ -367,15 +367,22 @@ def _hil_peaks_below(row: RunRow) -> bool | None:
 
 @dataclass(frozen=True)
 class RunClaim:
-    """A claim on each run of a scenario, per law: '<text> ({law})'."""
+    """A claim on each run of a scenario, per law: '<text> ({law})'; a failure is listed
+    with the run's value of column."""
 
     text: str
     scenario: str
     holds: Callable[[RunRow], bool | None]
+    column: str
 
 
 RUN_CLAIMS = (
-    RunClaim(f"HIL roll/pitch peaks < {PEAK_LIMIT_DEG:g} deg", HIL_SCENARIO, _hil_peaks_below),
+    RunClaim(
+        f"HIL roll/pitch peaks < {PEAK_LIMIT_DEG:g} deg",
+        HIL_SCENARIO,
+        _hil_peaks_below,
+        "peak_tilt_deg",
+    ),
 )
 
 
@@ -475,7 +482,10 @@ def run_claims(rows: Sequence[RunRow]) -> list[ClaimResult]:
             if scenario != claim.scenario:
                 continue
             verdicts = (
-                (claim.holds(r), r.describe()) if r.ok else (False, r.describe()) for r in members
+                (claim.holds(r), f"{r.describe()}: {claim.column} {getattr(r, claim.column):.4g}")
+                if r.ok
+                else (False, r.describe())
+                for r in members
             )
             text = f"{claim.text} ({law_name(law)})"
             results.append(_tally(text, (campaign, scenario, airframe), verdicts))
