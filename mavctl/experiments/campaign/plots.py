@@ -25,8 +25,10 @@ def plot_distribution(
     ylabels: Mapping[str, str],
     title: str,
     path: str | Path,
+    limits: Mapping[str, tuple[float, str]] | None = None,
 ) -> Path:
-    """Box plots of one metric; panels = {scenario: [(label, law, finite values), ...]}.
+    """Box plots of one metric; panels = {scenario: [(label, law, finite values), ...]};
+    limits = {scenario: (value, label)} draws a claim's bound across that panel.
 
     A group without values keeps its place on the axis, labelled, with "no data" above it,
     so a missing metric reads as missing rather than as a group left out.
@@ -54,6 +56,10 @@ def plot_distribution(
                 ax.text(pos, 0.5, "no data", transform=ax.get_xaxis_transform(), ha="center")
         ax.set_xticks(positions)
         ax.set_xticklabels([label for label, _, _ in groups], fontsize=7)
+        if limits and scenario in limits:
+            value, text = limits[scenario]
+            ax.axhline(value, color="k", ls="--", lw=0.8, label=text)
+            ax.legend(fontsize=7, loc="best")
         ax.set_title(scenario)
         ax.set_ylabel(ylabels[scenario])
         ax.grid(True, axis="y", alpha=0.3)

@@ -638,6 +638,10 @@ DISTRIBUTIONS = (
 )
 
 
+# (metric column, scenario) -> a claim's bound drawn on that panel
+LIMITS = {("peak_tilt_deg", HIL_SCENARIO): (PEAK_LIMIT_DEG, "Fig. 7: peaks < 5 deg")}
+
+
 def _unit(metric: Metric, scenario: str) -> str:
     return metric.unit if metric.unit is not None else error_unit(scenario)
 
@@ -777,17 +781,21 @@ def summary_markdown(data: Dataset) -> str:
 # ---- files -------------------------------------------------------------------------------
 
 
-def _panels(metric: Metric, grouped: Mapping[GroupKey, list[RunRow]]) -> tuple[dict, dict]:
-    """plot_distribution's panels {scenario set: [(label, law, finite values)]} and y labels."""
+def _panels(metric: Metric, grouped: Mapping[GroupKey, list[RunRow]]) -> tuple[dict, dict, dict]:
+    """plot_distribution's panels {scenario set: [(label, law, finite values)]}, y labels
+    and LIMITS."""
     panels: dict[str, list] = defaultdict(list)
     ylabels: dict[str, str] = {}
+    limits: dict[str, tuple[float, str]] = {}
     for (campaign, scenario, airframe, law), members in grouped.items():
         x = np.array([getattr(r, metric.column) for r in members if r.ok], dtype=float)
         v = x[np.isfinite(x)]
         panel = _scenario_label(campaign, scenario)
         panels[panel].append((f"{airframe}\n{law_name(law)}\nn={v.size}/{x.size}", law, v))
         ylabels[panel] = f"{metric.title} {_unit(metric, scenario)}"
-    return panels, ylabels
+        if (metric.column, scenario) in LIMITS:
+            limits[panel] = LIMITS[(metric.column, scenario)]
+    return panels, ylabels, limits
 
 
 def write_report(data: Dataset, out: Path) -> list[Path]:
@@ -798,8 +806,9 @@ def write_report(data: Dataset, out: Path) -> list[Path]:
     grouped = groups(data.rows)
     files = []
     for metric in DISTRIBUTIONS:
-        panels, ylabels = _panels(metric, grouped)
-        files.append(plot_distribution(panels, ylabels, metric.title, out / plot_file(metric)))
+        panels, ylabels, limits = _panels(metric, grouped)
+        path = out / plot_file(metric)
+        files.append(plot_distribution(panels, ylabels, metric.title, path, limits))
     summary = out / "summary.md"
     summary.write_text(summary_markdown(data))
     return [summary, *files]
