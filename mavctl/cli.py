@@ -574,8 +574,13 @@ def _campaign_parser() -> argparse.ArgumentParser:
 
 def _campaign_report(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="mavctl campaign report")
-    parser.add_argument("dir", metavar="DIR", help="a campaign's --out folder")
+    parser.add_argument(
+        "dir", metavar="DIR", nargs="+", help="campaign --out folders, reported as one"
+    )
     parser.add_argument("--out", metavar="DIR", help="where to write (default DIR/report)")
+    parser.add_argument(
+        "--table", action="store_true", help="print only the law comparison table (Markdown)"
+    )
     args = parser.parse_args(argv)
     try:
         from mavctl.experiments.campaign.report import main as report_main
@@ -587,7 +592,13 @@ def _campaign_report(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 2
-    rc = report_main(Path(args.dir), Path(args.out) if args.out else Path(args.dir) / "report")
+    first = Path(args.dir[0])
+    rc = report_main(
+        first,
+        Path(args.out) if args.out else first / "report",
+        table_only=args.table,
+        also=[Path(d) for d in args.dir[1:]],
+    )
     return rc if isinstance(rc, int) else 0
 
 

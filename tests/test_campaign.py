@@ -87,20 +87,20 @@ def test_cli_refuses_a_bad_spec_with_exit_2_before_running(tmp_path, capsys):
 
 
 def test_shipped_specs_load_and_expand():
-    """paper, robustness and sitl load; baselines loads once Law has px4 and se3, and
-    until then is refused for its laws only."""
-    assert load_campaign("paper").n_runs == 4 * 2 * 100
+    """paper (the four laws on the four scenarios), robustness and sitl load and expand;
+    the flight runs go in tasks of batch_size, the others of task_size."""
+    paper = load_campaign("paper")
+    assert paper.n_runs == 4 * 4 * 100 and set(paper.laws) == {law.value for law in Law}
+    sizes = {}
+    for task in make_tasks(expand(paper), paper.task_size, paper.batch_size):
+        sizes.setdefault(task[0].scenario, set()).add(len(task))
+    assert sizes["flight"] == {100} and sizes["hil-waypoints"] == {4}
     robust = expand(load_campaign("robustness"))
-    assert len(robust) == 200
+    assert len(robust) == 400
     for run in robust:
         assert 0.8 <= run.mass_scale <= 1.2 and 0.7 <= run.inertia_scale <= 1.3
         assert 0.5 <= run.motor_tau_scale <= 2.0
     assert load_campaign("sitl").scenarios == ("sitl-mission",)
-    if {"px4", "se3"} <= {law.value for law in Law}:
-        assert load_campaign("baselines").laws == ("px4", "se3")
-    else:
-        with pytest.raises(CampaignSpecError, match=r"baselines.toml: laws\[0\]: unknown law"):
-            load_campaign("baselines")
 
 
 def test_expansion_is_deterministic_and_laws_share_a_seeds_plant(tmp_path):
@@ -264,17 +264,23 @@ def test_a_worker_killed_mid_run_loses_only_that_run(tmp_path):
 
 
 def test_report_subcommand_calls_the_report_module(tmp_path, monkeypatch, capsys):
-    """`mavctl campaign report DIR [--out OUT]` is report.main(DIR, OUT), imported when
-    used; without the module it says what is missing and exits 2."""
+    """`mavctl campaign report DIR [DIR ...] [--out OUT] [--table]` is report.main(DIR,
+    OUT, table_only=, also=the other DIRs), imported when used; without the module it says
+    what is missing and exits 2."""
     import sys
     import types
 
     calls = []
     fake = types.ModuleType("mavctl.experiments.campaign.report")
-    fake.main = lambda d, out: calls.append((d, out)) or 0
+    fake.main = lambda d, out, **kw: calls.append((d, out, kw)) or 0
     monkeypatch.setitem(sys.modules, "mavctl.experiments.campaign.report", fake)
     assert main(["campaign", "report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
-    assert calls == [(tmp_path, tmp_path / "r")]
+    assert calls == [(tmp_path, tmp_path / "r", {"table_only": False, "also": []})]
+    calls.clear()
+    assert main(["campaign", "report", str(tmp_path), str(tmp_path / "b"), "--table"]) == 0
+    assert calls == [
+        (tmp_path, tmp_path / "report", {"table_only": True, "also": [tmp_path / "b"]})
+    ]
     monkeypatch.setitem(sys.modules, "mavctl.experiments.campaign.report", None)  # missing
     assert main(["campaign", "report", str(tmp_path)]) == 2
     assert "mavctl.experiments.campaign.report" in capsys.readouterr().err

@@ -136,7 +136,10 @@ def pending_tasks(spec: CampaignSpec, out: Path) -> tuple[list[list[RunSpec]], i
     runs = expand(spec)
     check_same_campaign(out, spec, runs)
     done = completed_indices(out)
-    return make_tasks([r for r in runs if r.run_index not in done], spec.task_size), len(done)
+    return (
+        make_tasks([r for r in runs if r.run_index not in done], spec.task_size, spec.batch_size),
+        len(done),
+    )
 
 
 def run_campaign(

@@ -18,9 +18,10 @@ its timeout_s [s of wall time] is stopped (RunTimeout raised in its thread) and 
 outcome "timeout". Neither stops the campaign.
 
 Tasks: :func:`make_tasks` groups runs sharing scenario and airframe into lists of at most
-task_size; TASK_RUNNERS maps a scenario to the function that flies a task (default:
-:func:`run_task`, run_one over the list, engine "scalar"), so a batched engine registers
-itself there for its scenario.
+task_size (batch_size for the scenarios a batched engine flies: `flight`, see
+mavctl.experiments.campaign.batched); TASK_RUNNERS maps a scenario to the function that
+flies a task, before the batched engine's and the default :func:`run_task` (run_one over
+the list, engine "scalar").
 """
 
 from __future__ import annotations
@@ -210,7 +211,7 @@ SCENARIO_RUNNERS: dict[str, ScenarioRunner] = {
 # --------------------------------------------------------------------------- one run
 
 
-class _Deadline:
+class Deadline:
     """Raise RunTimeout in the calling thread after timeout_s [s] unless cancelled first."""
 
     def __init__(self, timeout_s: float) -> None:
@@ -227,7 +228,7 @@ class _Deadline:
                     ctypes.c_ulong(self._thread_id), ctypes.py_object(RunTimeout)
                 )
 
-    def __enter__(self) -> _Deadline:
+    def __enter__(self) -> Deadline:
         self._timer.start()
         return self
 
@@ -247,7 +248,7 @@ def worker_name() -> str:
         return "local"
 
 
-def _inputs(run: RunSpec) -> dict[str, Any]:
+def inputs(run: RunSpec) -> dict[str, Any]:
     return {
         "campaign": run.campaign,
         "run_index": run.run_index,
@@ -265,7 +266,7 @@ def _inputs(run: RunSpec) -> dict[str, Any]:
     }
 
 
-def _metric_columns(m: Metrics | None) -> dict[str, Any]:
+def metric_columns(m: Metrics | None) -> dict[str, Any]:
     if m is None:
         keys = ("settling_time_s", "band", "peak_error", "rms_error", "final_error")
         return {
@@ -305,17 +306,17 @@ def run_one(run: RunSpec, engine: str = "scalar") -> dict[str, Any]:
     t0 = time.perf_counter()
     metrics, outcome, error = None, "ok", ""
     try:
-        with _Deadline(run.timeout_s):
+        with Deadline(run.timeout_s):
             metrics = fly(run)
     except RunTimeout:
         outcome, error = "timeout", f"RunTimeout: exceeded timeout_s = {run.timeout_s:g} s"
     except Exception as exc:  # any failure of a run is a row, never the campaign's end
         outcome, error = "error", f"{type(exc).__name__}: {exc}"
     return {
-        **_inputs(run),
+        **inputs(run),
         "outcome": outcome,
         "error": error,
-        **_metric_columns(metrics),
+        **metric_columns(metrics),
         "wall_time_s": time.perf_counter() - t0,
         "worker": worker_name(),
         "engine": engine,
@@ -325,10 +326,10 @@ def run_one(run: RunSpec, engine: str = "scalar") -> dict[str, Any]:
 def run_one_failed(run: RunSpec, error: str, engine: str = "scalar") -> dict[str, Any]:
     """The row of a run that never ran to its end outside run_one (outcome "error")."""
     return {
-        **_inputs(run),
+        **inputs(run),
         "outcome": "error",
         "error": error,
-        **_metric_columns(None),
+        **metric_columns(None),
         "wall_time_s": NAN,
         "worker": "",
         "engine": engine,
@@ -350,7 +351,17 @@ the others use run_task."""
 
 
 def task_runner(scenario: str) -> TaskRunner:
-    return TASK_RUNNERS.get(scenario, run_task)
+    """TASK_RUNNERS' entry, else the batched engine's (campaign.batched), else run_task."""
+    from mavctl.experiments.campaign.batched import BATCHED_RUNNERS  # it imports this module
+
+    return TASK_RUNNERS.get(scenario) or BATCHED_RUNNERS.get(scenario, run_task)
+
+
+def batched_scenarios() -> frozenset[str]:
+    """The scenarios a batched engine flies (their tasks take batch_size runs)."""
+    from mavctl.experiments.campaign.batched import BATCHED_RUNNERS
+
+    return frozenset(BATCHED_RUNNERS)
 
 
 def fly_task(task: list[RunSpec]) -> list[dict[str, Any]]:
@@ -358,13 +369,17 @@ def fly_task(task: list[RunSpec]) -> list[dict[str, Any]]:
     return task_runner(task[0].scenario)(task)
 
 
-def make_tasks(runs: list[RunSpec], task_size: int) -> list[list[RunSpec]]:
-    """Runs grouped by (scenario, airframe) in index order, chunks of at most task_size."""
+def make_tasks(
+    runs: list[RunSpec], task_size: int, batch_size: int | None = None
+) -> list[list[RunSpec]]:
+    """Runs grouped by (scenario, airframe) in index order, chunks of at most task_size,
+    or of batch_size for the scenarios a batched engine flies (None: task_size)."""
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for run in runs:
         groups.setdefault((run.scenario, run.airframe), []).append(run)
-    return [
-        group[i : i + task_size]
-        for group in groups.values()
-        for i in range(0, len(group), task_size)
-    ]
+    batched = batched_scenarios()
+    tasks = []
+    for (scenario, _), group in groups.items():
+        size = batch_size if batch_size and scenario in batched else task_size
+        tasks += [group[i : i + size] for i in range(0, len(group), size)]
+    return tasks

@@ -123,6 +123,15 @@ CAMPAIGN_SPECS: tuple[ParamSpec, ...] = (
     _spec("seeds.count", int, "-", Rule(lo=1), "number of seeds"),
     _spec("timeout_s", float, "s", _POS, "per-run wall-time limit", 600.0),
     _spec("task_size", int, "-", Rule(lo=1), "runs per Dask task", 1),
+    _spec(
+        "batch_size",
+        int,
+        "-",
+        Rule(lo=1),
+        "runs per Dask task of the batched engine's scenarios (flight: FNTSMC and NTSMC "
+        "runs flown as one numpy batch; it pays off from about 64 runs)",
+        64,
+    ),
     _spec("uncertainty.mass_scale", list, "-", _POS, "plant m / nominal m, [lo, hi]", [1, 1]),
     _spec("uncertainty.inertia_scale", list, "-", _POS, "plant J / nominal J, [lo, hi]", [1, 1]),
     _spec("uncertainty.motor_tau_scale", list, "-", _POS, "plant Tw / nominal, [lo, hi]", [1, 1]),
@@ -154,7 +163,9 @@ CAMPAIGN_SPECS: tuple[ParamSpec, ...] = (
 )
 SPEC_BY_KEY: dict[str, ParamSpec] = {s.where: s for s in CAMPAIGN_SPECS}
 _TOP_KEYS = ("name", "scenarios", "seeds")
-_TOP_OPTIONAL = ("airframes", "laws", "gains", "durations_s", "timeout_s", "task_size")
+_TOP_OPTIONAL = (
+    "airframes", "laws", "gains", "durations_s", "timeout_s", "task_size", "batch_size"
+)  # fmt: skip
 _UNCERTAINTY = tuple(k.removeprefix("uncertainty.") for k in SPEC_BY_KEY if "uncertainty." in k)
 
 
@@ -174,6 +185,7 @@ class CampaignSpec:
     timeout_s: float
     task_size: int
     uncertainty: dict[str, tuple[float, float] | None]
+    batch_size: int = 64
 
     @property
     def n_runs(self) -> int:
@@ -240,12 +252,13 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     count = _integer(f, "seeds.count", seeds["count"])
     timeout = _number(f, "timeout_s", t.get("timeout_s", SPEC_BY_KEY["timeout_s"].default))
     task_size = _integer(f, "task_size", t.get("task_size", 1))
+    batch_size = _integer(f, "batch_size", t.get("batch_size", SPEC_BY_KEY["batch_size"].default))
     unc = f.table("uncertainty", t.get("uncertainty", {}))
     f.keys(unc, "uncertainty", (), _UNCERTAINTY)
     ranges = {k: _range(f, f"uncertainty.{k}", unc[k]) if k in unc else None for k in _UNCERTAINTY}
     spec = CampaignSpec(
         name, str(path), scenarios, airframes, laws, gains, durations,
-        range(start, start + count), timeout, task_size, ranges,
+        range(start, start + count), timeout, task_size, ranges, batch_size,
     )  # fmt: skip
     _check_combinations(f, spec)
     return spec
