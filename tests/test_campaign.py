@@ -297,3 +297,24 @@ def test_out_folder_of_another_campaign_is_refused(tmp_path):
     other = load_campaign(_spec_file(tmp_path, BASE.replace("count = 2", "count = 3")))
     with pytest.raises(CampaignSpecError, match="holds the rows of another campaign"):
         pending_tasks(other, out)
+
+
+def test_rows_of_other_runs_are_refused_even_without_campaign_json(tmp_path):
+    """A folder of rows written before OUT/campaign.json existed (or with it deleted):
+    each row's run_index must still name the same run, else the spec is refused."""
+    from mavctl.experiments.campaign.engine import CAMPAIGN_FILE, pending_tasks, write_part
+
+    out = tmp_path / "out"
+    spec = load_campaign(_spec_file(tmp_path, BASE))
+    runs = expand(spec)
+    write_part(out, [run_one(runs[0])])
+    assert pending_tasks(spec, out)[1] == 1  # the same runs: resumed
+    (out / CAMPAIGN_FILE).unlink()
+    wider = load_campaign(_spec_file(tmp_path, BASE.replace('"ntsmc"', '"px4", "ntsmc"')))
+    assert pending_tasks(wider, out)[1] == 1  # run 0 is still fntsmc seed 0
+    (out / CAMPAIGN_FILE).unlink()
+    other = load_campaign(
+        _spec_file(tmp_path, BASE.replace('["fntsmc", "ntsmc"]', '["ntsmc", "fntsmc"]'))
+    )
+    with pytest.raises(CampaignSpecError, match="run 0 is fntsmc attitude-step seed 0"):
+        pending_tasks(other, out)

@@ -69,6 +69,24 @@ def completed_indices(out: Path) -> set[int]:
     return done
 
 
+_IDENTITY = ("run_index", "campaign", "scenario", "airframe", "law", "gains", "seed")
+
+
+def check_rows_are_these_runs(out: Path, runs: list[RunSpec]) -> None:
+    """Refuse (CampaignSpecError) a folder whose rows are not these runs: a row's run_index
+    must name a run of the same campaign, scenario, airframe, law, gains and seed. This
+    holds even where OUT/campaign.json is missing (rows written before it existed)."""
+    for part in sorted((out / RUNS_DIR).glob("part-*.parquet")):
+        for row in pq.read_table(part, columns=list(_IDENTITY)).to_pylist():
+            i = row["run_index"]
+            ours = asdict(runs[i]) if 0 <= i < len(runs) else None
+            if ours is None or any(row[k] != ours[k] for k in _IDENTITY[1:]):
+                raise CampaignSpecError(
+                    f"{out}: {part.name}: run {i} is {row['law']} {row['scenario']} seed "
+                    f"{row['seed']} there, not a run of this spec: give another --out"
+                )
+
+
 def write_part(out: Path, rows: list[dict[str, Any]]) -> Path:
     """rows -> out/runs/part-<first index>-<n>.parquet, atomically (tmp + rename)."""
     folder = out / RUNS_DIR
@@ -134,6 +152,7 @@ def check_same_campaign(out: Path, spec: CampaignSpec, runs: list[RunSpec]) -> N
 def pending_tasks(spec: CampaignSpec, out: Path) -> tuple[list[list[RunSpec]], int]:
     """The tasks still to fly and the number of runs skipped (already written)."""
     runs = expand(spec)
+    check_rows_are_these_runs(out, runs)
     check_same_campaign(out, spec, runs)
     done = completed_indices(out)
     return (
