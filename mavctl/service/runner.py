@@ -279,11 +279,15 @@ class ControllerService:
                 if late > 10 * app.period_s:
                     t_next = now + app.period_s
                 self.serve_vehicle()
+                # what the GCS sent is read before the step judges its failsafes: after a
+                # stall the setpoints queued meanwhile are not an offboard loss
+                self.serve_gcs()
                 if app.can_control:
                     start = time.perf_counter()
                     self._send(app.control(now))
                     app.stats.record(now, time.perf_counter() - start, late)
-            self.serve_gcs()
+            if self.lockstep:
+                self.serve_gcs()
             self.send_gcs(app.tick(time.monotonic()))
             if self.tlog:
                 self.tlog.poll(time.time())  # a quiet GCS link's records are written too
