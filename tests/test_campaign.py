@@ -318,3 +318,11 @@ def test_rows_of_other_runs_are_refused_even_without_campaign_json(tmp_path):
     )
     with pytest.raises(CampaignSpecError, match="run 0 is fntsmc attitude-step seed 0"):
         pending_tasks(other, out)
+
+
+def test_readme_has_the_spec_keys_table():
+    """The README's campaign key table is spec.markdown_table() (regenerate it with
+    `python -m mavctl.experiments.campaign.spec`)."""
+    from mavctl.experiments.campaign.spec import markdown_table
+
+    assert markdown_table().strip() in (ROOT / "README.md").read_text()
