@@ -82,13 +82,29 @@ def test_demo_square_through_the_autopilot_personalities_in_lockstep(tmp_path, a
     _assert_square(tmp_path, autopilot, *_fly_square(tmp_path, True, autopilot=autopilot))
 
 
-def test_demo_square_through_both_personalities_in_real_time(tmp_path):
-    """Both personalities on the wall clock, flown side by side."""
-    for autopilot in ("px4", "ardupilot"):
-        (tmp_path / autopilot).mkdir()
-    jobs = {a: functools.partial(_fly_square, tmp_path / a, False, autopilot=a) for a in SAID}
-    for autopilot, result in side_by_side(jobs, 200.0).items():
-        _assert_square(tmp_path / autopilot, autopilot, *result)
+def test_demo_squares_in_real_time_through_both_personalities_and_a_radio_like_link(tmp_path):
+    """On the wall clock, flown side by side (three process pairs at once): the square
+    through each personality, and through PX4's over a telemetry-radio-like link (50 ms
+    one-way with 0-5 ms jitter each way)."""
+    radio = Faults(delay_s=0.05, jitter_s=0.005)
+    jobs = {
+        "px4": functools.partial(_fly_square, tmp_path / "px4", False, autopilot="px4"),
+        "ardupilot": functools.partial(
+            _fly_square, tmp_path / "ardupilot", False, autopilot="ardupilot"
+        ),
+        "radio": functools.partial(_fly_square, tmp_path / "radio", False, faults=radio),
+    }
+    for name in jobs:
+        (tmp_path / name).mkdir()
+    flown = side_by_side(jobs, 240.0)
+    for autopilot in SAID:
+        _assert_square(tmp_path / autopilot, autopilot, *flown[autopilot])
+    summary, stats, _ = flown["radio"]
+    assert stats["vehicle_rtt_ms"]["mean"] > 100.0  # the delay was there
+    assert 0.05 < LATENCY_MAX_S["attitude"]  # within the documented maximum: no warning
+    assert stats["counters"]["latency_warnings"] == 0
+    assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
+    assert summary["max_tracking_error_m"] < TRACKING_M
 
 
 def test_demo_square_on_the_rotors_interface_meets_the_smoothness_targets(tmp_path):
@@ -113,17 +129,6 @@ def test_demo_corner_overshoot_and_tilt_measures():
     assert _tilt_deg(0.0, 0.0) == 0.0
     assert _tilt_deg(math.radians(9.0), 0.0) == pytest.approx(9.0)
     assert _tilt_deg(math.radians(3.0), math.radians(4.0)) == pytest.approx(5.0, abs=0.01)
-
-
-def test_demo_square_over_a_radio_like_link(tmp_path):
-    """50 ms one-way with 0-5 ms jitter each way, real time (a telemetry radio)."""
-    faults = Faults(delay_s=0.05, jitter_s=0.005)
-    summary, stats, _ = _fly_square(tmp_path, lockstep=False, faults=faults)
-    assert stats["vehicle_rtt_ms"]["mean"] > 100.0  # the delay was there
-    assert 0.05 < LATENCY_MAX_S["attitude"]  # within the documented maximum: no warning
-    assert stats["counters"]["latency_warnings"] == 0
-    assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
-    assert summary["max_tracking_error_m"] < TRACKING_M
 
 
 def test_autopilot_leaving_offboard_is_not_fought(procs, tmp_path):
