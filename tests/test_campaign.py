@@ -94,7 +94,7 @@ def test_shipped_specs_load_and_expand():
     sizes = {}
     for task in make_tasks(expand(paper), paper.task_size, paper.batch_size):
         sizes.setdefault(task[0].scenario, set()).add(len(task))
-    assert sizes["flight"] == {100} and sizes["hil-waypoints"] == {4}
+    assert sizes["flight"] == {100, 4} and sizes["hil-waypoints"] == {4}  # px4/se3: 4
     robust = expand(load_campaign("robustness"))
     assert len(robust) == 400
     for run in robust:

@@ -41,8 +41,9 @@ def task(tmp_path_factory):
     path.write_text(SPEC)
     spec = load_campaign(path)
     tasks = make_tasks(expand(spec), spec.task_size, spec.batch_size)
-    assert len(tasks) == 1 and len(tasks[0]) == 9  # one flight task of 3 laws x 3 seeds
-    return tasks[0]
+    # FNTSMC's and NTSMC's 6 runs in one batch; px4's 3 in tasks of task_size (1)
+    assert sorted(len(t) for t in tasks) == [1, 1, 1, 6]
+    return [run for t in tasks for run in t]  # one mixed task, as a bigger batch_size gives
 
 
 def test_flight_tasks_go_to_the_batched_engine_and_match_the_scalar_rows(task):

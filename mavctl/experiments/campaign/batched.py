@@ -35,6 +35,11 @@ from mavctl.model.loader import load_airframe, load_gains, resolve_params_path
 BATCHED_LAWS = (Law.FNTSMC.value, Law.NTSMC.value)
 
 
+def batchable(run: RunSpec) -> bool:
+    """The batched engine flies this run: a `flight` of one of the paper's laws."""
+    return run.scenario in BATCHED_RUNNERS and run.law in BATCHED_LAWS
+
+
 def _batch_metrics(task: list[RunSpec]) -> list[R.Metrics]:
     """flight_batch over the task (one airframe, gains file and duration): one Metrics
     per run, in the task's order."""

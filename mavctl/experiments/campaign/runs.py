@@ -357,11 +357,11 @@ def task_runner(scenario: str) -> TaskRunner:
     return TASK_RUNNERS.get(scenario) or BATCHED_RUNNERS.get(scenario, run_task)
 
 
-def batched_scenarios() -> frozenset[str]:
-    """The scenarios a batched engine flies (their tasks take batch_size runs)."""
-    from mavctl.experiments.campaign.batched import BATCHED_RUNNERS
+def batchable(run: RunSpec) -> bool:
+    """True for a run the batched engine flies (its tasks take batch_size runs)."""
+    from mavctl.experiments.campaign.batched import batchable as batched_engine_flies
 
-    return frozenset(BATCHED_RUNNERS)
+    return batched_engine_flies(run)
 
 
 def fly_task(task: list[RunSpec]) -> list[dict[str, Any]]:
@@ -373,13 +373,13 @@ def make_tasks(
     runs: list[RunSpec], task_size: int, batch_size: int | None = None
 ) -> list[list[RunSpec]]:
     """Runs grouped by (scenario, airframe) in index order, chunks of at most task_size,
-    or of batch_size for the scenarios a batched engine flies (None: task_size)."""
-    groups: dict[tuple[str, str], list[RunSpec]] = {}
+    or of batch_size for the runs the batched engine flies (batchable; None: task_size)."""
+    groups: dict[tuple[str, str, bool], list[RunSpec]] = {}
     for run in runs:
-        groups.setdefault((run.scenario, run.airframe), []).append(run)
-    batched = batched_scenarios()
+        batch = bool(batch_size) and batchable(run)
+        groups.setdefault((run.scenario, run.airframe, batch), []).append(run)
     tasks = []
-    for (scenario, _), group in groups.items():
-        size = batch_size if batch_size and scenario in batched else task_size
+    for (_, _, batch), group in groups.items():
+        size = batch_size if batch else task_size
         tasks += [group[i : i + size] for i in range(0, len(group), size)]
     return tasks
