@@ -63,6 +63,11 @@ SAID = {
 def _assert_square(tmp_path, autopilot: str, summary: dict, stats: dict, sim_log: str) -> None:
     """The demo square's bounds for this interface, and the companion's part, as the
     autopilot itself reported it."""
+    print(
+        f"{autopilot}: closest {max(summary['closest_approach_m']):.3f} m, tracking "
+        f"{summary['max_tracking_error_m']:.2f} m, overshoot "
+        f"{summary['max_corner_overshoot_m']:.3f} m, tilt {summary['peak_tilt_deg']:.1f} deg"
+    )
     assert max(summary["closest_approach_m"]) < CLOSEST_M, summary["closest_approach_m"]
     assert summary["max_tracking_error_m"] < TRACKING_M
     assert len(summary["corner_overshoot_m"]) == 4

@@ -127,6 +127,10 @@ def test_hover_and_step_within_bounds_on_a_delayed_link(tmp_path, delays_ms):
         settled = max(math.dist(r[1:], (5.0, 0.0, -2.0)) for r in step if r[0] > t_step + 6.0)
         assert settled < STEP_SETTLED_M, f"{delay_ms} ms: {settled:.3f} m off 6 s after the step"
         height = max(abs(z + 2.0) for *_, z in step)
+        print(
+            f"{delay_ms} ms one-way: RTT {stats['vehicle_rtt_ms']['mean']:.1f} ms, hover RMS "
+            f"{rms:.3f} m, {settled:.3f} m off 6 s after the step, height {height:.2f} m"
+        )
         assert height < STEP_HEIGHT_M, f"{delay_ms} ms: height {height:.2f} m off in the step"
 
 
@@ -235,6 +239,11 @@ def test_a_stall_at_10_m_is_braked_at_full_thrust_and_flown_on(tmp_path, stalls)
         ideal = vz_back**2 / (2 * a_max) if vz_back < 0 else 0.0
         braked = z_back - lowest
         reaction_s = BRAKE_REACTION_S + tilt / LEVEL_RATE_RAD_S
+        print(
+            f"{kind} {s} s: cut {duration:.2f} s, back at {z_back:.2f} m {vz_back:.2f} m/s "
+            f"{math.degrees(tilt):.0f} deg, braked in {z_back - lowest:.2f} m (ideal "
+            f"{ideal:.2f} m), lowest {lowest:.2f} m"
+        )
         assert braked <= abs(vz_back) * reaction_s + BRAKE_RATIO * ideal, (
             f"{kind} {s} s: cut {duration:.2f} s, back at {z_back:.2f} m, {vz_back:.2f} m/s "
             f"and {math.degrees(tilt):.0f} deg of tilt: braked in {braked:.2f} m, the ideal "
