@@ -326,3 +326,17 @@ def test_readme_has_the_spec_keys_table():
     from mavctl.experiments.campaign.spec import markdown_table
 
     assert markdown_table().strip() in (ROOT / "README.md").read_text()
+
+
+@pytest.mark.parametrize("scenario", ["attitude-step", "position-step"])
+def test_every_law_flies_the_design_model_steps(tmp_path, scenario):
+    """The baselines' step blocks are built for the run's nominal airframe: each law's
+    step is flown ("ok") and settles in its band."""
+    laws = ", ".join(f'"{law.value}"' for law in Law)
+    text = BASE.replace('["fntsmc", "ntsmc"]', f"[{laws}]").replace("[0.5]", "[10.0]")
+    spec = load_campaign(_spec_file(tmp_path, text.replace('"attitude-step"', f'"{scenario}"')))
+    rows = [run_one(run) for run in expand(spec) if run.seed == 0]
+    assert {r["law"] for r in rows} == {law.value for law in Law}
+    for row in rows:
+        assert row["outcome"] == "ok", row["error"]
+        assert row["settling_time_s"] < 8.0, row  # px4's position step: 6.4 s

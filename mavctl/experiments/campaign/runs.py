@@ -144,7 +144,7 @@ def norm_metrics(t: np.ndarray, e: np.ndarray, band: float, **kw: Any) -> Metric
 def _attitude_step(run: RunSpec, nominal: Airframe, plant: Airframe, gains: Gains) -> Metrics:
     res = scenarios.attitude_step(
         gains, nominal.inertia_kg_m2, run.law, run.seed, run.duration_s or 10.0,
-        rho_T_Nm=run.rho_T_Nm, J_plant=plant.inertia_kg_m2,
+        rho_T_Nm=run.rho_T_Nm, airframe=nominal, J_plant=plant.inertia_kg_m2,
     )  # fmt: skip
     return norm_metrics(res.t, res.error_norm, res.band)
 
@@ -152,7 +152,7 @@ def _attitude_step(run: RunSpec, nominal: Airframe, plant: Airframe, gains: Gain
 def _position_step(run: RunSpec, nominal: Airframe, plant: Airframe, gains: Gains) -> Metrics:
     res = scenarios.position_step(
         gains, nominal.mass_kg, nominal.gravity_m_s2, run.law, run.seed,
-        run.duration_s or 10.0, rho_F_N=run.rho_F_N, m_plant=plant.mass_kg,
+        run.duration_s or 10.0, rho_F_N=run.rho_F_N, airframe=nominal, m_plant=plant.mass_kg,
     )  # fmt: skip
     return norm_metrics(res.t, res.error_norm, res.band)
 
