@@ -257,15 +257,16 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
     # NaN settling: median of the 2 settled of 4, success 2/4
     assert "| flight (paper) | hexa_x | FNTSMC | 2/4 | 2 | 2.9 | 1 | 3 | [s] |" in md
     assert "| flight (paper) | hexa_x | FNTSMC | 4 | 4 | 2 | 2/4 (50 %) |" in md
-    # comparison: FNTSMC's peak errors 0.10..0.19 m -> median 0.145, p95 0.1855
+    # comparison: FNTSMC's settling 1.0 + 0.3 seed s -> median 2.35, p95 3.565; its peak
+    # errors 0.10..0.19 m -> median 0.145, p95 0.1855
     assert (
-        "| flight (paper) | quad_x | FNTSMC | 0.145 / 0.1855 [m] | 3 / 3 | 100 / 100 "
-        "| 10/10 (100 %) |" in md
+        "| flight (paper) | quad_x | FNTSMC | 2.35 / 3.565 | 0.05 / 0.05 [m] | 0.145 / 0.1855 "
+        "[m] | 3 / 3 | 100 / 100 | 10/10 (100 %) |" in md
     )
     # NTSMC: 11 runs, one errored (its metrics left out: n=10/11... of the ok runs, 10/10)
     assert (
-        "| flight (paper) | quad_x | NTSMC | 0.3 / 0.3 [m] | 3 / 3 | 100 / 100 "
-        "| 10/11 (91 %) |" in md
+        "| flight (paper) | quad_x | NTSMC | 2.5 / 3.165 | 0.05 / 0.05 [m] | 0.3 / 0.3 [m] "
+        "| 3 / 3 | 100 / 100 | 10/11 (91 %) |" in md
     )
     assert (
         "| attitude-step (paper) | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
@@ -285,7 +286,9 @@ def test_table_only_prints_the_comparison(campaign_dir, tmp_path, capsys):
     write_dataset(robust, [make_row(0, "flight", "quad_x", "se3", 0, campaign="robustness")], 1)
     assert report.main(campaign_dir, None, table_only=True, also=[robust]) == 0
     printed = capsys.readouterr().out
-    assert printed.startswith("| scenario set | airframe | law | peak error median / p95 |")
+    assert printed.startswith(
+        "| scenario set | airframe | law | settling [s] median / p95 | RMS error median / p95 |"
+    )
     assert "| flight (paper) | hexa_x | FNTSMC |" in printed
     assert (
         "| flight (robustness) | quad_x | SE(3) | 0.1 / 0.1 [m] | 3 / 3 | 100 / 100 | 1/1 "

@@ -517,6 +517,8 @@ class ComparisonRow:
     peak_tilt_deg: Stats
     energy_N2s: Stats
     success: Success
+    settling_time_s: Stats
+    rms_error: Stats
 
 
 def comparison(rows: Sequence[RunRow]) -> list[ComparisonRow]:
@@ -527,6 +529,8 @@ def comparison(rows: Sequence[RunRow]) -> list[ComparisonRow]:
             metric_stats(members, "peak_tilt_deg"),
             metric_stats(members, "energy_N2s"),
             success(members),
+            metric_stats(members, "settling_time_s"),
+            metric_stats(members, "rms_error"),
         )
         for key, members in groups(rows).items()
     ]
@@ -572,12 +576,15 @@ def _scenario_label(campaign: str, scenario: str) -> str:
 
 def comparison_markdown(rows: Sequence[ComparisonRow]) -> str:
     """The README's comparison table: per scenario set (scenario (campaign)), airframe and
-    law, median / p95 of the peak error, peak tilt and control energy, and the success rate
+    law, median / p95 of the settling time, the RMS and the peak error (a design-model
+    step's peak is its initial step), peak tilt and control energy, and the success rate
     (ok and settled)."""
     header = (
         "scenario set",
         "airframe",
         "law",
+        "settling [s] median / p95",
+        "RMS error median / p95",
         "peak error median / p95",
         "peak tilt [deg] median / p95",
         "energy [N² s] median / p95",
@@ -588,6 +595,8 @@ def comparison_markdown(rows: Sequence[ComparisonRow]) -> str:
             _scenario_label(c.key[0], c.key[1]),
             c.key[2],
             law_name(c.key[3]),
+            median_p95(c.settling_time_s),
+            f"{median_p95(c.rms_error)} {error_unit(c.key[1])}",
             f"{median_p95(c.peak_error)} {error_unit(c.key[1])}",
             median_p95(c.peak_tilt_deg),
             median_p95(c.energy_N2s),
