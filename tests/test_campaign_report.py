@@ -269,7 +269,8 @@ def test_summary_numbers_and_plots(campaign_dir, capsys):
         "| 3 / 3 | 100 / 100 | 10/11 (91 %) |" in md
     )
     assert (
-        "| attitude-step (paper) | quad_x | FNTSMC | 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
+        "| attitude-step (paper) | quad_x | FNTSMC | 1 / 1 | 0.05 / 0.05 MRP norm [-] "
+        "| 0.1 / 0.1 MRP norm [-] | – / – (n=0/3) "
         "| – / – (n=0/3) | 3/3 (100 %) |" in md
     )
     assert "| 11 | flight (paper) | quad_x | NTSMC | 9 | error | RuntimeError: boom |" in md
@@ -291,8 +292,8 @@ def test_table_only_prints_the_comparison(campaign_dir, tmp_path, capsys):
     )
     assert "| flight (paper) | hexa_x | FNTSMC |" in printed
     assert (
-        "| flight (robustness) | quad_x | SE(3) | 0.1 / 0.1 [m] | 3 / 3 | 100 / 100 | 1/1 "
-        in printed
+        "| flight (robustness) | quad_x | SE(3) | 1 / 1 | 0.05 / 0.05 [m] | 0.1 / 0.1 [m] "
+        "| 3 / 3 | 100 / 100 | 1/1 " in printed
     )
     assert not (campaign_dir / "report").exists()
 
