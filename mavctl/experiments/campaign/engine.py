@@ -22,9 +22,13 @@ import hashlib
 import json
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -161,6 +165,26 @@ def pending_tasks(spec: CampaignSpec, out: Path) -> tuple[list[list[RunSpec]], i
     )
 
 
+POLL_S = 0.05  # how often the loop looks for a SIGINT while no task completes [s]
+
+
+@contextmanager
+def _sigint() -> Iterator[threading.Event]:
+    """An Event set by SIGINT while inside (main thread only; elsewhere never set). The
+    loop checks it between completions: a KeyboardInterrupt raised wherever the main
+    thread happens to be (inside Dask's or pyarrow's calls) was seen to be lost, and the
+    campaign then ran on to the end."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def run_campaign(
     spec: CampaignSpec,
     out: Path,
@@ -201,22 +225,29 @@ def run_campaign(
             key = f"{spec.name}-{task[0].run_index}-{uuid.uuid4().hex[:8]}"
             by_key[key] = task
             futures.append(client.submit(fly_task, task, key=key, pure=False))
-        with tqdm(total=n_pending, unit="run", file=log, smoothing=0.1) as bar:
-            for future in as_completed(futures):
-                try:
-                    rows = future.result()
-                except Exception as exc:  # the task itself failed (KilledWorker): rows say so
-                    rows = [failed_row(run, exc) for run in by_key[future.key]]
-                write_part(out, rows)
-                for row in rows:
-                    outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
-                flown += len(rows)
-                bar.update(len(rows))
-    except KeyboardInterrupt:
+        with tqdm(total=n_pending, unit="run", file=log, smoothing=0.1) as bar, _sigint() as stop:
+            pending = as_completed(futures)
+            while pending.count() and not stop.is_set():
+                done = pending.next_batch(block=False)
+                if not done:
+                    stop.wait(POLL_S)
+                for future in done:
+                    try:
+                        rows = future.result()
+                    except Exception as exc:  # the task failed (KilledWorker): rows say so
+                        rows = [failed_row(run, exc) for run in by_key[future.key]]
+                    write_part(out, rows)
+                    for row in rows:
+                        outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
+                    flown += len(rows)
+                    bar.update(len(rows))
+            interrupted = stop.is_set()
+    except KeyboardInterrupt:  # a SIGINT outside the loop (or not in the main thread)
         interrupted = True
-        print(f"\ncampaign {spec.name}: interrupted; {flown} runs written", file=log, flush=True)
     finally:
         if interrupted:
+            print(f"\ncampaign {spec.name}: interrupted; {flown} runs written", file=log,
+                  flush=True)  # fmt: skip
             client.cancel(futures, force=True)
         if own:
             client.close()
