@@ -46,6 +46,8 @@ from mavctl.experiments.scenarios import (
 )
 from sim.plant.batched_multirotor import BatchedMultirotor, BatchedUniformDisturbance
 
+ERROR_KEYS = ("duration_s", "settling_time_s", "final_error", "peak_error", "rms_error")
+
 
 @dataclass
 class RunningFlightResult(ScenarioResult):
@@ -60,25 +62,9 @@ class RunningFlightResult(ScenarioResult):
     def settling_time_s(self) -> float | None:
         return self.metrics["settling_time_s"]
 
-    def summary(self) -> dict:
-        m = self.metrics
-        out = {
-            "scenario": self.scenario,
-            "law": self.law,
-            "seed": self.seed,
-            "duration_s": m["duration_s"],
-            "band": self.band,
-            "settling_time_s": m["settling_time_s"],
-            "final_error": m["final_error"],
-            "peak_error": m["peak_error"],
-            "rms_error": m["rms_error"],
-        }
-        if self.allocation_counts is not None:
-            out["allocation_status_counts"] = dict(self.allocation_counts)
-        for key, value in self.extra.items():
-            if np.ndim(value) == 0:
-                out[key] = float(value)
-        return out
+    def error_metrics(self) -> dict:
+        """summary()'s error metrics from the running values (no histories kept)."""
+        return {k: self.metrics[k] for k in ERROR_KEYS}
 
 
 def _per_run(x, N: int, name: str) -> list:

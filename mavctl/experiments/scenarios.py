@@ -81,18 +81,29 @@ class ScenarioResult:
         last = outside[-1]
         return None if last + 1 >= len(self.t) else float(self.t[last + 1])
 
-    def summary(self) -> dict:
+    def error_metrics(self) -> dict:
+        """duration_s, settling_time_s, final_error, peak_error, rms_error of summary()."""
         e = self.error_norm
-        out = {
-            "scenario": self.scenario,
-            "law": self.law,
-            "seed": self.seed,
+        return {
             "duration_s": float(self.t[-1]),
-            "band": self.band,
             "settling_time_s": self.settling_time_s(),
             "final_error": float(e[-1]),
             "peak_error": float(e.max()),
             "rms_error": float(np.sqrt(np.mean(e**2))),
+        }
+
+    def summary(self) -> dict:
+        m = self.error_metrics()
+        out = {
+            "scenario": self.scenario,
+            "law": self.law,
+            "seed": self.seed,
+            "duration_s": m["duration_s"],
+            "band": self.band,
+            "settling_time_s": m["settling_time_s"],
+            "final_error": m["final_error"],
+            "peak_error": m["peak_error"],
+            "rms_error": m["rms_error"],
         }
         if self.allocation_counts is not None:
             out["allocation_status_counts"] = dict(self.allocation_counts)
